@@ -1,0 +1,157 @@
+"""The ``dttgf`` command line: ``solve`` and ``bench``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from dttgf_core.errors import DTTGFError
+
+
+class ProgressBar:
+    """Callbacks that draw one tqdm bar on stderr: stages, then the best length."""
+
+    def __init__(self, time_limit: float | None, enabled: bool = True) -> None:
+        from tqdm import tqdm
+
+        from dttgf_core.pipeline import STAGES
+
+        self._stages = list(STAGES)
+        self._bar = tqdm(total=len(self._stages), file=sys.stderr, disable=not enabled,
+                         bar_format="{desc} |{bar}| {n_fmt}/{total_fmt} stages "
+                                    "[{elapsed}]{postfix}")
+        self._best: float | None = None
+
+    def on_stage_start(self, stage: str) -> None:
+        self._bar.set_description_str(f"dttgf {stage:<9}")
+
+    def on_stage_end(self, stage: str, seconds: float) -> None:
+        self._bar.update(self._stages.index(stage) + 1 - self._bar.n)
+
+    def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
+        self._best = length
+        self._bar.set_postfix_str(f"best={length:.6g}", refresh=True)
+
+    def should_stop(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self._bar.update(len(self._stages) - self._bar.n)
+        self._bar.close()
+
+
+def _bool_opt(p: argparse.ArgumentParser, name: str, help_: str) -> None:
+    p.add_argument(f"--{name}", dest=name, action=argparse.BooleanOptionalAction,
+                   default=None, help=help_)
+
+
+def _json_params(text: str | None, what: str) -> dict:
+    if not text:
+        return {}
+    try:
+        val = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DTTGFError(f"--{what}: not JSON: {exc}") from None
+    if not isinstance(val, dict):
+        raise DTTGFError(f"--{what}: expected a JSON object")
+    return val
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from dttgf_core.io import read_instance
+    from dttgf_core.pipeline import solve
+
+    coords = read_instance(args.input, args.format, args.instance)
+    bar = ProgressBar(args.time_limit, enabled=not args.quiet)
+    try:
+        res = solve(coords, solver=args.solver, decoder=args.decoder, warmup=args.warmup,
+                    time_limit=args.time_limit, seed=args.seed, callbacks=bar,
+                    solver_params=_json_params(args.solver_params, "solver-params"),
+                    decoder_params=_json_params(args.decoder_params, "decoder-params"))
+    finally:
+        bar.close()
+    doc = {"n": int(coords.shape[0]), "tour": res.tour.tolist(), "length": res.length,
+           "solver": res.solver, "decoder": res.decoder, "seed": res.seed,
+           "timings": res.timings}
+    text = json.dumps(doc)
+    if args.out:
+        Path(args.out).write_text(text + "\n", encoding="utf-8")
+        print(f"wrote {args.out}: n={doc['n']} length={res.length:.6g} "
+              f"in {sum(res.timings.values()):.2f}s", file=sys.stderr)
+    else:
+        print(text)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from dttgf_core.bench import run_bench
+
+    t = time.perf_counter()
+    row = run_bench(args.set, data_dir=Path(args.data) if args.data else None,
+                    count=args.count, solver=args.solver, decoder=args.decoder,
+                    warmup=args.warmup, time_limit=args.time_limit, seed=args.seed,
+                    solver_params=_json_params(args.solver_params, "solver-params"),
+                    decoder_params=_json_params(args.decoder_params, "decoder-params"),
+                    progress=not args.quiet)
+    print(row.format())
+    print(f"total {time.perf_counter() - t:.1f}s", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from dttgf_core.decoders import DECODERS
+    from dttgf_core.subsolvers import SUBSOLVERS
+
+    ap = argparse.ArgumentParser(prog="dttgf", description="DTTGF large-scale TSP planner")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--solver", default="softdist",
+                       help=f"sub-solver: {', '.join(SUBSOLVERS.names())} (default softdist)")
+        p.add_argument("--decoder", default="sample2opt",
+                       help=f"decoder: {', '.join(DECODERS.names())} (default sample2opt)")
+        _bool_opt(p, "warmup", "pseudo-RL warm-up (default: on for one-stage solvers)")
+        p.add_argument("--time-limit", type=float, default=None, metavar="SEC")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--solver-params", metavar="JSON", help='e.g. \'{"k": 8}\'')
+        p.add_argument("--decoder-params", metavar="JSON", help='e.g. \'{"samples": 64}\'')
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+
+    s = sub.add_parser("solve", help="plan a tour for one instance")
+    s.add_argument("input", help="a .tsp (TSPLIB EUC_2D), .csv (x,y) or Fu-format file")
+    s.add_argument("--format", choices=["auto", "tsplib", "csv", "fu"], default="auto")
+    s.add_argument("--instance", type=int, default=0, help="0-based line of a Fu file")
+    s.add_argument("--out", metavar="FILE.json", help="write the result here (default stdout)")
+    common(s)
+    s.set_defaults(func=_cmd_solve)
+
+    b = sub.add_parser("bench", help="gaps on Fu et al.'s test sets vs LKH-3 references")
+    b.add_argument("--set", choices=["tsp500", "tsp1000", "tsp10000"], required=True)
+    b.add_argument("--data", metavar="DIR", help="default ../shared/data/fu2021")
+    b.add_argument("--count", type=int, default=16)
+    common(b)
+    b.set_defaults(func=_cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DTTGFError as exc:
+        print(f"dttgf: error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"dttgf: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dttgf: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

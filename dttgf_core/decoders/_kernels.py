@@ -1,0 +1,456 @@
+"""Numba kernels of the decoders (private; wrapped in the decoder modules).
+
+Tours are int32 arrays of node ids with a position index ``pos`` (pos[tour[i]] = i).
+Every kernel seeds numba's RNG from an explicit ``seed`` argument.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+EPS = 1e-12
+
+
+@nb.njit(cache=True, inline="always")
+def _dist(coords, a, b):
+    dx = coords[a, 0] - coords[b, 0]
+    dy = coords[a, 1] - coords[b, 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+@nb.njit(cache=True)
+def tour_length(coords, tour):
+    """Closed length of int32 (n,) ``tour`` over float64 (n, 2) ``coords``."""
+    n = tour.shape[0]
+    total = 0.0
+    for i in range(n):
+        total += _dist(coords, tour[i], tour[(i + 1) % n])
+    return total
+
+
+# ---------------------------------------------------------------- spatial grid
+@nb.njit(cache=True)
+def grid_build(coords, g):
+    """Bucket points into a g x g grid over [0, 1]^2.
+
+    Returns (cell_start int64 (g*g+1,), cell_nodes int32 (n,), node_slot int64 (n,),
+    cell_alive int64 (g*g,)); ``cell_nodes[cell_start[c]:cell_start[c]+cell_alive[c]]``
+    are the points of cell c not yet removed.
+    """
+    n = coords.shape[0]
+    cell = np.empty(n, dtype=np.int64)
+    counts = np.zeros(g * g, dtype=np.int64)
+    for i in range(n):
+        cx = min(int(coords[i, 0] * g), g - 1)
+        cy = min(int(coords[i, 1] * g), g - 1)
+        cell[i] = cy * g + cx
+        counts[cell[i]] += 1
+    start = np.zeros(g * g + 1, dtype=np.int64)
+    for c in range(g * g):
+        start[c + 1] = start[c] + counts[c]
+    fill = start[:-1].copy()
+    nodes = np.empty(n, dtype=np.int32)
+    slot = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        nodes[fill[cell[i]]] = i
+        slot[i] = fill[cell[i]]
+        fill[cell[i]] += 1
+    return start, nodes, slot, counts.copy()
+
+
+@nb.njit(cache=True)
+def grid_remove(coords, g, start, nodes, slot, alive, i):
+    """Remove point i from its cell in O(1) by swapping it past the alive range."""
+    cx = min(int(coords[i, 0] * g), g - 1)
+    cy = min(int(coords[i, 1] * g), g - 1)
+    c = cy * g + cx
+    last = start[c] + alive[c] - 1
+    j = nodes[last]
+    s = slot[i]
+    nodes[s] = j
+    slot[j] = s
+    nodes[last] = i
+    slot[i] = last
+    alive[c] -= 1
+
+
+@nb.njit(cache=True)
+def grid_nearest(coords, g, start, nodes, alive, x):
+    """Nearest point still in the grid to point x, or -1 when the grid is empty.
+
+    Searches rings of cells outwards and stops once the ring's lower bound on
+    distance exceeds the best found, so a query costs O(cells searched).
+    """
+    cx = min(int(coords[x, 0] * g), g - 1)
+    cy = min(int(coords[x, 1] * g), g - 1)
+    best = -1
+    best_d = np.inf
+    h = 1.0 / g
+    for r in range(g):
+        if best >= 0 and (r - 1) * h > best_d:
+            break
+        for yy in range(cy - r, cy + r + 1):
+            if yy < 0 or yy >= g:
+                continue
+            edge_row = yy == cy - r or yy == cy + r
+            step = 1 if edge_row else 2 * r
+            xx = cx - r
+            while xx <= cx + r:
+                if 0 <= xx < g:
+                    c = yy * g + xx
+                    for t in range(start[c], start[c] + alive[c]):
+                        j = nodes[t]
+                        d = _dist(coords, x, j)
+                        if d < best_d:
+                            best_d = d
+                            best = j
+                if step == 0:
+                    break
+                xx += step
+    return best
+
+
+# ------------------------------------------------------------ construction
+@nb.njit(cache=True)
+def sample_tour(coords, indptr, indices, slot_p, start_node, g, seed):
+    """The sampling decoder: walk the heatmap, next node drawn with probability ∝ P.
+
+    From the current node, draw among its unvisited heatmap neighbours with
+    P > 0; when there is none, jump to the nearest unvisited node (grid search).
+    Args:
+        coords: float64 (n, 2) on [0, 1]^2; indptr/indices int32 CSR of the heatmap;
+        slot_p: float64 (2m,) P per CSR slot; g: grid side.
+    Returns int32 (n,) tour starting at ``start_node``.
+    """
+    np.random.seed(seed)
+    n = coords.shape[0]
+    gs, gn, gslot, galive = grid_build(coords, g)
+    visited = np.zeros(n, dtype=np.bool_)
+    tour = np.empty(n, dtype=np.int32)
+    cur = start_node
+    for k in range(n):
+        tour[k] = cur
+        visited[cur] = True
+        grid_remove(coords, g, gs, gn, gslot, galive, cur)
+        if k == n - 1:
+            break
+        total = 0.0
+        for t in range(indptr[cur], indptr[cur + 1]):
+            if not visited[indices[t]]:
+                total += slot_p[t]
+        nxt = -1
+        if total > 0.0:
+            r = np.random.random() * total
+            acc = 0.0
+            for t in range(indptr[cur], indptr[cur + 1]):
+                j = indices[t]
+                if not visited[j] and slot_p[t] > 0.0:
+                    acc += slot_p[t]
+                    nxt = j
+                    if acc >= r:
+                        break
+        if nxt < 0:
+            nxt = grid_nearest(coords, g, gs, gn, galive, cur)
+        cur = nxt
+    return tour
+
+
+@nb.njit(cache=True)
+def _find(parent, x):
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@nb.njit(cache=True)
+def greedy_tour(coords, eu, ev, order, g):
+    """Greedy edge insertion in the given edge order, fragments joined by nearest ends.
+
+    Args:
+        eu, ev: int32 (m,) candidate edges; order: int64 (m,) their insertion order.
+    Returns int32 (n,) tour.
+    """
+    n = coords.shape[0]
+    deg = np.zeros(n, dtype=np.int64)
+    adj = np.full((n, 2), -1, dtype=np.int32)
+    parent = np.arange(n)
+    for t in range(order.shape[0]):
+        e = order[t]
+        a = eu[e]
+        b = ev[e]
+        if deg[a] >= 2 or deg[b] >= 2:
+            continue
+        ra = _find(parent, a)
+        rb = _find(parent, b)
+        if ra == rb:
+            continue
+        parent[ra] = rb
+        adj[a, deg[a]] = b
+        adj[b, deg[b]] = a
+        deg[a] += 1
+        deg[b] += 1
+    # Walk the fragments; from each fragment's far end jump to the nearest
+    # fragment end (isolated nodes count as fragments with both ends equal).
+    gs, gn, gslot, galive = grid_build(coords, g)
+    # Interior nodes can never be jump targets.
+    for i in range(n):
+        if deg[i] == 2:
+            grid_remove(coords, g, gs, gn, gslot, galive, i)
+    visited = np.zeros(n, dtype=np.bool_)
+    tour = np.empty(n, dtype=np.int32)
+    k = 0
+    cur = 0
+    for i in range(n):
+        if deg[i] < 2:
+            cur = i
+            break
+    while k < n:
+        # cur is an unvisited fragment end: walk to the other end.
+        prev = -1
+        x = cur
+        while True:
+            tour[k] = x
+            k += 1
+            visited[x] = True
+            if deg[x] < 2:
+                grid_remove(coords, g, gs, gn, gslot, galive, x)
+            nxt = -1
+            for s in range(2):
+                y = adj[x, s]
+                if y >= 0 and y != prev and not visited[y]:
+                    nxt = y
+                    break
+            if nxt < 0:
+                break
+            prev = x
+            x = nxt
+        if k < n:
+            cur = grid_nearest(coords, g, gs, gn, galive, x)
+    return tour
+
+
+# ------------------------------------------------------------ local search
+@nb.njit(cache=True)
+def _reverse(tour, pos, n, i, j):
+    """Reverse the cyclic position range i..j (inclusive), taking the shorter side.
+
+    Reversing the complement instead gives the same cycle, read backwards, so
+    a move costs at most n/2 swaps.
+    """
+    inner = (j - i) % n + 1
+    if 2 * inner > n:
+        i, j = (j + 1) % n, (i - 1) % n
+        inner = n - inner
+    for _ in range(inner // 2):
+        a = tour[i]
+        b = tour[j]
+        tour[i] = b
+        pos[b] = i
+        tour[j] = a
+        pos[a] = j
+        i = (i + 1) % n
+        j = (j - 1) % n
+
+
+@nb.njit(cache=True, inline="always")
+def _push(queue, inq, head, size, n, x):
+    """Re-activate node x (clear its don't-look bit). Returns the new queue size."""
+    if not inq[x]:
+        inq[x] = True
+        queue[(head + size) % n] = x
+        size += 1
+    return size
+
+
+@nb.njit(cache=True)
+def _rev_exact(tour, pos, n, i, j):
+    """Reverse exactly the cyclic position range i..j (inclusive)."""
+    inner = (j - i) % n + 1
+    for _ in range(inner // 2):
+        a = tour[i]
+        b = tour[j]
+        tour[i] = b
+        pos[b] = i
+        tour[j] = a
+        pos[a] = j
+        i = (i + 1) % n
+        j = (j - 1) % n
+
+
+@nb.njit(cache=True)
+def _or_move(tour, pos, n, s1, s2, e1, e2, flip):
+    """Move the segment s1..s2 (forward) between e1 and e2 = succ(e1).
+
+    The tour reads p [s1..s2] nx G e1 e2 R p. Swapping the blocks [S][G] or
+    [R][S] by reversals gives the same cycle; the shorter block is moved.
+    ``flip`` inserts the segment reversed (e1 s2..s1 e2).
+    """
+    ps1 = pos[s1]
+    ps2 = pos[s2]
+    p = tour[(ps1 - 1) % n]
+    nx = tour[(ps2 + 1) % n]
+    g_len = (pos[e1] - pos[nx]) % n + 1
+    r_len = (pos[p] - pos[e2]) % n + 1
+    if g_len <= r_len:
+        # [S][G] -> [G][S'] ; S' = S (rev S, rev G, rev all) or rev S (rev G, rev all).
+        gi = pos[nx]
+        gj = pos[e1]
+        if not flip:
+            _rev_exact(tour, pos, n, ps1, ps2)
+        _rev_exact(tour, pos, n, gi, gj)
+        _rev_exact(tour, pos, n, ps1, gj)
+    else:
+        # [R][S] -> [S'][R].
+        ri = pos[e2]
+        rj = pos[p]
+        _rev_exact(tour, pos, n, ri, rj)
+        if not flip:
+            _rev_exact(tour, pos, n, ps1, ps2)
+        _rev_exact(tour, pos, n, ri, ps2)
+
+
+@nb.njit(cache=True)
+def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size):
+    """Best-first Or-opt from node a: move a segment of 1-3 nodes that starts
+    or ends at a next to one of the segment end's candidate neighbours.
+    Returns (improved, new queue size)."""
+    k = neigh.shape[1]
+    for length in range(1, 4):
+        if n < length + 3:
+            break
+        for side in range(2):
+            pa = pos[a]
+            if side == 0:
+                s1 = a
+                s2 = tour[(pa + length - 1) % n]
+            else:
+                s1 = tour[(pa - length + 1) % n]
+                s2 = a
+            ps1 = pos[s1]
+            p = tour[(ps1 - 1) % n]
+            nx = tour[(pos[s2] + 1) % n]
+            g0 = _dist(coords, p, s1) + _dist(coords, s2, nx) - _dist(coords, p, nx)
+            if g0 <= EPS:
+                continue
+            for end in range(2):
+                x = s1 if end == 0 else s2
+                for t in range(k):
+                    c = neigh[x, t]
+                    dxc = _dist(coords, x, c)
+                    if dxc >= g0 - EPS:
+                        break
+                    # c must lie outside the segment.
+                    if (pos[c] - ps1) % n < length:
+                        continue
+                    for which in range(2):
+                        if which == 0:
+                            e1 = c
+                            e2 = tour[(pos[c] + 1) % n]
+                        else:
+                            e1 = tour[(pos[c] - 1) % n]
+                            e2 = c
+                        if (pos[e1] - ps1) % n < length or (pos[e2] - ps1) % n < length:
+                            continue
+                        # x joins c; the other segment end joins the other edge end.
+                        o = s2 if end == 0 else s1
+                        other = e2 if which == 0 else e1
+                        gain = g0 + _dist(coords, e1, e2) - dxc - _dist(coords, o, other)
+                        if gain > EPS:
+                            # Orientation: forward insertion is e1 s1..s2 e2.
+                            flip = not ((x == s1 and c == e1) or (x == s2 and c == e2))
+                            _or_move(tour, pos, n, s1, s2, e1, e2, flip)
+                            size = _push(queue, inq, head, size, n, p)
+                            size = _push(queue, inq, head, size, n, nx)
+                            size = _push(queue, inq, head, size, n, s1)
+                            size = _push(queue, inq, head, size, n, s2)
+                            size = _push(queue, inq, head, size, n, e1)
+                            size = _push(queue, inq, head, size, n, e2)
+                            return True, size
+    return False, size
+
+
+@nb.njit(cache=True)
+def two_opt(coords, tour, neigh, max_moves, or_opt):
+    """2-opt (and optionally Or-opt) with neighbour lists and don't-look bits.
+
+    Args:
+        coords: float64 (n, 2); tour: int32 (n,), improved in place;
+        neigh: int32 (n, k) candidate neighbours, nearest first;
+        max_moves: stop after this many improving moves (-1: none);
+        or_opt: also try moving segments of 1-3 nodes (Or-opt).
+    Returns the number of improving moves made. Active nodes wait in a FIFO
+    queue; a node's scan is O(k), so a pass is O(n k) plus the reversals.
+    """
+    n = tour.shape[0]
+    if n < 4:
+        return 0
+    k = neigh.shape[1]
+    pos = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        pos[tour[i]] = i
+    queue = np.empty(n, dtype=np.int64)
+    inq = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        queue[i] = tour[i]
+    head = 0
+    size = n
+    moves = 0
+    since_sweep = 0
+    while max_moves < 0 or moves < max_moves:
+        if size == 0:
+            # Don't-look bits can miss a move whose gain shows only at a node
+            # that went to sleep; one more sweep over every node makes the
+            # result a true local optimum over the neighbour lists.
+            if since_sweep == 0:
+                break
+            since_sweep = 0
+            for i in range(n):
+                queue[i] = tour[i]
+                inq[tour[i]] = True
+            head = 0
+            size = n
+        a = queue[head]
+        improved = False
+        for direction in range(2):
+            pa = pos[a]
+            b = tour[(pa + 1) % n] if direction == 0 else tour[(pa - 1) % n]
+            d_ab = _dist(coords, a, b)
+            for t in range(k):
+                c = neigh[a, t]
+                g1 = d_ab - _dist(coords, a, c)
+                if g1 <= EPS:
+                    break
+                pc = pos[c]
+                d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
+                if c == b or d == a:
+                    continue
+                delta = g1 + _dist(coords, c, d) - _dist(coords, b, d)
+                if delta > EPS:
+                    # Remove (a,b),(c,d); add (a,c),(b,d): reverse the path b..c.
+                    if direction == 0:
+                        _reverse(tour, pos, n, pos[b], pos[c])
+                    else:
+                        _reverse(tour, pos, n, pos[c], pos[b])
+                    moves += 1
+                    size = _push(queue, inq, head, size, n, b)
+                    size = _push(queue, inq, head, size, n, c)
+                    size = _push(queue, inq, head, size, n, d)
+                    improved = True
+                    break
+            if improved:
+                break
+        if not improved and or_opt:
+            improved, size = _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq,
+                                         head, size)
+            if improved:
+                moves += 1
+        if improved:
+            since_sweep += 1
+        if not improved:
+            # a stays at the head while it keeps improving; only then is its bit set.
+            head = (head + 1) % n
+            size -= 1
+            inq[a] = False
+    return moves

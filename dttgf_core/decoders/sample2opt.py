@@ -1,0 +1,95 @@
+"""`sample2opt`: the paper's S+2-OPT decoder.
+
+Draw tours from the heatmap with the sampling decoder (Kool et al. 2019), improve
+each with 2-opt over k-nearest neighbour lists with don't-look bits, keep the
+best. Runs ``samples`` draws, or fewer when the deadline or a cancel comes.
+
+By default the local search also makes Or-opt moves (segments of 1-3 nodes):
+on TSP-500 that takes the best-of-256 gap from 4.6% to 2.6% for 2.5x the
+time (BENCHMARKS.md). ``or_opt=False`` is the paper's plain 2-opt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.decoders import _kernels
+from dttgf_core.decoders.base import DECODERS, grid_side
+from dttgf_core.decoders.localsearch import tour_length, two_opt
+from dttgf_core.graph import Heatmap, knn_lists
+from dttgf_core.params import build_params
+
+
+def default_samples(n: int) -> int:
+    """About 0.1-0.3 s of sampling on one core: 256 at n = 500, 12 at n = 10k, 4 at 100k."""
+    return int(min(256, max(4, 128_000 // max(n, 1))))
+
+
+@dataclass(frozen=True)
+class Sample2OptParams:
+    """samples: tours drawn (None: :func:`default_samples`). k: neighbour-list length.
+    or_opt: add Or-opt moves to the 2-opt local search."""
+
+    samples: int | None = None
+    k: int = 10
+    or_opt: bool = True
+
+    def __post_init__(self) -> None:
+        if self.samples is not None and self.samples < 1:
+            raise ValueError(f"samples must be >= 1, got {self.samples}")
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+
+
+def sample_and_improve(heatmap: Heatmap, coords: np.ndarray, neigh: np.ndarray,
+                       samples: int, ctx: SearchContext, seed: int,
+                       report: bool = True, or_opt: bool = True) -> tuple[np.ndarray, float]:
+    """Best of ``samples`` sampled-then-2-opted tours. At least one is always drawn.
+
+    coords float64 (n, 2) on [0, 1]^2; neigh int32 (n, k). Returns (int32 (n,), length).
+    """
+    n = coords.shape[0]
+    edges = heatmap.edges
+    slot_p = heatmap.slot_p()
+    g = grid_side(n)
+    rng = np.random.default_rng(seed)
+    best: np.ndarray | None = None
+    best_len = np.inf
+    for i in range(samples):
+        if i > 0 and ctx.should_stop():
+            break
+        start = int(rng.integers(n))
+        kseed = int(rng.integers(2**31 - 1))
+        tour = _kernels.sample_tour(coords, edges.indptr, edges.indices, slot_p,
+                                    start, g, kseed)
+        tour = two_opt(coords, tour, neigh, ctx, or_opt)
+        length = tour_length(coords, tour)
+        if length < best_len - 1e-12:
+            best, best_len = tour, length
+            if report:
+                ctx.improved(length)
+    assert best is not None
+    return best, best_len
+
+
+class Sample2Opt:
+    name = "sample2opt"
+
+    def __init__(self, params: Sample2OptParams) -> None:
+        self.params = params
+
+    def decode(self, heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext) -> np.ndarray:
+        neigh = knn_lists(coords, self.params.k)
+        n = coords.shape[0]
+        samples = self.params.samples or default_samples(n)
+        tour, _ = sample_and_improve(heatmap, coords, neigh, samples, ctx, ctx.seed,
+                                     or_opt=self.params.or_opt)
+        return tour
+
+
+@DECODERS.register("sample2opt")
+def _make(**params: object) -> Sample2Opt:
+    return Sample2Opt(build_params(Sample2OptParams, "decoder_params", params))

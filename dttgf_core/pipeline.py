@@ -1,0 +1,204 @@
+"""``solve``: the whole DTTGF pipeline, stage by stage."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
+from dttgf_core.decoders import get_decoder
+from dttgf_core.decoders.localsearch import tour_length as unit_tour_length
+from dttgf_core.delaunay import delaunay_graph
+from dttgf_core.errors import InvalidInputError
+from dttgf_core.graph import EdgeSet, Heatmap
+from dttgf_core.instance import Instance, expand_tour, make_instance, tour_length
+from dttgf_core.merging import HeatmapMerger
+from dttgf_core.params import build_params
+from dttgf_core.sampling import SamplingParams, sample_subgraphs
+from dttgf_core.subsolvers import OneStageSolver, SubSolver, get_subsolver
+from dttgf_core.warmup import WarmupParams, warm_up
+
+STAGES = ("delaunay", "sampling", "subsolve", "merge", "warmup", "decode")
+
+# Sub-graphs solved per sub-solver call: bounds the (k, s, s) sub-heatmap
+# memory (2048 * 50 * 50 * 8 B = 41 MB) and lets a deadline or a cancel
+# interrupt sub-solving between chunks.
+SUBSOLVE_CHUNK = 2048
+
+# When a time limit is set, the warm-up may use this share of what is left
+# after the heatmap is built; the decoder gets the rest.
+WARMUP_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """The outcome of :func:`solve`.
+
+    Attributes:
+        tour: int32 (n,), 0-based indices into the input coordinates.
+        length: closed-tour length in input units.
+        timings: seconds per stage (stages that did not run are absent).
+        stats: counts and flags (n_unique, subgraphs, heatmap_edges, warm-up
+            iterations, ``cancelled``, ``time_limit_hit``).
+        heatmap: the final heatmap over the distinct points (unit square), or None
+            when the instance was trivial.
+    """
+
+    tour: np.ndarray
+    length: float
+    solver: str
+    decoder: str
+    seed: int
+    timings: dict[str, float]
+    stats: dict[str, Any] = field(default_factory=dict)
+    heatmap: Heatmap | None = None
+
+
+class _Stages:
+    """Times stages and reports their start and end."""
+
+    def __init__(self, callbacks: Callbacks) -> None:
+        self.callbacks = callbacks
+        self.timings: dict[str, float] = {}
+
+    def run(self, stage: str, fn, *args, **kwargs):  # type: ignore[no-untyped-def]
+        self.callbacks.on_stage_start(stage)
+        t = time.perf_counter()
+        out = fn(*args, **kwargs)
+        dt = time.perf_counter() - t
+        self.timings[stage] = dt
+        self.callbacks.on_stage_end(stage, dt)
+        return out
+
+
+def build_heatmap(unit: np.ndarray, graph: EdgeSet, solver: SubSolver, *,
+                  sampling: SamplingParams | None = None, seed: int = 0,
+                  ctx: SearchContext | None = None,
+                  stages: _Stages | None = None) -> tuple[Heatmap, dict[str, Any]]:
+    """Sampling, sub-graph solving and merging (stages 3-5).
+
+    unit: float64 (n, 2), distinct points on the unit square. Returns the merged,
+    Delaunay-filtered heatmap and stage statistics.
+    """
+    st = stages or _Stages(NullCallbacks())
+    sampling = sampling or SamplingParams()
+    size = sampling.size or solver.subgraph_size
+    batch = st.run("sampling", sample_subgraphs, graph, unit, size, sampling)
+
+    merger = HeatmapMerger(graph)
+    solved = 0
+
+    def _solve() -> None:
+        nonlocal solved
+        one_stage = isinstance(solver, OneStageSolver)
+        for i, chunk in enumerate(batch.chunks(SUBSOLVE_CHUNK)):
+            if i > 0 and ctx is not None and ctx.should_stop():
+                break
+            if one_stage:
+                merger.add_tours(chunk.nodes, solver.solve_tours(chunk, seed + i))
+            else:
+                merger.add_heatmaps(chunk.nodes, solver.solve_heatmaps(chunk, seed + i))
+            solved += chunk.count
+
+    # Solving and merging are interleaved per chunk for bounded memory;
+    # their time is reported together as "subsolve", the final division as "merge".
+    st.run("subsolve", _solve)
+    heatmap = st.run("merge", merger.result)
+    stats = {"subgraphs": batch.count, "subgraphs_solved": solved, "subgraph_size": batch.size,
+             "heatmap_edges": int((heatmap.p > 0).sum())}
+    return heatmap, stats
+
+
+def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2opt",
+          warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
+          callbacks: Callbacks | None = None,
+          solver_params: dict[str, Any] | None = None,
+          decoder_params: dict[str, Any] | None = None,
+          warmup_params: dict[str, Any] | None = None,
+          sampling_params: dict[str, Any] | None = None,
+          graph: EdgeSet | None = None,
+          heatmap: Heatmap | None = None) -> SolveResult:
+    """Plan a tour with DTTGF.
+
+    Args:
+        coords: array-like (n, 2) of finite coordinates in any units.
+        solver: a name from ``SUBSOLVERS`` (``softdist``, ``heuristic``, ``insertion``, ...).
+        decoder: a name from ``DECODERS`` (``sample2opt``, ``greedy``, ...).
+        warmup: run the pseudo-RL warm-up before decoding. None (default) runs it
+            for one-stage sub-solvers only: the paper tailors it to their sparse
+            heatmaps, and on dense two-stage heatmaps it concentrates P on one
+            tour and made our S+2-opt tours worse (see BENCHMARKS.md).
+        time_limit: wall-clock seconds for the whole call. The result comes
+            within it plus one local-search chunk (about 0.1 s at n = 10k,
+            under 1 s at n = 100k), and numba's first-call load of compiled
+            kernels, which the time limit does not cover.
+        seed: the same seed gives the same tour.
+        callbacks: stage start/end, improvements and the cancel poll.
+        graph, heatmap: precomputed Delaunay graph / heatmap of the distinct
+            points (from a cache); the matching stages are skipped.
+    Returns:
+        A :class:`SolveResult`; lengths are in input units.
+    """
+    cb = callbacks or NullCallbacks()
+    t0 = time.monotonic()
+    if time_limit is not None and not time_limit > 0:
+        raise InvalidInputError("time_limit", f"must be > 0 seconds, got {time_limit}")
+    inst: Instance = make_instance(coords)
+    sub = get_subsolver(solver, **(solver_params or {}))
+    dec = get_decoder(decoder, **(decoder_params or {}))
+    wu_params = build_params(WarmupParams, "warmup_params", warmup_params or {})
+    sp = build_params(SamplingParams, "sampling_params", sampling_params or {})
+    deadline = None if time_limit is None else t0 + time_limit
+    ctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb,
+                        length_scale=inst.scale, t0=t0)
+    stats: dict[str, Any] = {"n": inst.n, "n_unique": inst.n_unique}
+    st = _Stages(cb)
+
+    def finish(unique_tour: np.ndarray, hm: Heatmap | None) -> SolveResult:
+        tour = expand_tour(inst, unique_tour.astype(np.int32))
+        stats["cancelled"] = ctx.cancelled
+        stats["time_limit_hit"] = deadline is not None and time.monotonic() > deadline
+        stats["elapsed_s"] = time.monotonic() - t0
+        return SolveResult(tour=tour, length=tour_length(inst.coords, tour), solver=solver,
+                           decoder=decoder, seed=seed, timings=st.timings, stats=stats,
+                           heatmap=hm)
+
+    unit = inst.unit
+    if inst.n_unique <= 3:
+        # Every order of at most three points is the same closed tour.
+        return finish(np.arange(inst.n_unique, dtype=np.int32), None)
+
+    if graph is None:
+        graph = st.run("delaunay", delaunay_graph, unit)
+    if heatmap is None:
+        heatmap, hstats = build_heatmap(unit, graph, sub, sampling=sp, seed=seed, ctx=ctx,
+                                        stages=st)
+        stats.update(hstats)
+    else:
+        stats["heatmap_cached"] = True
+
+    if warmup is None:
+        warmup = isinstance(sub, OneStageSolver)
+    stats["warmup"] = warmup
+    fallback: np.ndarray | None = None
+    fallback_len = np.inf
+    if warmup:
+        wctx = SearchContext(seed=seed, callbacks=cb, stage="warmup",
+                             length_scale=inst.scale, t0=t0)
+        if deadline is not None:
+            wctx.deadline = time.monotonic() + WARMUP_SHARE * max(0.0, ctx.time_left())
+        wres = st.run("warmup", warm_up, heatmap, unit, wctx, wu_params)
+        ctx.cancelled = wctx.cancelled
+        heatmap = wres.heatmap
+        fallback, fallback_len = wres.tour, wres.length
+        stats.update(warmup_iterations=wres.iterations, warmup_improvements=wres.improvements,
+                     warmup_length=wres.length * inst.scale)
+
+    tour = st.run("decode", dec.decode, heatmap, unit, ctx)
+    if fallback is not None and fallback_len < unit_tour_length(unit, tour) - 1e-12:
+        # The warm-up's best S+2-opt tour is a valid answer too; never return worse.
+        tour = fallback
+    return finish(tour, heatmap)

@@ -1,0 +1,46 @@
+"""A small name -> factory registry shared by sub-solvers and decoders."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+from dttgf_core.errors import UnknownNameError
+
+T = TypeVar("T")
+
+
+class Registry(Generic[T]):
+    """Maps names to factories; unknown names raise an error listing the valid ones."""
+
+    def __init__(self, field: str) -> None:
+        self._field = field
+        self._factories: dict[str, Callable[..., T]] = {}
+
+    def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
+        def deco(factory: Callable[..., T]) -> Callable[..., T]:
+            if name in self._factories:
+                raise ValueError(f"{self._field} {name!r} registered twice")
+            self._factories[name] = factory
+            return factory
+
+        return deco
+
+    def create(self, name: str, **params: object) -> T:
+        """Instantiate ``name`` with keyword parameters of its params dataclass."""
+        try:
+            factory = self._factories[name]
+        except KeyError:
+            raise UnknownNameError(self._field, name, list(self._factories)) from None
+        return factory(**params)
+
+    def factory(self, name: str) -> Callable[..., T]:
+        if name not in self._factories:
+            raise UnknownNameError(self._field, name, list(self._factories))
+        return self._factories[name]
+
+    def names(self) -> list[str]:
+        return sorted(self._factories)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._factories

@@ -1,0 +1,39 @@
+"""`insertion`: farthest insertion, the classical baseline sub-solver."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dttgf_core.params import build_params
+from dttgf_core.sampling import SubgraphBatch
+from dttgf_core.subsolvers import _kernels
+from dttgf_core.subsolvers.base import SUBSOLVERS
+
+
+@dataclass(frozen=True)
+class InsertionParams:
+    subgraph_size: int = 100
+
+    def __post_init__(self) -> None:
+        if self.subgraph_size < 4:
+            raise ValueError(f"subgraph_size must be >= 4, got {self.subgraph_size}")
+
+
+class Insertion:
+    name = "insertion"
+    version = "1"
+
+    def __init__(self, params: InsertionParams) -> None:
+        self.params = params
+        self.subgraph_size = params.subgraph_size
+
+    def solve_tours(self, batch: SubgraphBatch, seed: int) -> np.ndarray:
+        """int32 (k, s) sub-tours; farthest insertion is deterministic, ``seed`` is unused."""
+        return _kernels.insertion_batch(np.ascontiguousarray(batch.coords))
+
+
+@SUBSOLVERS.register("insertion")
+def _make(**params: object) -> Insertion:
+    return Insertion(build_params(InsertionParams, "solver_params", params))
