@@ -41,7 +41,8 @@ def main(sizes: list[int]) -> None:
         row = json.loads(out.stdout.strip().splitlines()[-1])
         pre = sum(v for k, v in row["timings"].items() if k != "decode")
         print(f"n={n:>7}  peak_rss={row['peak_rss_mb']:8.1f} MB  "
-              f"(after kernel load {row['rss_after_warmup_mb']:.1f} MB)  wall={row['wall_s']:.2f}s  "
+              f"(after kernel load {row['rss_after_warmup_mb']:.1f} MB)  "
+              f"wall={row['wall_s']:.2f}s  "
               f"before-decode={pre:.2f}s  length/BHH={row['bhh_ratio']:.4f}  "
               + " ".join(f"{k}={v:.2f}" for k, v in row["timings"].items()), flush=True)
 

@@ -232,56 +232,53 @@ def greedy_tour(coords, eu, ev, order, g):
 
 
 # ------------------------------------------------------------ local search
-@nb.njit(cache=True)
-def _reverse(tour, pos, n, i, j):
-    """Reverse the cyclic position range i..j (inclusive), taking the shorter side.
+# Every tour change is a sequence of reversals of cyclic position ranges. The
+# iterated local search logs them in a journal (int64 (cap, 2)) so that a
+# rejected kick is undone by replaying them backwards: a reversal is its own
+# inverse. A journal with zero rows disables logging.
 
-    Reversing the complement instead gives the same cycle, read backwards, so
-    a move costs at most n/2 swaps.
-    """
+
+@nb.njit(cache=True)
+def _rev_exact(tour, pos, n, i, j, jour, jl):
+    """Reverse exactly the cyclic position range i..j (inclusive); log it. Returns jl."""
+    if jour.shape[0] > 0:
+        jour[jl, 0] = i
+        jour[jl, 1] = j
+        jl += 1
+    inner = (j - i) % n + 1
+    for _ in range(inner // 2):
+        a = tour[i]
+        b = tour[j]
+        tour[i] = b
+        pos[b] = i
+        tour[j] = a
+        pos[a] = j
+        i = (i + 1) % n
+        j = (j - 1) % n
+    return jl
+
+
+@nb.njit(cache=True)
+def _reverse(tour, pos, n, i, j, jour, jl):
+    """Reverse the cyclic range i..j or, if shorter, its complement (the same cycle
+    read backwards), so one 2-opt move costs at most n/2 swaps. Returns jl."""
     inner = (j - i) % n + 1
     if 2 * inner > n:
         i, j = (j + 1) % n, (i - 1) % n
-        inner = n - inner
-    for _ in range(inner // 2):
-        a = tour[i]
-        b = tour[j]
-        tour[i] = b
-        pos[b] = i
-        tour[j] = a
-        pos[a] = j
-        i = (i + 1) % n
-        j = (j - 1) % n
-
-
-@nb.njit(cache=True, inline="always")
-def _push(queue, inq, head, size, n, x):
-    """Re-activate node x (clear its don't-look bit). Returns the new queue size."""
-    if not inq[x]:
-        inq[x] = True
-        queue[(head + size) % n] = x
-        size += 1
-    return size
+    return _rev_exact(tour, pos, n, i, j, jour, jl)
 
 
 @nb.njit(cache=True)
-def _rev_exact(tour, pos, n, i, j):
-    """Reverse exactly the cyclic position range i..j (inclusive)."""
-    inner = (j - i) % n + 1
-    for _ in range(inner // 2):
-        a = tour[i]
-        b = tour[j]
-        tour[i] = b
-        pos[b] = i
-        tour[j] = a
-        pos[a] = j
-        i = (i + 1) % n
-        j = (j - 1) % n
+def _undo(tour, pos, n, jour, jl):
+    """Replay the journal backwards, restoring the tour before its first entry."""
+    none = np.empty((0, 2), dtype=np.int64)
+    for t in range(jl - 1, -1, -1):
+        _rev_exact(tour, pos, n, jour[t, 0], jour[t, 1], none, 0)
 
 
 @nb.njit(cache=True)
-def _or_move(tour, pos, n, s1, s2, e1, e2, flip):
-    """Move the segment s1..s2 (forward) between e1 and e2 = succ(e1).
+def _or_move(tour, pos, n, s1, s2, e1, e2, flip, jour, jl):
+    """Move the segment s1..s2 (forward) between e1 and e2 = succ(e1). Returns jl.
 
     The tour reads p [s1..s2] nx G e1 e2 R p. Swapping the blocks [S][G] or
     [R][S] by reversals gives the same cycle; the shorter block is moved.
@@ -298,24 +295,66 @@ def _or_move(tour, pos, n, s1, s2, e1, e2, flip):
         gi = pos[nx]
         gj = pos[e1]
         if not flip:
-            _rev_exact(tour, pos, n, ps1, ps2)
-        _rev_exact(tour, pos, n, gi, gj)
-        _rev_exact(tour, pos, n, ps1, gj)
+            jl = _rev_exact(tour, pos, n, ps1, ps2, jour, jl)
+        jl = _rev_exact(tour, pos, n, gi, gj, jour, jl)
+        jl = _rev_exact(tour, pos, n, ps1, gj, jour, jl)
     else:
         # [R][S] -> [S'][R].
         ri = pos[e2]
         rj = pos[p]
-        _rev_exact(tour, pos, n, ri, rj)
+        jl = _rev_exact(tour, pos, n, ri, rj, jour, jl)
         if not flip:
-            _rev_exact(tour, pos, n, ps1, ps2)
-        _rev_exact(tour, pos, n, ri, ps2)
+            jl = _rev_exact(tour, pos, n, ps1, ps2, jour, jl)
+        jl = _rev_exact(tour, pos, n, ri, ps2, jour, jl)
+    return jl
+
+
+@nb.njit(cache=True, inline="always")
+def _push(queue, inq, head, size, n, x):
+    """Re-activate node x (clear its don't-look bit). Returns the new queue size."""
+    if not inq[x]:
+        inq[x] = True
+        queue[(head + size) % n] = x
+        size += 1
+    return size
 
 
 @nb.njit(cache=True)
-def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size):
-    """Best-first Or-opt from node a: move a segment of 1-3 nodes that starts
-    or ends at a next to one of the segment end's candidate neighbours.
-    Returns (improved, new queue size)."""
+def _try_two_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size, jour, jl):
+    """First improving 2-opt move at node a. Returns (gain, size, jl); gain 0: none."""
+    k = neigh.shape[1]
+    for direction in range(2):
+        pa = pos[a]
+        b = tour[(pa + 1) % n] if direction == 0 else tour[(pa - 1) % n]
+        d_ab = _dist(coords, a, b)
+        for t in range(k):
+            c = neigh[a, t]
+            g1 = d_ab - _dist(coords, a, c)
+            if g1 <= EPS:
+                break
+            pc = pos[c]
+            d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
+            if c == b or d == a:
+                continue
+            delta = g1 + _dist(coords, c, d) - _dist(coords, b, d)
+            if delta > EPS:
+                # Remove (a,b),(c,d); add (a,c),(b,d): reverse the path b..c.
+                if direction == 0:
+                    jl = _reverse(tour, pos, n, pos[b], pos[c], jour, jl)
+                else:
+                    jl = _reverse(tour, pos, n, pos[c], pos[b], jour, jl)
+                size = _push(queue, inq, head, size, n, b)
+                size = _push(queue, inq, head, size, n, c)
+                size = _push(queue, inq, head, size, n, d)
+                return delta, size, jl
+    return 0.0, size, jl
+
+
+@nb.njit(cache=True)
+def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size, jour, jl):
+    """First improving Or-opt move from node a: a segment of 1-3 nodes that starts
+    or ends at a moves next to a candidate neighbour of one of its ends.
+    Returns (gain, size, jl); gain 0: none."""
     k = neigh.shape[1]
     for length in range(1, 4):
         if n < length + 3:
@@ -336,74 +375,63 @@ def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size):
                 continue
             for end in range(2):
                 x = s1 if end == 0 else s2
+                o = s2 if end == 0 else s1
                 for t in range(k):
                     c = neigh[x, t]
                     dxc = _dist(coords, x, c)
                     if dxc >= g0 - EPS:
                         break
-                    # c must lie outside the segment.
                     if (pos[c] - ps1) % n < length:
                         continue
                     for which in range(2):
                         if which == 0:
                             e1 = c
                             e2 = tour[(pos[c] + 1) % n]
+                            other = e2
                         else:
                             e1 = tour[(pos[c] - 1) % n]
                             e2 = c
+                            other = e1
                         if (pos[e1] - ps1) % n < length or (pos[e2] - ps1) % n < length:
                             continue
-                        # x joins c; the other segment end joins the other edge end.
-                        o = s2 if end == 0 else s1
-                        other = e2 if which == 0 else e1
+                        # x joins c; the segment's other end joins the edge's other end.
                         gain = g0 + _dist(coords, e1, e2) - dxc - _dist(coords, o, other)
                         if gain > EPS:
-                            # Orientation: forward insertion is e1 s1..s2 e2.
+                            # Forward insertion is e1 s1..s2 e2.
                             flip = not ((x == s1 and c == e1) or (x == s2 and c == e2))
-                            _or_move(tour, pos, n, s1, s2, e1, e2, flip)
+                            jl = _or_move(tour, pos, n, s1, s2, e1, e2, flip, jour, jl)
                             size = _push(queue, inq, head, size, n, p)
                             size = _push(queue, inq, head, size, n, nx)
                             size = _push(queue, inq, head, size, n, s1)
                             size = _push(queue, inq, head, size, n, s2)
                             size = _push(queue, inq, head, size, n, e1)
                             size = _push(queue, inq, head, size, n, e2)
-                            return True, size
-    return False, size
+                            return gain, size, jl
+    return 0.0, size, jl
 
 
 @nb.njit(cache=True)
-def two_opt(coords, tour, neigh, max_moves, or_opt):
-    """2-opt (and optionally Or-opt) with neighbour lists and don't-look bits.
+def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_moves,
+                  sweep, jour, jl):
+    """Process the queue of active nodes until it empties.
 
-    Args:
-        coords: float64 (n, 2); tour: int32 (n,), improved in place;
-        neigh: int32 (n, k) candidate neighbours, nearest first;
-        max_moves: stop after this many improving moves (-1: none);
-        or_opt: also try moving segments of 1-3 nodes (Or-opt).
-    Returns the number of improving moves made. Active nodes wait in a FIFO
-    queue; a node's scan is O(k), so a pass is O(n k) plus the reversals.
+    A node stays at the head while it keeps improving; then its don't-look bit
+    is set. With ``sweep``, an emptied queue is refilled with every node until
+    a whole sweep finds nothing: don't-look bits alone can miss a move whose
+    gain shows only at a sleeping node. Stops early after ``max_moves`` moves
+    (-1: no cap) or when the journal is nearly full.
+    Returns (moves, total gain, head, size, jl).
     """
     n = tour.shape[0]
-    if n < 4:
-        return 0
-    k = neigh.shape[1]
-    pos = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        pos[tour[i]] = i
-    queue = np.empty(n, dtype=np.int64)
-    inq = np.ones(n, dtype=np.bool_)
-    for i in range(n):
-        queue[i] = tour[i]
-    head = 0
-    size = n
     moves = 0
+    gain = 0.0
     since_sweep = 0
+    cap = jour.shape[0]
     while max_moves < 0 or moves < max_moves:
+        if cap > 0 and jl > cap - 4:
+            break
         if size == 0:
-            # Don't-look bits can miss a move whose gain shows only at a node
-            # that went to sleep; one more sweep over every node makes the
-            # result a true local optimum over the neighbour lists.
-            if since_sweep == 0:
+            if not sweep or since_sweep == 0:
                 break
             since_sweep = 0
             for i in range(n):
@@ -412,45 +440,113 @@ def two_opt(coords, tour, neigh, max_moves, or_opt):
             head = 0
             size = n
         a = queue[head]
-        improved = False
-        for direction in range(2):
-            pa = pos[a]
-            b = tour[(pa + 1) % n] if direction == 0 else tour[(pa - 1) % n]
-            d_ab = _dist(coords, a, b)
-            for t in range(k):
-                c = neigh[a, t]
-                g1 = d_ab - _dist(coords, a, c)
-                if g1 <= EPS:
-                    break
-                pc = pos[c]
-                d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
-                if c == b or d == a:
-                    continue
-                delta = g1 + _dist(coords, c, d) - _dist(coords, b, d)
-                if delta > EPS:
-                    # Remove (a,b),(c,d); add (a,c),(b,d): reverse the path b..c.
-                    if direction == 0:
-                        _reverse(tour, pos, n, pos[b], pos[c])
-                    else:
-                        _reverse(tour, pos, n, pos[c], pos[b])
-                    moves += 1
-                    size = _push(queue, inq, head, size, n, b)
-                    size = _push(queue, inq, head, size, n, c)
-                    size = _push(queue, inq, head, size, n, d)
-                    improved = True
-                    break
-            if improved:
-                break
-        if not improved and or_opt:
-            improved, size = _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq,
-                                         head, size)
-            if improved:
-                moves += 1
-        if improved:
+        g, size, jl = _try_two_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size,
+                                   jour, jl)
+        if g == 0.0 and or_opt:
+            g, size, jl = _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head,
+                                      size, jour, jl)
+        if g > 0.0:
+            moves += 1
             since_sweep += 1
-        if not improved:
-            # a stays at the head while it keeps improving; only then is its bit set.
+            gain += g
+        else:
             head = (head + 1) % n
             size -= 1
             inq[a] = False
+    return moves, gain, head, size, jl
+
+
+@nb.njit(cache=True, nogil=True)
+def two_opt(coords, tour, neigh, max_moves, or_opt):
+    """2-opt (and optionally Or-opt) with neighbour lists and don't-look bits.
+
+    Args:
+        coords: float64 (n, 2); tour: int32 (n,), improved in place;
+        neigh: int32 (n, k) candidate neighbours, nearest first;
+        max_moves: stop after this many improving moves (-1: none);
+        or_opt: also try moving segments of 1-3 nodes (Or-opt).
+    Returns the number of improving moves made. A node's scan is O(k), so a
+    pass over the active nodes is O(n k) plus the reversals.
+    """
+    n = tour.shape[0]
+    if n < 4:
+        return 0
+    pos = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        pos[tour[i]] = i
+    queue = np.empty(n, dtype=np.int64)
+    inq = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        queue[i] = tour[i]
+    none = np.empty((0, 2), dtype=np.int64)
+    moves, _, _, _, _ = _local_search(coords, tour, pos, neigh, queue, inq, 0, n, or_opt,
+                                      max_moves, True, none, 0)
     return moves
+
+
+@nb.njit(cache=True, nogil=True)
+def ils(coords, tour, neigh, kicks, seed, window, or_opt, jour):
+    """Iterated local search: local double-bridge kicks, each re-optimised locally.
+
+    A kick swaps two adjacent tour segments of 1..window/2 nodes each (a
+    double bridge confined to ``window`` consecutive positions, so it costs
+    O(window), not O(n)); only the six nodes at its ends are re-activated for
+    2-opt/Or-opt. The result is kept when it is not longer, else the journal
+    undoes it.
+
+    Args:
+        coords float64 (n, 2); tour int32 (n,), improved in place (n >= 8);
+        neigh int32 (n, k) nearest-first candidates; kicks: how many;
+        seed: RNG seed; window: kick span in positions; jour: int64 (cap, 2).
+    Returns (length, improving kicks).
+    """
+    n = tour.shape[0]
+    np.random.seed(seed)
+    pos = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        pos[tour[i]] = i
+    queue = np.empty(n, dtype=np.int64)
+    inq = np.zeros(n, dtype=np.bool_)
+    cur = tour_length(coords, tour)
+    half = max(1, min(window, n - 2) // 2)
+    better = 0
+    for _ in range(kicks):
+        i = np.random.randint(n)
+        l1 = 1 + np.random.randint(half)
+        l2 = 1 + np.random.randint(half)
+        if l1 + l2 + 2 > n:
+            continue
+        x = tour[i]
+        a1 = tour[(i + 1) % n]
+        b1 = tour[(i + l1) % n]
+        a2 = tour[(i + l1 + 1) % n]
+        b2 = tour[(i + l1 + l2) % n]
+        y = tour[(i + l1 + l2 + 1) % n]
+        delta = (_dist(coords, x, a2) + _dist(coords, b2, a1) + _dist(coords, b1, y)
+                 - _dist(coords, x, a1) - _dist(coords, b1, a2) - _dist(coords, b2, y))
+        jl = 0
+        p1 = (i + 1) % n
+        jl = _rev_exact(tour, pos, n, p1, (i + l1) % n, jour, jl)
+        jl = _rev_exact(tour, pos, n, (i + l1 + 1) % n, (i + l1 + l2) % n, jour, jl)
+        jl = _rev_exact(tour, pos, n, p1, (i + l1 + l2) % n, jour, jl)
+        head = 0
+        size = 0
+        size = _push(queue, inq, head, size, n, x)
+        size = _push(queue, inq, head, size, n, a1)
+        size = _push(queue, inq, head, size, n, b1)
+        size = _push(queue, inq, head, size, n, a2)
+        size = _push(queue, inq, head, size, n, b2)
+        size = _push(queue, inq, head, size, n, y)
+        _, gain, head, size, jl = _local_search(coords, tour, pos, neigh, queue, inq, head,
+                                                size, or_opt, -1, False, jour, jl)
+        for t in range(size):
+            inq[queue[(head + t) % n]] = False
+        new = cur + delta - gain
+        if new < cur - 1e-10:
+            better += 1
+            cur = new
+        elif new <= cur + 1e-10:
+            cur = new
+        else:
+            _undo(tour, pos, n, jour, jl)
+    return tour_length(coords, tour), better

@@ -7,8 +7,9 @@ the ``int32`` result of shape ``(m, s)`` is a permutation of ``0..s-1``; the edg
 entry back to the first is implied.
 
 Public kernels carry explicit signatures so they are compiled (or loaded from the on-disk
-cache) at import time instead of on the first, possibly timed, call.  Helpers are compiled
-lazily and inlined into the kernels by LLVM.
+cache) at import time instead of on the first, possibly timed, call; the helpers are compiled
+along with the kernels that call them.  Coordinates must be finite: NaN distances compare false
+everywhere, so the result is still a permutation but not a meaningful tour.
 """
 
 import numba
@@ -90,9 +91,12 @@ def _nearest_neighbour_tour(d, tour, pos):
     tour[0] = 0
     pos[0] = 0
     for k in range(1, s):
-        best = -1
-        best_d = np.inf
-        for j in range(s):
+        # start from an unused node so that NaN distances cannot leave best at -1
+        best = 0
+        while used[best]:
+            best += 1
+        best_d = d[cur, best]
+        for j in range(best + 1, s):
             if not used[j] and d[cur, j] < best_d:
                 best_d = d[cur, j]
                 best = j
@@ -446,9 +450,12 @@ def _insertion_one(xy, out):
     in_tour[j0] = True
     n = 2
     while n < s:
-        v = -1
-        vd = -1.0
-        for u in range(s):
+        # start from a node not yet in the tour so that NaN distances cannot leave v at -1
+        v = 0
+        while in_tour[v]:
+            v += 1
+        vd = mind[v]
+        for u in range(v + 1, s):
             if not in_tour[u] and mind[u] > vd:
                 vd = mind[u]
                 v = u

@@ -14,9 +14,10 @@ from dttgf_core.subsolvers.base import SUBSOLVERS
 
 @dataclass(frozen=True)
 class HeuristicParams:
-    """iterations: ILS kicks per sub-graph. subgraph_size: |Vsub| (the paper's 100)."""
+    """iterations: ILS kicks per sub-graph (500: about 0.3% above optimal at |Vsub| = 100,
+    1.2 s per 500 sub-graphs on one core). subgraph_size: |Vsub| (the paper's 100)."""
 
-    iterations: int = 100
+    iterations: int = _kernels.DEFAULT_ITERATIONS
     subgraph_size: int = 100
 
     def __post_init__(self) -> None:

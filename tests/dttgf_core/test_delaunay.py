@@ -26,7 +26,7 @@ def test_collinear_points_give_the_path_in_order():
     unit = make_instance(pts).unit
     g = delaunay_graph(unit)
     along = np.argsort(unit[:, 0])
-    expected = {tuple(sorted(p)) for p in zip(along[:-1].tolist(), along[1:].tolist())}
+    expected = {tuple(sorted(p)) for p in zip(along[:-1].tolist(), along[1:].tolist(), strict=True)}
     assert set(map(tuple, g.pairs().tolist())) == expected
 
 
