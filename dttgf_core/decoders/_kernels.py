@@ -411,8 +411,125 @@ def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size, jour, jl
 
 
 @nb.njit(cache=True)
+def _lk_chain(coords, tour, pos, neigh, n, t1, t2, t3, depth, jour, jl, added):
+    """One variable-depth Lin-Kernighan chain from the broken edge (t1, t2).
+
+    Each step is a 2-opt flip that keeps a valid tour and leaves the edge
+    (t1, t4) to be broken by the next step: remove (t1, t2i), (t4, t3); add
+    (t2i, t3), (t4, t1).
+    The first t3 is given; later ones are chosen greedily by the LK rule
+    (maximise d(t3, t4) - d(t2i, t3)) among candidates with positive partial
+    gain. Edges added in the chain are never removed again (``added``, int64
+    (depth, 2) scratch). The flips stay applied and journaled.
+    Returns (best closed gain, journal length at the best step, last step used, jl).
+    """
+    g = _dist(coords, t1, t2)
+    best = 0.0
+    best_jl = jl
+    cur = t2
+    steps = 0
+    for step in range(depth):
+        fwd = tour[(pos[t1] + 1) % n] == cur
+        if step > 0:
+            t3 = -1
+            best_val = -np.inf
+            for t in range(neigh.shape[1]):
+                c = neigh[cur, t]
+                gc = g - _dist(coords, cur, c)
+                if gc <= EPS:
+                    break
+                if c == t1:
+                    continue
+                d4 = tour[(pos[c] - 1) % n] if fwd else tour[(pos[c] + 1) % n]
+                if d4 == cur or _is_added(added, steps, c, d4):
+                    continue
+                val = _dist(coords, c, d4) - _dist(coords, cur, c)
+                if val > best_val:
+                    best_val = val
+                    t3 = c
+            if t3 < 0:
+                break
+        # With cur = succ(t1) the only t4 that keeps one cycle is pred(t3):
+        # t1 [cur .. t4] t3 -> t1 [t4 .. cur] t3 (mirrored when cur = pred(t1)).
+        t4 = tour[(pos[t3] - 1) % n] if fwd else tour[(pos[t3] + 1) % n]
+        if t4 == cur or t3 == t1 or t4 == t1:
+            break
+        if fwd:
+            jl = _reverse(tour, pos, n, pos[cur], pos[t4], jour, jl)
+        else:
+            jl = _reverse(tour, pos, n, pos[t4], pos[cur], jour, jl)
+        g = g - _dist(coords, cur, t3) + _dist(coords, t3, t4)
+        added[steps, 0] = cur
+        added[steps, 1] = t3
+        steps += 1
+        closed = g - _dist(coords, t4, t1)
+        if closed > best + EPS:
+            best = closed
+            best_jl = jl
+        cur = t4
+        if jl > jour.shape[0] - 4:
+            break
+    return best, best_jl, steps, jl
+
+
+@nb.njit(cache=True, inline="always")
+def _is_added(added, steps, a, b):
+    for s in range(steps):
+        if (added[s, 0] == a and added[s, 1] == b) or (added[s, 0] == b and added[s, 1] == a):
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _try_lk(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl, depth,
+            breadth, added):
+    """LK move from t1: for both tour neighbours t2 and the first ``breadth``
+    candidates t3, run a chain and keep the first with a positive closed gain,
+    rolled back to its best step. Returns (gain, size, jl)."""
+    if jour.shape[0] == 0 or n < 8:
+        return 0.0, size, jl
+    for direction in range(2):
+        t2 = tour[(pos[t1] + 1) % n] if direction == 0 else tour[(pos[t1] - 1) % n]
+        d12 = _dist(coords, t1, t2)
+        tried = 0
+        for t in range(neigh.shape[1]):
+            if tried >= breadth:
+                break
+            t3 = neigh[t2, t]
+            if d12 - _dist(coords, t2, t3) <= EPS:
+                break
+            if t3 == t1:
+                continue
+            t4 = tour[(pos[t3] - 1) % n] if direction == 0 else tour[(pos[t3] + 1) % n]
+            if t4 == t2 or t4 == t1:
+                continue
+            tried += 1
+            jl0 = jl
+            gain, best_jl, steps, jl = _lk_chain(coords, tour, pos, neigh, n, t1, t2, t3,
+                                                 depth, jour, jl, added)
+            if gain > EPS:
+                # Roll back the steps after the best one.
+                for e in range(jl - 1, best_jl - 1, -1):
+                    _rev_exact(tour, pos, n, jour[e, 0], jour[e, 1], jour[:0], 0)
+                jl = best_jl
+                size = _push(queue, inq, head, size, n, t1)
+                size = _push(queue, inq, head, size, n, t2)
+                for s in range(steps):
+                    size = _push(queue, inq, head, size, n, added[s, 0])
+                    size = _push(queue, inq, head, size, n, added[s, 1])
+                    x = added[s, 1]
+                    size = _push(queue, inq, head, size, n, tour[(pos[x] + 1) % n])
+                    size = _push(queue, inq, head, size, n, tour[(pos[x] - 1) % n])
+                return gain, size, jl
+            for e in range(jl - 1, jl0 - 1, -1):
+                _rev_exact(tour, pos, n, jour[e, 0], jour[e, 1], jour[:0], 0)
+            jl = jl0
+    return 0.0, size, jl
+
+
+@nb.njit(cache=True)
 def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_moves,
-                  sweep, jour, jl):
+                  sweep, jour, jl, lk_depth=0, lk_breadth=0):
     """Process the queue of active nodes until it empties.
 
     A node stays at the head while it keeps improving; then its don't-look bit
@@ -427,6 +544,7 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
     gain = 0.0
     since_sweep = 0
     cap = jour.shape[0]
+    added = np.empty((max(lk_depth, 1), 2), dtype=np.int64)
     while max_moves < 0 or moves < max_moves:
         if cap > 0 and jl > cap - 4:
             break
@@ -445,6 +563,9 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
         if g == 0.0 and or_opt:
             g, size, jl = _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head,
                                       size, jour, jl)
+        if g == 0.0 and lk_depth > 1:
+            g, size, jl = _try_lk(coords, tour, pos, neigh, n, a, queue, inq, head, size,
+                                  jour, jl, lk_depth, lk_breadth, added)
         if g > 0.0:
             moves += 1
             since_sweep += 1
@@ -485,7 +606,7 @@ def two_opt(coords, tour, neigh, max_moves, or_opt):
 
 
 @nb.njit(cache=True, nogil=True)
-def ils(coords, tour, neigh, kicks, seed, window, or_opt, jour):
+def ils(coords, tour, neigh, kicks, seed, window, or_opt, jour, lk_depth, lk_breadth):
     """Iterated local search: local double-bridge kicks, each re-optimised locally.
 
     A kick swaps two adjacent tour segments of 1..window/2 nodes each (a
@@ -538,7 +659,8 @@ def ils(coords, tour, neigh, kicks, seed, window, or_opt, jour):
         size = _push(queue, inq, head, size, n, b2)
         size = _push(queue, inq, head, size, n, y)
         _, gain, head, size, jl = _local_search(coords, tour, pos, neigh, queue, inq, head,
-                                                size, or_opt, -1, False, jour, jl)
+                                                size, or_opt, -1, False, jour, jl,
+                                                lk_depth, lk_breadth)
         for t in range(size):
             inq[queue[(head + t) % n]] = False
         new = cur + delta - gain

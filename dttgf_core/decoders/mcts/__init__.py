@@ -1,0 +1,289 @@
+"""`mcts`: the Monte Carlo tree search decoder of Fu, Qiu & Zha (AAAI 2021).
+
+Candidates are each node's heatmap edges with P >= ``p_min``, highest P
+first, at most ``candidates`` a node; rows with fewer than ``min_candidates``
+are padded with k-nearest neighbours. Weights W start at 100·P; Q (per
+candidate slot) and M (per node) count visits. All of them live on the
+(n, candidates) slots, never n x n, so 100k nodes take a few tens of MB.
+
+One restart: a W-biased sampled tour, 2-opt over the candidates, then MCTS
+steps of up to H·n sampled k-opt actions (depth <= ``max_depth``), each step
+applying the first improving action, until a step finds none. Every
+improvement Δ on a tour of length L adds β(e^{Δ/L} − 1) to W on its new
+edges, so later actions and restarts are drawn towards edges that paid off.
+Restarts draw their tours from the learned W.
+
+Stopping: the time budget is T·n seconds (``T=None``: none of its own),
+capped by the context's deadline; a cancel stops too. ``patience`` ends the
+search after that many consecutive restarts that did not improve the best
+tour, and ``max_restarts`` after that many restarts in all (None: no limit).
+The default ``patience=3`` keeps calls without a deadline short (tests, small
+inputs); pass ``patience=None`` to spend the whole T·n budget as the paper does.
+
+Wall clock: numba cannot read the clock, so the search runs in chunks of a
+bounded amount of work (``_CHUNK_WORK``, ~10-30 ms); between chunks Python
+checks the deadline and the cancel flag and reports improvements of the best
+tour. A valid tour is always returned: with an expired deadline, the first
+sampled tour.
+
+Threads: ``threads`` independent searches (own W, Q, M and seed derived from
+``ctx.seed``) run their chunks in parallel in Python threads on ``nogil``
+kernels, in lock-step rounds. After each round the best tour is taken over
+all searches; a search that finishes a restart worse than a best tour it has
+not yet seen continues from that tour instead of sampling a new one. As the
+rounds are lock-step and chunk sizes count work, not time, the result for a
+seed is the same with any number of threads as long as no deadline, time
+budget or cancel cuts the search; when one does, the result depends on how
+many rounds fitted, with one thread as with two.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.decoders.base import DECODERS, grid_side
+from dttgf_core.decoders.localsearch import tour_length
+from dttgf_core.decoders.mcts import _kernels
+from dttgf_core.graph import Heatmap, knn_lists
+from dttgf_core.params import build_params
+
+# Work units (candidate scans plus reversal swaps) per kernel call: about
+# 10-30 ms on one core, so deadlines and cancels are seen within that.
+_CHUNK_WORK = 2_000_000
+
+_NEW, _TWO_OPT, _MCTS, _DONE = range(4)
+import os; _DEBUG=os.environ.get("DBG")
+
+
+@dataclass(frozen=True)
+class MCTSParams:
+    """T: seconds per node (budget T·n; None: only the deadline, patience and
+    max_restarts stop). alpha, beta: the exploration and weight-update factors.
+    H: samples per step, H·n. max_depth: the deepest k-opt action.
+    candidates: candidate slots per node; min_candidates: pad rows up to this
+    many with nearest neighbours; p_min: the smallest P of a candidate edge.
+    patience: stop after this many consecutive restarts without a new best
+    (None: never). max_restarts: stop after this many restarts (None: never).
+    first_gain: close an action at its first positive gain (Fu et al.'s code)
+    instead of extending while it can still beat it. threads: parallel searches."""
+
+    T: float | None = 0.1
+    alpha: float = 1.0
+    beta: float = 10.0
+    H: int = 10
+    max_depth: int = 10
+    candidates: int = 10
+    min_candidates: int = 5
+    p_min: float = 1e-4
+    patience: int | None = 3
+    max_restarts: int | None = None
+    first_gain: bool = True
+    both_ends: bool = True
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.T is not None and not self.T > 0:
+            raise ValueError(f"T must be > 0 (or None), got {self.T}")
+        if not self.alpha >= 0:
+            raise ValueError(f"alpha must be >= 0, got {self.alpha}")
+        if not self.beta >= 0:
+            raise ValueError(f"beta must be >= 0, got {self.beta}")
+        for name in ("H", "max_depth", "candidates", "min_candidates", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.min_candidates > self.candidates:
+            raise ValueError(f"min_candidates must be <= candidates ({self.candidates}), "
+                             f"got {self.min_candidates}")
+        if not 0 <= self.p_min <= 1:
+            raise ValueError(f"p_min must be in [0, 1], got {self.p_min}")
+        for name in ("patience", "max_restarts"):
+            v = getattr(self, name)
+            if v is not None and v < 1:
+                raise ValueError(f"{name} must be >= 1 (or None), got {v}")
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """cand int32 (n, cap), ncand int32 (n,), twin int32 (n, cap) (see _kernels);
+    w0 float64 (n, cap) the initial W = 100·P."""
+
+    cand: np.ndarray
+    ncand: np.ndarray
+    twin: np.ndarray
+    w0: np.ndarray
+
+
+def build_candidates(heatmap: Heatmap, coords: np.ndarray, params: MCTSParams) -> Candidates:
+    """Candidate lists of ``heatmap`` over float64 (n, 2) ``coords``."""
+    e = heatmap.edges
+    knn = knn_lists(coords, 2 * params.min_candidates)
+    cand, ncand, p, twin = _kernels.build_candidates(
+        e.indptr, e.indices, heatmap.slot_p(), knn, params.candidates,
+        params.min_candidates, params.p_min)
+    return Candidates(cand, ncand, twin, 100.0 * p)
+
+
+def search_seed(seed: int, k: int) -> np.random.Generator:
+    """The RNG of search ``k`` under context seed ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence([seed, k]))
+
+
+class Search:
+    """One independent search: its own W, Q, M, RNG and current tour.
+
+    ``advance`` runs one bounded kernel call of the current phase
+    (new tour -> 2-opt -> MCTS -> done); ``tour``/``length`` are the current
+    tour (int32 (n,)) and its length, valid once the first tour is drawn.
+    """
+
+    def __init__(self, coords: np.ndarray, cands: Candidates, params: MCTSParams,
+                 rng: np.random.Generator) -> None:
+        self.coords = coords
+        self.c = cands
+        self.params = params
+        self.rng = rng
+        n = coords.shape[0]
+        self.g = grid_side(n)
+        self.W = cands.w0.copy()
+        self.Wsum = self.W.sum(axis=1)
+        self.Q = np.zeros(cands.cand.shape, dtype=np.int32)
+        self.M = np.zeros(n, dtype=np.int64)
+        self.step = np.zeros(1, dtype=np.int64)
+        self.tour = np.arange(n, dtype=np.int32)
+        self.pos = np.arange(n, dtype=np.int64)
+        self.length = np.inf
+        self.phase = _NEW
+        # Bookkeeping of the driver: best-tour version seen, and whether
+        # this restart has improved the best tour.
+        self.seen = 0
+        self.improved = False
+
+    def _seed(self) -> int:
+        return int(self.rng.integers(2**31 - 1))
+
+    def _set_tour(self, tour: np.ndarray) -> None:
+        self.tour = np.ascontiguousarray(tour, dtype=np.int32)
+        self.pos = np.empty(self.tour.shape[0], dtype=np.int64)
+        self.pos[self.tour] = np.arange(self.tour.shape[0])
+        self.length = tour_length(self.coords, self.tour)
+        self.step[0] = 0
+
+    def new_tour(self) -> None:
+        n = self.coords.shape[0]
+        start = int(self.rng.integers(n))
+        tour = _kernels.sample_tour_w(self.coords, self.c.cand, self.c.ncand, self.W,
+                                      start, self.g, self._seed())
+        self._set_tour(tour)
+        self.phase = _TWO_OPT
+
+    def adopt(self, tour: np.ndarray) -> None:
+        """Continue from ``tour`` (copied): MCTS straight away, it is 2-opt already."""
+        self._set_tour(tour.copy())
+        self.phase = _MCTS
+
+    def advance(self, work: int = _CHUNK_WORK) -> None:
+        p = self.params
+        c = self.c
+        if self.phase == _NEW:
+            self.new_tour()
+        elif self.phase == _TWO_OPT:
+            done, self.length = _kernels.two_opt_w(
+                self.coords, c.cand, c.ncand, self.W, self.Wsum, self.tour, self.pos,
+                self.length, p.beta, work)
+            if done:
+                self.phase = _MCTS
+        elif self.phase == _MCTS:
+            _, local_opt, self.length = _kernels.mcts_chunk(
+                self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.M,
+                self.tour, self.pos, self.step, self.length, p.alpha, p.beta, p.max_depth,
+                p.H * self.coords.shape[0], p.first_gain, p.both_ends, work, self._seed())
+            if local_opt:
+                self.phase = _DONE
+
+
+class MCTS:
+    name = "mcts"
+
+    def __init__(self, params: MCTSParams) -> None:
+        self.params = params
+
+    def decode(self, heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext) -> np.ndarray:
+        p = self.params
+        t_start = time.monotonic()
+        coords = np.ascontiguousarray(coords, dtype=np.float64)
+        n = coords.shape[0]
+        if n < 4:
+            return np.arange(n, dtype=np.int32)
+        stop_at = np.inf if ctx.deadline is None else ctx.deadline
+        if p.T is not None:
+            stop_at = min(stop_at, t_start + p.T * n)
+
+        def out_of_time() -> bool:
+            return ctx.should_stop() or time.monotonic() >= stop_at
+
+        cands = build_candidates(heatmap, coords, p)
+        searches = [Search(coords, cands, p, search_seed(ctx.seed, k)) for k in range(p.threads)]
+        searches[0].new_tour()
+        best = searches[0].tour.copy()
+        best_len = searches[0].length
+        version = 1
+        searches[0].seen = version
+        ctx.improved(best_len)
+        if out_of_time():
+            return best
+
+        pool = ThreadPoolExecutor(max_workers=p.threads - 1) if p.threads > 1 else None
+        restarts = 0
+        stale = 0
+        handed = 0
+        try:
+            while True:
+                if pool is None:
+                    searches[0].advance()
+                else:
+                    futs = [pool.submit(s.advance) for s in searches[1:]]
+                    searches[0].advance()
+                    for f in futs:
+                        f.result()
+                for s in searches:
+                    if s.length < best_len - 1e-12:
+                        best = s.tour.copy()
+                        best_len = tour_length(coords, best)
+                        version += 1
+                        s.seen = version
+                        s.improved = True
+                        stale = 0
+                        ctx.improved(best_len)
+                        if _DEBUG: print("improve", restarts, best_len)
+                finished = False
+                for s in searches:
+                    if s.phase != _DONE:
+                        continue
+                    restarts += 1
+                    stale = 0 if s.improved else stale + 1
+                    s.improved = False
+                    if ((p.patience is not None and stale >= p.patience)
+                            or (p.max_restarts is not None and restarts >= p.max_restarts)):
+                        finished = True
+                        break
+                    if handed < version:
+                        handed = version
+                        s.adopt(best)
+                    else:
+                        s.phase = _NEW
+                if finished or out_of_time():
+                    break
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True)
+        return best
+
+
+@DECODERS.register("mcts")
+def _make(**params: object) -> MCTS:
+    return MCTS(build_params(MCTSParams, "decoder_params", params))
