@@ -80,7 +80,7 @@ class MCTSParams:
     candidates: int = 10
     min_candidates: int = 5
     p_min: float = 1e-4
-    patience: int | None = 3
+    patience: int | None = 20
     max_restarts: int | None = None
     first_gain: bool = True
     both_ends: bool = True
