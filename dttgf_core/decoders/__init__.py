@@ -5,7 +5,7 @@ plus its import line below.
 """
 
 # Imported for their registration side effect.
-from dttgf_core.decoders import greedy, mcts, sample2opt  # noqa: F401
+from dttgf_core.decoders import greedy, ls, mcts, sample2opt  # noqa: F401
 from dttgf_core.decoders.base import DECODERS, Decoder
 
 

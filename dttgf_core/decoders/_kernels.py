@@ -452,7 +452,7 @@ def _lk_chain(coords, tour, pos, neigh, n, t1, t2, t3, depth, jour, jl, added):
         # With cur = succ(t1) the only t4 that keeps one cycle is pred(t3):
         # t1 [cur .. t4] t3 -> t1 [t4 .. cur] t3 (mirrored when cur = pred(t1)).
         t4 = tour[(pos[t3] - 1) % n] if fwd else tour[(pos[t3] + 1) % n]
-        if t4 == cur or t3 == t1 or t4 == t1:
+        if t4 == cur or t4 == t1 or t3 == t1:
             break
         if fwd:
             jl = _reverse(tour, pos, n, pos[cur], pos[t4], jour, jl)
@@ -527,9 +527,145 @@ def _try_lk(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl, d
     return 0.0, size, jl
 
 
+@nb.njit(cache=True, inline="always")
+def _nxt(tour, pos, n, x, s):
+    """The neighbour of x after it in orientation s (+1 forward, -1 backward)."""
+    return tour[(pos[x] + s) % n]
+
+
+@nb.njit(cache=True, inline="always")
+def _between(pos, n, a, b, c, s):
+    """True when b lies on the path a -> c walked in orientation s (inclusive)."""
+    return ((pos[b] - pos[a]) * s) % n <= ((pos[c] - pos[a]) * s) % n
+
+
+@nb.njit(cache=True)
+def _move2(tour, pos, n, a, b, c, d, jour, jl):
+    """2-opt move: remove (a, b), (c, d), add (a, c), (b, d).
+
+    b must follow a and d follow c in the same direction (either), which is
+    what makes the result one cycle. Returns jl.
+    """
+    if tour[(pos[a] + 1) % n] == b:
+        return _reverse(tour, pos, n, pos[b], pos[c], jour, jl)
+    return _reverse(tour, pos, n, pos[c], pos[b], jour, jl)
+
+
+@nb.njit(cache=True)
+def _swap_blocks(tour, pos, n, i, m, j, jour, jl):
+    """Swap the forward-adjacent position blocks [i..m] and [m+1..j].
+
+    The three blocks A = [i..m], B = [m+1..j], C = the rest form a cycle in
+    which swapping any adjacent pair gives the same cyclic order, so the pair
+    with the fewest nodes is swapped (three exact reversals). Returns jl.
+    """
+    la = (m - i) % n + 1
+    lb = (j - m) % n
+    lc = n - la - lb
+    if la + lb <= lb + lc and la + lb <= la + lc:
+        x, y, z = i, m, j
+    elif lb + lc <= la + lc:
+        x, y, z = (m + 1) % n, j, (i - 1) % n
+    else:
+        x, y, z = (j + 1) % n, (i - 1) % n, m
+    jl = _rev_exact(tour, pos, n, x, y, jour, jl)
+    jl = _rev_exact(tour, pos, n, (y + 1) % n, z, jour, jl)
+    jl = _rev_exact(tour, pos, n, x, z, jour, jl)
+    return jl
+
+
+@nb.njit(cache=True)
+def _try_three_opt(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl):
+    """First improving sequential 3-opt move from t1 (LK depth 3, full breadth).
+
+    Remove (t1,t2), add (t2,t3), remove (t3,t4), add (t4,t5), remove (t5,t6),
+    add (t6,t1), with t3 and t5 from the candidate lists and positive partial
+    gains. Both t4 choices are searched: the 2-opt-valid one (then t6 keeps
+    the tour one cycle on the t4 side of t5) and the other (then t5 must lie
+    between t2 and t3, giving a segment swap or a double reversal), so pure
+    3-opt segment moves of any length are found, which 2-opt and Or-opt miss.
+    Returns (gain, size, jl).
+    """
+    k = neigh.shape[1]
+    for s in (1, -1):
+        t2 = _nxt(tour, pos, n, t1, s)
+        d12 = _dist(coords, t1, t2)
+        for a in range(k):
+            t3 = neigh[t2, a]
+            g1 = d12 - _dist(coords, t2, t3)
+            if g1 <= EPS:
+                break
+            if t3 == t1 or t3 == _nxt(tour, pos, n, t2, s):
+                continue
+            for x4 in range(2):
+                t4 = _nxt(tour, pos, n, t3, -s) if x4 == 0 else _nxt(tour, pos, n, t3, s)
+                if t4 == t1 or t4 == t2:
+                    continue
+                g2 = g1 + _dist(coords, t3, t4)
+                if x4 == 0 and g2 - _dist(coords, t4, t1) > EPS:
+                    jl = _move2(tour, pos, n, t1, t2, t4, t3, jour, jl)
+                    size = _push(queue, inq, head, size, n, t2)
+                    size = _push(queue, inq, head, size, n, t3)
+                    size = _push(queue, inq, head, size, n, t4)
+                    return g2 - _dist(coords, t4, t1), size, jl
+                for b in range(k):
+                    t5 = neigh[t4, b]
+                    g3 = g2 - _dist(coords, t4, t5)
+                    if g3 <= EPS:
+                        break
+                    if t5 == t1 or t5 == t2 or t5 == t3:
+                        continue
+                    if x4 == 1:
+                        if not _between(pos, n, t2, t5, t3, s):
+                            continue
+                        for x6 in range(2):
+                            t6 = _nxt(tour, pos, n, t5, s if x6 == 0 else -s)
+                            gain = g3 + _dist(coords, t5, t6) - _dist(coords, t6, t1)
+                            if gain <= EPS:
+                                continue
+                            if x6 == 0:
+                                # t1 [t2..t5][t6..t3] t4 -> t1 [t6..t3][t2..t5] t4.
+                                if s == 1:
+                                    jl = _swap_blocks(tour, pos, n, pos[t2], pos[t5], pos[t3],
+                                                      jour, jl)
+                                else:
+                                    jl = _swap_blocks(tour, pos, n, pos[t3], pos[t6], pos[t2],
+                                                      jour, jl)
+                            else:
+                                # t1 [t2..t6][t5..t3] t4 -> t1 [t6..t2][t3..t5] t4.
+                                jl = _move2(tour, pos, n, t1, t2, t6, t5, jour, jl)
+                                jl = _move2(tour, pos, n, t2, t5, t3, t4, jour, jl)
+                            size = _push(queue, inq, head, size, n, t2)
+                            size = _push(queue, inq, head, size, n, t3)
+                            size = _push(queue, inq, head, size, n, t4)
+                            size = _push(queue, inq, head, size, n, t5)
+                            size = _push(queue, inq, head, size, n, t6)
+                            return gain, size, jl
+                    else:
+                        # After the 2-opt flip the tour is t1 t4 ... t1; t6 must be
+                        # t5's neighbour on the t4 side.
+                        if _between(pos, n, t2, t5, t4, s):
+                            t6 = _nxt(tour, pos, n, t5, s)
+                        else:
+                            t6 = _nxt(tour, pos, n, t5, -s)
+                        if t6 == t4 or t6 == t1 or t6 == t2:
+                            continue
+                        gain = g3 + _dist(coords, t5, t6) - _dist(coords, t6, t1)
+                        if gain > EPS:
+                            jl = _move2(tour, pos, n, t1, t2, t4, t3, jour, jl)
+                            jl = _move2(tour, pos, n, t1, t4, t6, t5, jour, jl)
+                            size = _push(queue, inq, head, size, n, t2)
+                            size = _push(queue, inq, head, size, n, t3)
+                            size = _push(queue, inq, head, size, n, t4)
+                            size = _push(queue, inq, head, size, n, t5)
+                            size = _push(queue, inq, head, size, n, t6)
+                            return gain, size, jl
+    return 0.0, size, jl
+
+
 @nb.njit(cache=True)
 def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_moves,
-                  sweep, jour, jl, lk_depth=0, lk_breadth=0):
+                  sweep, jour, jl, lk_depth=0, lk_breadth=0, three_opt=False):
     """Process the queue of active nodes until it empties.
 
     A node stays at the head while it keeps improving; then its don't-look bit
@@ -563,6 +699,9 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
         if g == 0.0 and or_opt:
             g, size, jl = _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head,
                                       size, jour, jl)
+        if g == 0.0 and three_opt:
+            g, size, jl = _try_three_opt(coords, tour, pos, neigh, n, a, queue, inq, head,
+                                         size, jour, jl)
         if g == 0.0 and lk_depth > 1:
             g, size, jl = _try_lk(coords, tour, pos, neigh, n, a, queue, inq, head, size,
                                   jour, jl, lk_depth, lk_breadth, added)
@@ -606,20 +745,24 @@ def two_opt(coords, tour, neigh, max_moves, or_opt):
 
 
 @nb.njit(cache=True, nogil=True)
-def ils(coords, tour, neigh, kicks, seed, window, or_opt, jour, lk_depth, lk_breadth):
+def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, lk_depth,
+        lk_breadth, accept, three_opt):
     """Iterated local search: local double-bridge kicks, each re-optimised locally.
 
-    A kick swaps two adjacent tour segments of 1..window/2 nodes each (a
-    double bridge confined to ``window`` consecutive positions, so it costs
-    O(window), not O(n)); only the six nodes at its ends are re-activated for
-    2-opt/Or-opt. The result is kept when it is not longer, else the journal
-    undoes it.
+    A kick is a double bridge confined to ``window`` consecutive positions, so
+    it costs O(window), not O(n); only the eight nodes at its ends are re-activated for
+    2-opt / Or-opt / LK. The result is kept when it is at most ``accept`` times
+    the current length longer (threshold accepting: with 0 the walk stalls in
+    the first deep local optimum), else the journal undoes it.
 
     Args:
-        coords float64 (n, 2); tour int32 (n,), improved in place (n >= 8);
-        neigh int32 (n, k) nearest-first candidates; kicks: how many;
-        seed: RNG seed; window: kick span in positions; jour: int64 (cap, 2).
-    Returns (length, improving kicks).
+        coords float64 (n, 2); tour int32 (n,), the current tour, changed in place;
+        best int32 (n,), the best tour so far (updated in place) and its length
+        ``best_len``; neigh int32 (n, k) nearest-first candidates; kicks: how many;
+        seed: RNG seed; window: kick span in positions; jour: int64 (cap, 2);
+        lk_depth / lk_breadth: LK chain depth (< 2: no LK) and first-level breadth;
+        accept: relative worsening accepted per kick.
+    Returns (current length, best length, improving kicks).
     """
     n = tour.shape[0]
     np.random.seed(seed)
@@ -629,46 +772,107 @@ def ils(coords, tour, neigh, kicks, seed, window, or_opt, jour, lk_depth, lk_bre
     queue = np.empty(n, dtype=np.int64)
     inq = np.zeros(n, dtype=np.bool_)
     cur = tour_length(coords, tour)
-    half = max(1, min(window, n - 2) // 2)
+    third = max(1, min(window, n - 2) // 3)
     better = 0
     for _ in range(kicks):
+        # Double bridge: x [B][C][D] y -> x [D][C][B] y with B, C, D of 1..window/3
+        # nodes each. It is a non-sequential 4-opt move, which 2-opt, Or-opt and
+        # sequential 3-opt cannot undo in one step (a swap of two adjacent
+        # segments only changes 3 edges and was undone 90% of the time).
         i = np.random.randint(n)
-        l1 = 1 + np.random.randint(half)
-        l2 = 1 + np.random.randint(half)
-        if l1 + l2 + 2 > n:
+        l1 = 1 + np.random.randint(third)
+        l2 = 1 + np.random.randint(third)
+        l3 = 1 + np.random.randint(third)
+        if l1 + l2 + l3 + 2 > n:
             continue
         x = tour[i]
-        a1 = tour[(i + 1) % n]
-        b1 = tour[(i + l1) % n]
-        a2 = tour[(i + l1 + 1) % n]
-        b2 = tour[(i + l1 + l2) % n]
-        y = tour[(i + l1 + l2 + 1) % n]
-        delta = (_dist(coords, x, a2) + _dist(coords, b2, a1) + _dist(coords, b1, y)
-                 - _dist(coords, x, a1) - _dist(coords, b1, a2) - _dist(coords, b2, y))
+        b1 = tour[(i + 1) % n]
+        b2 = tour[(i + l1) % n]
+        c1 = tour[(i + l1 + 1) % n]
+        c2 = tour[(i + l1 + l2) % n]
+        d1 = tour[(i + l1 + l2 + 1) % n]
+        d2 = tour[(i + l1 + l2 + l3) % n]
+        y = tour[(i + l1 + l2 + l3 + 1) % n]
+        delta = (_dist(coords, x, d1) + _dist(coords, d2, c1) + _dist(coords, c2, b1)
+                 + _dist(coords, b2, y) - _dist(coords, x, b1) - _dist(coords, b2, c1)
+                 - _dist(coords, c2, d1) - _dist(coords, d2, y))
         jl = 0
         p1 = (i + 1) % n
-        jl = _rev_exact(tour, pos, n, p1, (i + l1) % n, jour, jl)
-        jl = _rev_exact(tour, pos, n, (i + l1 + 1) % n, (i + l1 + l2) % n, jour, jl)
-        jl = _rev_exact(tour, pos, n, p1, (i + l1 + l2) % n, jour, jl)
+        pe = (i + l1 + l2 + l3) % n
+        # Reverse the whole window, then each block back: D C B in order.
+        jl = _rev_exact(tour, pos, n, p1, pe, jour, jl)
+        jl = _rev_exact(tour, pos, n, p1, (i + l3) % n, jour, jl)
+        jl = _rev_exact(tour, pos, n, (i + l3 + 1) % n, (i + l3 + l2) % n, jour, jl)
+        jl = _rev_exact(tour, pos, n, (i + l3 + l2 + 1) % n, pe, jour, jl)
         head = 0
         size = 0
-        size = _push(queue, inq, head, size, n, x)
-        size = _push(queue, inq, head, size, n, a1)
         size = _push(queue, inq, head, size, n, b1)
-        size = _push(queue, inq, head, size, n, a2)
         size = _push(queue, inq, head, size, n, b2)
+        size = _push(queue, inq, head, size, n, c1)
+        size = _push(queue, inq, head, size, n, c2)
+        size = _push(queue, inq, head, size, n, d1)
+        size = _push(queue, inq, head, size, n, d2)
+        size = _push(queue, inq, head, size, n, x)
         size = _push(queue, inq, head, size, n, y)
         _, gain, head, size, jl = _local_search(coords, tour, pos, neigh, queue, inq, head,
                                                 size, or_opt, -1, False, jour, jl,
-                                                lk_depth, lk_breadth)
+                                                lk_depth, lk_breadth, three_opt)
         for t in range(size):
             inq[queue[(head + t) % n]] = False
         new = cur + delta - gain
-        if new < cur - 1e-10:
-            better += 1
+        if new <= cur * (1.0 + accept) + 1e-10:
             cur = new
-        elif new <= cur + 1e-10:
-            cur = new
+            if cur < best_len - 1e-10:
+                # Exact length: the incremental sum drifts over millions of kicks.
+                cur = tour_length(coords, tour)
+                if cur < best_len - 1e-10:
+                    best_len = cur
+                    best[:] = tour
+                    better += 1
         else:
             _undo(tour, pos, n, jour, jl)
-    return tour_length(coords, tour), better
+    return tour_length(coords, tour), best_len, better
+
+
+@nb.njit(cache=True)
+def heatmap_candidates(coords, indptr, indices, slot_p, knn, k):
+    """Per-node candidate lists: the top-k heatmap neighbours by P, topped up
+    from the k-nearest list, then sorted nearest first (the local searches
+    prune on distance order).
+
+    Args: indptr/indices int32 CSR, slot_p float64 (2m,), knn int32 (n, k0).
+    Returns int32 (n, k') with k' = min(k, n - 1).
+    """
+    n = coords.shape[0]
+    kk = min(k, n - 1)
+    out = np.empty((n, kk), dtype=np.int32)
+    dist = np.empty(kk)
+    for i in range(n):
+        lo = indptr[i]
+        hi = indptr[i + 1]
+        order = np.argsort(-slot_p[lo:hi])
+        cnt = 0
+        for t in order:
+            if cnt >= kk or slot_p[lo + t] <= 0.0:
+                break
+            out[i, cnt] = indices[lo + t]
+            cnt += 1
+        for t in range(knn.shape[1]):
+            if cnt >= kk:
+                break
+            j = knn[i, t]
+            dup = False
+            for s in range(cnt):
+                if out[i, s] == j:
+                    dup = True
+                    break
+            if not dup:
+                out[i, cnt] = j
+                cnt += 1
+        for s in range(cnt):
+            dist[s] = _dist(coords, i, out[i, s])
+        idx = np.argsort(dist[:cnt])
+        row = out[i, :cnt].copy()
+        for s in range(cnt):
+            out[i, s] = row[idx[s]]
+    return out

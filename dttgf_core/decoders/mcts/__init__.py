@@ -8,33 +8,54 @@ candidate slot) and M (per node) count visits. All of them live on the
 
 One restart: a W-biased sampled tour, 2-opt over the candidates, then MCTS
 steps of up to H·n sampled k-opt actions (depth <= ``max_depth``), each step
-applying the first improving action, until a step finds none. Every
-improvement Δ on a tour of length L adds β(e^{Δ/L} − 1) to W on its new
-edges, so later actions and restarts are drawn towards edges that paid off.
-Restarts draw their tours from the learned W.
+applying the first improving action, until a step finds none (a local
+optimum). Every improvement Δ on a tour of length L adds β(e^{Δ/L} − 1) to W
+on its new edges, so later actions and restarts lean towards edges that paid
+off. The next restart continues from the best tour if that tour has not been
+restarted from yet, else draws a new tour from the learned W; on TSP-500 this
+re-search of each new best gains ~0.2 points of gap over sampling only (5 s,
+one thread).
+
+Where this differs from a literal reading of the paper (measured on TSP-500):
+Ω_i, the row mean in Z = W/Ω + α·sqrt(ln(M+1)/(Q+1)), is over the whole
+n-entry row (zero off the candidates), as in Fu et al.'s code, so W/Ω ~ n·P
+and the draws follow the heatmap; a mean over the candidate slots makes W/Ω
+~ 1, the exploration term dominates the draws, and a 5 s TSP-500 run ends
+near 4% gap instead of ~1%. M_i counts every expansion of node i, so Z >= 1
+cannot starve a node for ever. An action
+drops either tour edge of a₁ (``both_ends``; Fu et al. take succ(a₁) only),
+which lowers the gap at equal work.
 
 Stopping: the time budget is T·n seconds (``T=None``: none of its own),
 capped by the context's deadline; a cancel stops too. ``patience`` ends the
 search after that many consecutive restarts that did not improve the best
-tour, and ``max_restarts`` after that many restarts in all (None: no limit).
-The default ``patience=3`` keeps calls without a deadline short (tests, small
-inputs); pass ``patience=None`` to spend the whole T·n budget as the paper does.
+tour, ``max_restarts`` after that many restarts in all (None: no limit). The
+default ``patience=20`` makes a call without a deadline end once the search
+stalls (about 0.7 s at n = 500, well before T·n = 50 s), so tests and small
+inputs stay fast; pass ``patience=None`` to spend the whole T·n budget as the
+paper does. On TSP-500, 20 stale restarts in a row are common long before
+the search has converged: the default ends near 1.9% gap, where
+``T=0.01, patience=None`` (5 s) reaches ~1.2% and ``T=0.02`` ~1.0%.
 
 Wall clock: numba cannot read the clock, so the search runs in chunks of a
-bounded amount of work (``_CHUNK_WORK``, ~10-30 ms); between chunks Python
+bounded amount of work (``_CHUNK_WORK``, ~5 ms); between chunks Python
 checks the deadline and the cancel flag and reports improvements of the best
 tour. A valid tour is always returned: with an expired deadline, the first
 sampled tour.
 
-Threads: ``threads`` independent searches (own W, Q, M and seed derived from
-``ctx.seed``) run their chunks in parallel in Python threads on ``nogil``
-kernels, in lock-step rounds. After each round the best tour is taken over
-all searches; a search that finishes a restart worse than a best tour it has
-not yet seen continues from that tour instead of sampling a new one. As the
-rounds are lock-step and chunk sizes count work, not time, the result for a
-seed is the same with any number of threads as long as no deadline, time
-budget or cancel cuts the search; when one does, the result depends on how
-many rounds fitted, with one thread as with two.
+Threads: ``threads`` independent searches (own W, Q, M, and a seed derived
+from ``ctx.seed`` and the search's index) run their chunks in parallel in
+Python threads on ``nogil`` kernels, in lock-step rounds; only the main
+thread touches the context. After each round the best tour is taken over all
+searches, and a search that ends a restart takes the best tour as its next
+start if no search has started from it yet. Because rounds are lock-step and
+chunks are sized in work, not time, nothing depends on thread timing: a
+given seed and thread count give the same tour on every run (one thread or
+two, though not the same tour for both) as long as no deadline, T·n budget or
+cancel cuts the search. When one does, the result
+depends on how many rounds fitted, and that depends on the machine's load
+(with one thread as with two). Lock-step rounds cost some idle time when the
+other core is busy: the faster search waits for the slower at each round.
 """
 
 from __future__ import annotations
@@ -52,25 +73,30 @@ from dttgf_core.decoders.mcts import _kernels
 from dttgf_core.graph import Heatmap, knn_lists
 from dttgf_core.params import build_params
 
-# Work units (candidate scans plus reversal swaps) per kernel call: about
-# 10-30 ms on one core, so deadlines and cancels are seen within that.
-_CHUNK_WORK = 2_000_000
+# Work units (candidate scans plus reversal swaps) per round: about 5 ms on
+# one core, so deadlines and cancels are seen within that, and a search that
+# ends its restart early in a round leaves the other thread alone only briefly.
+_CHUNK_WORK = 1_000_000
+# Work charged per node for drawing a tour.
+_SAMPLE_WORK = 10
 
 _NEW, _TWO_OPT, _MCTS, _DONE = range(4)
-import os; _DEBUG=os.environ.get("DBG")
 
 
 @dataclass(frozen=True)
 class MCTSParams:
-    """T: seconds per node (budget T·n; None: only the deadline, patience and
-    max_restarts stop). alpha, beta: the exploration and weight-update factors.
-    H: samples per step, H·n. max_depth: the deepest k-opt action.
-    candidates: candidate slots per node; min_candidates: pad rows up to this
-    many with nearest neighbours; p_min: the smallest P of a candidate edge.
-    patience: stop after this many consecutive restarts without a new best
-    (None: never). max_restarts: stop after this many restarts (None: never).
-    first_gain: close an action at its first positive gain (Fu et al.'s code)
-    instead of extending while it can still beat it. threads: parallel searches."""
+    """T: seconds per node, the budget is T·n (None: only the deadline, patience
+    and max_restarts stop). alpha: weight of the exploration term of Z.
+    beta: scale of the W update. H: an MCTS step draws up to H·n actions.
+    max_depth: the deepest k-opt action. candidates: candidate slots per node;
+    min_candidates: pad rows up to this many with nearest neighbours; p_min:
+    the smallest P of a heatmap candidate. patience: stop after this many
+    consecutive restarts without a new best (None: never). max_restarts: stop
+    after this many restarts (None: never). first_gain: close an action at its
+    first positive gain, as Fu et al.'s code does (False: extend it while the
+    open gain exceeds the best closing gain; worse on TSP-500). both_ends:
+    drop either tour edge of a₁ (False: succ(a₁) only). threads: parallel
+    searches."""
 
     T: float | None = 0.1
     alpha: float = 1.0
@@ -99,8 +125,8 @@ class MCTSParams:
         if self.min_candidates > self.candidates:
             raise ValueError(f"min_candidates must be <= candidates ({self.candidates}), "
                              f"got {self.min_candidates}")
-        if not 0 <= self.p_min <= 1:
-            raise ValueError(f"p_min must be in [0, 1], got {self.p_min}")
+        if not (self.p_min >= 0 and np.isfinite(self.p_min)):
+            raise ValueError(f"p_min must be a finite number >= 0, got {self.p_min}")
         for name in ("patience", "max_restarts"):
             v = getattr(self, name)
             if v is not None and v < 1:
@@ -136,9 +162,9 @@ def search_seed(seed: int, k: int) -> np.random.Generator:
 class Search:
     """One independent search: its own W, Q, M, RNG and current tour.
 
-    ``advance`` runs one bounded kernel call of the current phase
-    (new tour -> 2-opt -> MCTS -> done); ``tour``/``length`` are the current
-    tour (int32 (n,)) and its length, valid once the first tour is drawn.
+    ``advance`` does a bounded amount of work through the phases of a restart
+    (new tour -> 2-opt -> MCTS -> done); ``tour`` int32 (n,) / ``pos`` int64
+    (n,) / ``length`` are the current tour, valid once the first is drawn.
     """
 
     def __init__(self, coords: np.ndarray, cands: Candidates, params: MCTSParams,
@@ -154,13 +180,14 @@ class Search:
         self.Q = np.zeros(cands.cand.shape, dtype=np.int32)
         self.M = np.zeros(n, dtype=np.int64)
         self.step = np.zeros(1, dtype=np.int64)
+        self.queue = np.empty(n, dtype=np.int64)
+        self.inq = np.empty(n, dtype=np.bool_)
+        self.qstate = np.zeros(2, dtype=np.int64)
         self.tour = np.arange(n, dtype=np.int32)
         self.pos = np.arange(n, dtype=np.int64)
         self.length = np.inf
         self.phase = _NEW
-        # Bookkeeping of the driver: best-tour version seen, and whether
-        # this restart has improved the best tour.
-        self.seen = 0
+        # Driver bookkeeping: has this restart improved the best tour?
         self.improved = False
 
     def _seed(self) -> int:
@@ -179,6 +206,7 @@ class Search:
         tour = _kernels.sample_tour_w(self.coords, self.c.cand, self.c.ncand, self.W,
                                       start, self.g, self._seed())
         self._set_tour(tour)
+        _kernels.two_opt_queue(self.tour, self.queue, self.inq, self.qstate)
         self.phase = _TWO_OPT
 
     def adopt(self, tour: np.ndarray) -> None:
@@ -187,23 +215,34 @@ class Search:
         self.phase = _MCTS
 
     def advance(self, work: int = _CHUNK_WORK) -> None:
+        """Run the phases in order for about ``work`` units, or until the restart ends.
+
+        Phases chain within one call so that, in lock-step rounds, a search
+        idles only after the end of a restart, not at every phase change.
+        """
         p = self.params
         c = self.c
-        if self.phase == _NEW:
-            self.new_tour()
-        elif self.phase == _TWO_OPT:
-            done, self.length = _kernels.two_opt_w(
-                self.coords, c.cand, c.ncand, self.W, self.Wsum, self.tour, self.pos,
-                self.length, p.beta, work)
-            if done:
-                self.phase = _MCTS
-        elif self.phase == _MCTS:
-            _, local_opt, self.length = _kernels.mcts_chunk(
-                self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.M,
-                self.tour, self.pos, self.step, self.length, p.alpha, p.beta, p.max_depth,
-                p.H * self.coords.shape[0], p.first_gain, p.both_ends, work, self._seed())
-            if local_opt:
-                self.phase = _DONE
+        n = self.coords.shape[0]
+        left = work
+        while left > 0 and self.phase != _DONE:
+            if self.phase == _NEW:
+                self.new_tour()
+                left -= _SAMPLE_WORK * n
+            elif self.phase == _TWO_OPT:
+                done, self.length, used = _kernels.two_opt_w(
+                    self.coords, c.cand, c.ncand, self.W, self.Wsum, self.tour, self.pos,
+                    self.queue, self.inq, self.qstate, self.length, p.beta, left)
+                left -= used
+                if done:
+                    self.phase = _MCTS
+            else:
+                _, local_opt, self.length, used = _kernels.mcts_chunk(
+                    self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.M,
+                    self.tour, self.pos, self.step, self.length, p.alpha, p.beta,
+                    p.max_depth, p.H * n, p.first_gain, p.both_ends, left, self._seed())
+                left -= used
+                if local_opt:
+                    self.phase = _DONE
 
 
 class MCTS:
@@ -232,7 +271,6 @@ class MCTS:
         best = searches[0].tour.copy()
         best_len = searches[0].length
         version = 1
-        searches[0].seen = version
         ctx.improved(best_len)
         if out_of_time():
             return best
@@ -255,11 +293,9 @@ class MCTS:
                         best = s.tour.copy()
                         best_len = tour_length(coords, best)
                         version += 1
-                        s.seen = version
                         s.improved = True
                         stale = 0
                         ctx.improved(best_len)
-                        if _DEBUG: print("improve", restarts, best_len)
                 finished = False
                 for s in searches:
                     if s.phase != _DONE:

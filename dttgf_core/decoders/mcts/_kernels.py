@@ -184,31 +184,34 @@ def sample_tour_w(coords, cand, ncand, W, start_node, g, seed):
 
 
 @nb.njit(cache=True, nogil=True)
-def two_opt_w(coords, cand, ncand, W, Wsum, tour, pos, length, beta, work_budget):
+def two_opt_w(coords, cand, ncand, W, Wsum, tour, pos, queue, inq, qstate, length, beta,
+              work_budget):
     """2-opt over the candidate lists; each move adds β(e^{Δ/L} − 1) to W on its new edges.
 
     ``tour``/``pos`` are improved in place. Candidate rows are sorted by P, not
-    distance, so a row is scanned in full (no nearest-first cut-off).
+    distance, so a row is scanned in full (no nearest-first cut-off). Nodes to
+    scan wait in a FIFO (don't-look bits) that persists between calls, so a
+    search cut into many small calls still makes progress:
+    queue int64 (n,), inq bool (n,), qstate int64 (2,) = (head, size); start
+    with every node queued (:func:`two_opt_queue`).
     Args:
         length: the closed length of ``tour``; work_budget: stop after about
             this many units (candidate scans plus reversal swaps).
-    Returns (finished, new length): finished is True at a 2-opt local optimum,
-    False when the budget ran out first (call again to continue).
+    Returns (finished, new length, work done): finished is True at a 2-opt
+    local optimum, False when the budget ran out first (call again to continue).
     """
     n = tour.shape[0]
     if n < 4:
-        return True, length
-    queue = np.empty(n, dtype=np.int64)
-    inq = np.ones(n, dtype=np.bool_)
-    for i in range(n):
-        queue[i] = tour[i]
-    head = 0
-    size = n
+        return True, length, 0
+    head = qstate[0]
+    size = qstate[1]
     work = 0
     L = length
     while size > 0:
         if work >= work_budget:
-            return False, L
+            qstate[0] = head
+            qstate[1] = size
+            return False, L, work
         a = queue[head]
         improved = False
         for direction in range(2):
@@ -248,7 +251,20 @@ def two_opt_w(coords, cand, ncand, W, Wsum, tour, pos, length, beta, work_budget
             head = (head + 1) % n
             size -= 1
             inq[a] = False
-    return True, L
+    qstate[0] = head
+    qstate[1] = 0
+    return True, L, work
+
+
+@nb.njit(cache=True, nogil=True)
+def two_opt_queue(tour, queue, inq, qstate):
+    """Queue every node of ``tour`` for :func:`two_opt_w`."""
+    n = tour.shape[0]
+    for i in range(n):
+        queue[i] = tour[i]
+        inq[i] = True
+    qstate[0] = 0
+    qstate[1] = n
 
 
 @nb.njit(cache=True, nogil=True)
@@ -257,9 +273,10 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length
                seed):
     """Sample k-opt actions on ``tour`` for about ``work_budget`` units of work.
 
-    One action (Fu et al. 2021): pick a₁ at random and drop (a₁, b₁ = succ a₁);
+    One action (Fu et al. 2021): pick a₁ at random and drop its tour edge
+    (a₁, b₁), b₁ = succ(a₁) (or, with ``both_ends``, pred(a₁) half the time);
     from the free end bᵢ draw aᵢ₊₁ among bᵢ's candidates with potential
-    Z = W/Ω + α·sqrt(ln(Mᵢ+1)/(Qᵢⱼ+1)) ≥ 1 (Ω: mean W of the row), ∝ Z; drop
+    Z = W/Ω + α·sqrt(ln(Mᵢ+1)/(Qᵢⱼ+1)) ≥ 1 (Ω: mean W of the n-entry row), ∝ Z; drop
     (bᵢ₊₁, aᵢ₊₁) with bᵢ₊₁ the neighbour that keeps a Hamiltonian path; closing
     (bᵢ₊₁, a₁) gives a tour at every depth. The action is evaluated on the
     unchanged tour through a list of virtual prefix reversals (all reversed
@@ -274,13 +291,13 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length
     code); otherwise keep extending while the open gain exceeds the best
     closing gain so far, up to ``max_depth``.
 
-    Returns (improvements, local_opt, new length): local_opt is True when a
-    whole step drew no improving action.
+    Returns (improvements, local_opt, new length, work done): local_opt is
+    True when a whole step drew no improving action.
     """
     np.random.seed(seed)
     n = tour.shape[0]
     if n < 4:
-        return 0, True, length
+        return 0, True, length, 0
     cap = cand.shape[1]
     seq = np.empty(2 * max_depth + 2, dtype=np.int64)
     ends = np.empty(max_depth, dtype=np.int64)
@@ -400,5 +417,5 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length
             step[0] = 0
         elif step[0] >= step_samples:
             step[0] = 0
-            return improvements, True, L
-    return improvements, False, L
+            return improvements, True, L, work
+    return improvements, False, L, work

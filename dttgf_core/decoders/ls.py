@@ -1,0 +1,205 @@
+"""`ls`: iterated local search, the strong decoder.
+
+1. A greedy tour on the heatmap (edges by decreasing P), improved to a local
+   optimum of 2-opt + Or-opt over candidate lists.
+2. Iterated local search until the time limit: a double-bridge kick (a
+   non-sequential 4-opt move) confined to ``window`` consecutive tour
+   positions, re-optimised only around the eight nodes it touched (don't-look
+   bits) by 2-opt, Or-opt and sequential 3-opt, kept under threshold
+   accepting, undone from a journal of reversals otherwise. Optionally each
+   node also tries a Lin-Kernighan chain of 2-opt flips (``lk_depth`` >= 3).
+
+Candidates are the top-k heatmap edges of each node topped up from its
+k-nearest neighbours (``candidates="heatmap"``), or the k nearest only
+(``"knn"``). The tour is an array with a position index; a 2-opt move reverses
+the shorter side, and kicks cost O(window), not O(n).
+
+Threads: with ``threads=2`` two independent walks run in parallel (numba
+releases the GIL) and the worse adopts the better's tour after every chunk.
+Which walk wins a chunk depends on how far each got in wall time, so the
+result is not reproducible then; with ``threads=1`` (default) the same seed
+gives the same tour whenever the run ends by kick count or stall (the default
+without a time limit); a deadline ends it wherever the clock says.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.decoders import _kernels
+from dttgf_core.decoders.base import DECODERS, grid_side
+from dttgf_core.decoders.localsearch import tour_length, two_opt
+from dttgf_core.graph import Heatmap, knn_lists
+from dttgf_core.params import build_params
+
+_JOURNAL_ROWS = 1 << 16
+
+
+def chunk_kicks(n: int) -> int:
+    """Kicks per kernel call between deadline / cancel checks: about 10-50 ms.
+
+    Fixed by n, not adapted to measured time, so that a run stopped by a kick
+    count is reproducible.
+    """
+    return max(50, min(2000, 2_000_000 // max(n, 1)))
+
+
+@dataclass(frozen=True)
+class LSParams:
+    """Parameters of the `ls` decoder.
+
+    k: candidates per node. candidates: "heatmap" or "knn".
+    three_opt: add sequential 3-opt moves (LK depth 3) to 2-opt + Or-opt.
+    window: kick span in tour positions. accept: relative worsening a kick may keep.
+    lk_depth: Lin-Kernighan chain depth (0: off, else >= 3); lk_breadth: first-level
+    alternatives. threads: 1 or 2 parallel walks.
+    max_kicks: kicks in all (None: unlimited with a deadline, else
+    min(50 n, 500000)). stall_kicks: without a deadline, also stop after this many
+    kicks without a new best (None: 20 n). time_budget: seconds to search when the
+    call has no deadline (None: none beyond the kick counts).
+    """
+
+    k: int = 8
+    candidates: Literal["heatmap", "knn"] = "heatmap"
+    three_opt: bool = True
+    window: int = 50
+    accept: float = 1e-5
+    lk_depth: int = 0
+    lk_breadth: int = 3
+    threads: int = 1
+    time_budget: float | None = None
+    stall_kicks: int | None = None
+    max_kicks: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.k < 2:
+            raise ValueError(f"k must be >= 2, got {self.k}")
+        if self.candidates not in ("heatmap", "knn"):
+            raise ValueError(f"candidates must be 'heatmap' or 'knn', got {self.candidates!r}")
+        if self.window < 4:
+            raise ValueError(f"window must be >= 4, got {self.window}")
+        if not 0.0 <= self.accept < 0.01:
+            raise ValueError(f"accept must be in [0, 0.01), got {self.accept}")
+        if self.lk_depth != 0 and not 3 <= self.lk_depth <= 20:
+            raise ValueError(f"lk_depth must be 0 or in 3..20, got {self.lk_depth}")
+        if self.lk_breadth < 1:
+            raise ValueError(f"lk_breadth must be >= 1, got {self.lk_breadth}")
+        if self.threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, got {self.threads}")
+        if self.time_budget is not None and not self.time_budget > 0:
+            raise ValueError(f"time_budget must be > 0, got {self.time_budget}")
+        for name in ("stall_kicks", "max_kicks"):
+            val = getattr(self, name)
+            if val is not None and val < 0:
+                raise ValueError(f"{name} must be >= 0, got {val}")
+
+
+def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
+                    source: str = "heatmap") -> np.ndarray:
+    """int32 (n, min(k, n-1)) candidate neighbours, nearest first."""
+    knn = knn_lists(coords, k)
+    if source == "knn":
+        return knn
+    e = heatmap.edges
+    return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
+
+
+class _Walk:
+    """The state of one ILS walk: current tour, best tour, RNG stream, journal."""
+
+    def __init__(self, tour: np.ndarray, length: float, seed: int) -> None:
+        self.tour = tour.copy()
+        self.best = tour.copy()
+        self.best_len = length
+        self.rng = np.random.default_rng(seed)
+        self.journal = np.empty((_JOURNAL_ROWS, 2), dtype=np.int64)
+
+    def run(self, coords: np.ndarray, neigh: np.ndarray, kicks: int, p: LSParams) -> int:
+        _, self.best_len, better = _kernels.ils(
+            coords, self.tour, self.best, self.best_len, neigh, kicks,
+            int(self.rng.integers(2**31 - 1)), p.window, True, self.journal,
+            p.lk_depth, p.lk_breadth, p.accept, p.three_opt)
+        return int(better)
+
+    def adopt(self, other: _Walk) -> None:
+        self.tour[:] = other.best
+        self.best[:] = other.best
+        self.best_len = other.best_len
+
+
+class LS:
+    name = "ls"
+
+    def __init__(self, params: LSParams) -> None:
+        self.params = params
+
+    def decode(self, heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext) -> np.ndarray:
+        p = self.params
+        n = coords.shape[0]
+        e = heatmap.edges
+        order = np.lexsort((e.length, -heatmap.p)).astype(np.int64)
+        tour = _kernels.greedy_tour(coords, e.u, e.v, order, grid_side(n))
+        if n < 4:
+            return tour
+        neigh = candidate_lists(heatmap, coords, p.k, p.candidates)
+        tour = two_opt(coords, tour, neigh, ctx, or_opt=True)
+        length = tour_length(coords, tour)
+        ctx.improved(length)
+        if n < 8 or ctx.should_stop():
+            return tour
+
+        t_end = None
+        stall_limit = None
+        max_kicks = p.max_kicks
+        if ctx.deadline is None:
+            if p.time_budget is not None:
+                t_end = time.monotonic() + p.time_budget
+            stall_limit = p.stall_kicks if p.stall_kicks is not None else 20 * n
+            if max_kicks is None:
+                max_kicks = min(50 * n, 500_000)
+        walks = [_Walk(tour, length, ctx.seed * 7919 + w) for w in range(p.threads)]
+        pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
+        kicks = chunk_kicks(n)
+        done = 0
+        stall = 0
+        best_len = length
+        try:
+            while True:
+                if ctx.should_stop() or (t_end is not None and time.monotonic() >= t_end):
+                    break
+                if max_kicks is not None:
+                    kicks = min(kicks, max_kicks - done)
+                    if kicks <= 0:
+                        break
+                if pool is None:
+                    walks[0].run(coords, neigh, kicks, p)
+                else:
+                    list(pool.map(lambda w, kk=kicks: w.run(coords, neigh, kk, p), walks))
+                done += kicks
+                lead = min(walks, key=lambda w: w.best_len)
+                for w in walks:
+                    if w is not lead and w.best_len > lead.best_len + 1e-12:
+                        w.adopt(lead)
+                if lead.best_len < best_len - 1e-12:
+                    best_len = lead.best_len
+                    stall = 0
+                    ctx.improved(best_len)
+                else:
+                    stall += kicks
+                    if stall_limit is not None and stall >= stall_limit:
+                        break
+        finally:
+            if pool is not None:
+                pool.shutdown()
+        return min(walks, key=lambda w: w.best_len).best.copy()
+
+
+@DECODERS.register("ls")
+def _make(**params: object) -> LS:
+    return LS(build_params(LSParams, "decoder_params", params))
