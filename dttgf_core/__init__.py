@@ -3,22 +3,37 @@
     >>> import numpy as np, dttgf_core
     >>> result = dttgf_core.solve(np.random.rand(1000, 2), seed=1)
     >>> result.tour, result.length
+
+Attributes are resolved lazily (PEP 562) so that importing a sub-module, e.g.
+``dttgf_core.decoders`` for its registry, does not pull in scipy or numba.
 """
 
-from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
-from dttgf_core.decoders import DECODERS, get_decoder
-from dttgf_core.errors import (
-    CancelledError,
-    DTTGFError,
-    InvalidInputError,
-    ModelError,
-    TooLargeError,
-    UnknownNameError,
-)
-from dttgf_core.pipeline import STAGES, SolveResult, build_heatmap, solve
-from dttgf_core.subsolvers import SUBSOLVERS, get_subsolver
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+_EXPORTS = {
+    "Callbacks": "dttgf_core.callbacks",
+    "NullCallbacks": "dttgf_core.callbacks",
+    "SearchContext": "dttgf_core.callbacks",
+    "DECODERS": "dttgf_core.decoders",
+    "get_decoder": "dttgf_core.decoders",
+    "SUBSOLVERS": "dttgf_core.subsolvers",
+    "get_subsolver": "dttgf_core.subsolvers",
+    "CancelledError": "dttgf_core.errors",
+    "DTTGFError": "dttgf_core.errors",
+    "InvalidInputError": "dttgf_core.errors",
+    "ModelError": "dttgf_core.errors",
+    "TooLargeError": "dttgf_core.errors",
+    "UnknownNameError": "dttgf_core.errors",
+    "STAGES": "dttgf_core.pipeline",
+    "SolveResult": "dttgf_core.pipeline",
+    "build_heatmap": "dttgf_core.pipeline",
+    "solve": "dttgf_core.pipeline",
+}
 
 __all__ = [
     "DECODERS",
@@ -39,3 +54,29 @@ __all__ = [
     "get_subsolver",
     "solve",
 ]
+
+if TYPE_CHECKING:
+    from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
+    from dttgf_core.decoders import DECODERS, get_decoder
+    from dttgf_core.errors import (
+        CancelledError,
+        DTTGFError,
+        InvalidInputError,
+        ModelError,
+        TooLargeError,
+        UnknownNameError,
+    )
+    from dttgf_core.pipeline import STAGES, SolveResult, build_heatmap, solve
+    from dttgf_core.subsolvers import SUBSOLVERS, get_subsolver
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'dttgf_core' has no attribute {name!r}") from None
+    return getattr(importlib.import_module(module), name)
+
+
+def __dir__() -> list[str]:
+    return [*__all__, "__version__"]

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dttgf_core import _kernels
+from dttgf_core._lazy import lazy_module
 from dttgf_core.graph import EdgeSet, Heatmap
+
+_kernels = lazy_module("dttgf_core._kernels")
 
 
 class HeatmapMerger:

@@ -15,8 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dttgf_core import _kernels
+from dttgf_core._lazy import lazy_module
 from dttgf_core.graph import EdgeSet
+
+_kernels = lazy_module("dttgf_core._kernels")
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
-from dttgf_core.decoders import _kernels
+
+_kernels = lazy_module("dttgf_core.decoders._kernels")
 
 # Moves per kernel call: small enough that the deadline and cancel flag are
 # polled every few tens of milliseconds even at n = 100k.

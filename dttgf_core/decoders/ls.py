@@ -31,12 +31,14 @@ from typing import Literal
 
 import numpy as np
 
+from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
-from dttgf_core.decoders import _kernels
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.decoders.localsearch import tour_length, two_opt
 from dttgf_core.graph import Heatmap, knn_lists
 from dttgf_core.params import build_params
+
+_kernels = lazy_module("dttgf_core.decoders._kernels")
 
 _JOURNAL_ROWS = 1 << 16
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from dttgf_core.sampling import SubgraphBatch
+
 from dttgf_core.registry import Registry
-from dttgf_core.sampling import SubgraphBatch
 
 
 @runtime_checkable

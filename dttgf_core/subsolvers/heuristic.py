@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from dttgf_core.sampling import SubgraphBatch
+
+from dttgf_core._lazy import lazy_module
 from dttgf_core.params import build_params
-from dttgf_core.sampling import SubgraphBatch
-from dttgf_core.subsolvers import _kernels
 from dttgf_core.subsolvers.base import SUBSOLVERS
+
+_kernels = lazy_module("dttgf_core.subsolvers._kernels")
+
+# ILS kicks per sub-graph: 0.30% above optimal at |Vsub| = 100 (see _kernels.py).
+DEFAULT_ITERATIONS = 500
 
 
 @dataclass(frozen=True)
@@ -17,7 +25,7 @@ class HeuristicParams:
     """iterations: ILS kicks per sub-graph (500: about 0.3% above optimal at |Vsub| = 100,
     1.2 s per 500 sub-graphs on one core). subgraph_size: |Vsub| (the paper's 100)."""
 
-    iterations: int = _kernels.DEFAULT_ITERATIONS
+    iterations: int = DEFAULT_ITERATIONS
     subgraph_size: int = 100
 
     def __post_init__(self) -> None:

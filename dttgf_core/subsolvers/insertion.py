@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from dttgf_core.sampling import SubgraphBatch
+
+from dttgf_core._lazy import lazy_module
 from dttgf_core.params import build_params
-from dttgf_core.sampling import SubgraphBatch
-from dttgf_core.subsolvers import _kernels
 from dttgf_core.subsolvers.base import SUBSOLVERS
+
+_kernels = lazy_module("dttgf_core.subsolvers._kernels")
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,14 @@ sub-graph are scaled back by the sub-graph's scale before the softmax.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from dttgf_core.sampling import SubgraphBatch
+
 from dttgf_core.params import build_params
-from dttgf_core.sampling import SubgraphBatch
 from dttgf_core.subsolvers.base import SUBSOLVERS
 
 # The SoftDist paper's tuned temperatures (n, tau).

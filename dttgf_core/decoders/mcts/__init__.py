@@ -66,12 +66,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.decoders.localsearch import tour_length
-from dttgf_core.decoders.mcts import _kernels
 from dttgf_core.graph import Heatmap, knn_lists
 from dttgf_core.params import build_params
+
+_kernels = lazy_module("dttgf_core.decoders.mcts._kernels")
 
 # Work units (candidate scans plus reversal swaps) per round: about 5 ms on
 # one core, so deadlines and cancels are seen within that, and a search that
