@@ -101,7 +101,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-untyped-def]
+    """The ``dttgf`` parser; ``extend(subparsers)`` may add commands (the service's)."""
     from dttgf_core.decoders import DECODERS
     from dttgf_core.subsolvers import SUBSOLVERS
 
@@ -134,11 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--count", type=int, default=16)
     common(b)
     b.set_defaults(func=_cmd_bench)
+    if extend is not None:
+        extend(sub)
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = build_parser()
+def main(argv: list[str] | None = None, extend=None) -> int:  # type: ignore[no-untyped-def]
+    ap = build_parser(extend)
     args = ap.parse_args(argv)
     try:
         return int(args.func(args))

@@ -45,6 +45,9 @@ class SolveResult:
             iterations, ``cancelled``, ``time_limit_hit``).
         heatmap: the final heatmap over the distinct points (unit square), or None
             when the instance was trivial.
+        graph: the Delaunay graph of the distinct points (None when trivial).
+        merged_heatmap: the heatmap before the warm-up, i.e. what a cache keyed
+            by coordinates and solver can replay (None when trivial).
     """
 
     tour: np.ndarray
@@ -55,6 +58,8 @@ class SolveResult:
     timings: dict[str, float]
     stats: dict[str, Any] = field(default_factory=dict)
     heatmap: Heatmap | None = None
+    graph: EdgeSet | None = None
+    merged_heatmap: Heatmap | None = None
 
 
 class _Stages:
@@ -157,6 +162,8 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
     stats: dict[str, Any] = {"n": inst.n, "n_unique": inst.n_unique}
     st = _Stages(cb)
 
+    merged: Heatmap | None = None
+
     def finish(unique_tour: np.ndarray, hm: Heatmap | None) -> SolveResult:
         tour = expand_tour(inst, unique_tour.astype(np.int32))
         stats["cancelled"] = ctx.cancelled
@@ -164,7 +171,7 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
         stats["elapsed_s"] = time.monotonic() - t0
         return SolveResult(tour=tour, length=tour_length(inst.coords, tour), solver=solver,
                            decoder=decoder, seed=seed, timings=st.timings, stats=stats,
-                           heatmap=hm)
+                           heatmap=hm, graph=graph, merged_heatmap=merged)
 
     unit = inst.unit
     if inst.n_unique <= 3:
@@ -179,6 +186,7 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
         stats.update(hstats)
     else:
         stats["heatmap_cached"] = True
+    merged = heatmap
 
     if warmup is None:
         warmup = isinstance(sub, OneStageSolver)

@@ -17,10 +17,20 @@ class Registry(Generic[T]):
         self._field = field
         self._factories: dict[str, Callable[..., T]] = {}
 
-    def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
+    def register(self, name: str, *, params_class: type | None = None,
+                 kind: str | None = None) -> Callable[[Callable[..., T]], Callable[..., T]]:
+        """Register ``factory(**params)`` under ``name``.
+
+        ``params_class`` (the plug-in's frozen params dataclass) and ``kind`` are
+        kept on the factory so that callers can validate parameters and list
+        plug-ins without instantiating them.
+        """
+
         def deco(factory: Callable[..., T]) -> Callable[..., T]:
             if name in self._factories:
                 raise ValueError(f"{self._field} {name!r} registered twice")
+            factory.params_class = params_class  # type: ignore[attr-defined]
+            factory.kind = kind  # type: ignore[attr-defined]
             self._factories[name] = factory
             return factory
 

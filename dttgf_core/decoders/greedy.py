@@ -54,6 +54,6 @@ class Greedy:
         return tour
 
 
-@DECODERS.register("greedy")
+@DECODERS.register("greedy", params_class=GreedyParams, kind="decoder")
 def _make(**params: object) -> Greedy:
     return Greedy(build_params(GreedyParams, "decoder_params", params))

@@ -202,6 +202,6 @@ class LS:
         return min(walks, key=lambda w: w.best_len).best.copy()
 
 
-@DECODERS.register("ls")
+@DECODERS.register("ls", params_class=LSParams, kind="decoder")
 def _make(**params: object) -> LS:
     return LS(build_params(LSParams, "decoder_params", params))

@@ -92,6 +92,6 @@ class Sample2Opt:
         return tour
 
 
-@DECODERS.register("sample2opt")
+@DECODERS.register("sample2opt", params_class=Sample2OptParams, kind="decoder")
 def _make(**params: object) -> Sample2Opt:
     return Sample2Opt(build_params(Sample2OptParams, "decoder_params", params))

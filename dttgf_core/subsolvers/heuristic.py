@@ -50,6 +50,6 @@ class Heuristic:
         )
 
 
-@SUBSOLVERS.register("heuristic")
+@SUBSOLVERS.register("heuristic", params_class=HeuristicParams, kind="one-stage")
 def _make(**params: object) -> Heuristic:
     return Heuristic(build_params(HeuristicParams, "solver_params", params))

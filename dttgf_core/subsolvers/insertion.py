@@ -39,6 +39,6 @@ class Insertion:
         return _kernels.insertion_batch(np.ascontiguousarray(batch.coords))
 
 
-@SUBSOLVERS.register("insertion")
+@SUBSOLVERS.register("insertion", params_class=InsertionParams, kind="one-stage")
 def _make(**params: object) -> Insertion:
     return Insertion(build_params(InsertionParams, "solver_params", params))

@@ -83,6 +83,6 @@ class SoftDist:
         return 0.5 * (p + p.transpose(0, 2, 1))
 
 
-@SUBSOLVERS.register("softdist")
+@SUBSOLVERS.register("softdist", params_class=SoftDistParams, kind="two-stage")
 def _make(**params: object) -> SoftDist:
     return SoftDist(build_params(SoftDistParams, "solver_params", params))

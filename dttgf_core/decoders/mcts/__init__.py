@@ -322,6 +322,6 @@ class MCTS:
         return best
 
 
-@DECODERS.register("mcts")
+@DECODERS.register("mcts", params_class=MCTSParams, kind="decoder")
 def _make(**params: object) -> MCTS:
     return MCTS(build_params(MCTSParams, "decoder_params", params))

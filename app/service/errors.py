@@ -1,0 +1,71 @@
+"""Service errors, and the one mapping of every dttgf error to HTTP and gRPC codes.
+
+All service errors derive from :class:`dttgf_core.errors.DTTGFError`, so the
+library's hierarchy is the service's too; REST and gRPC translate with
+:func:`http_status` and :func:`grpc_code_name` and nowhere else.
+"""
+
+from __future__ import annotations
+
+from dttgf_core.errors import DTTGFError, InvalidInputError, TooLargeError
+
+
+class BadRequestError(DTTGFError):
+    """The request could not be parsed at all (malformed JSON, wrong content type)."""
+
+
+class JobNotFoundError(DTTGFError):
+    def __init__(self, job_id: str) -> None:
+        self.job_id = job_id
+        super().__init__(f"no job with id {job_id!r}")
+
+
+class ResultNotReadyError(DTTGFError):
+    def __init__(self, job_id: str, status: str, reason: str | None = None) -> None:
+        self.job_id = job_id
+        self.status = status
+        msg = f"job {job_id} is {status}; its result is not available"
+        super().__init__(f"{msg}: {reason}" if reason else msg)
+
+
+class ServiceUnavailableError(DTTGFError):
+    """Redis is unreachable, or no worker answered in time."""
+
+
+_HTTP: list[tuple[type[BaseException], int]] = [
+    (TooLargeError, 413),
+    (InvalidInputError, 422),
+    (BadRequestError, 400),
+    (JobNotFoundError, 404),
+    (ResultNotReadyError, 409),
+    (ServiceUnavailableError, 503),
+]
+_GRPC: list[tuple[type[BaseException], str]] = [
+    (TooLargeError, "RESOURCE_EXHAUSTED"),
+    (InvalidInputError, "INVALID_ARGUMENT"),
+    (BadRequestError, "INVALID_ARGUMENT"),
+    (JobNotFoundError, "NOT_FOUND"),
+    (ResultNotReadyError, "FAILED_PRECONDITION"),
+    (ServiceUnavailableError, "UNAVAILABLE"),
+]
+
+TITLES = {400: "Bad request", 404: "Not found", 409: "Conflict", 413: "Too large",
+          422: "Invalid input", 503: "Service unavailable", 500: "Internal error"}
+
+
+def http_status(exc: BaseException) -> int:
+    for cls, code in _HTTP:
+        if isinstance(exc, cls):
+            return code
+    return 500
+
+
+def grpc_code_name(exc: BaseException) -> str:
+    for cls, code in _GRPC:
+        if isinstance(exc, cls):
+            return code
+    return "INTERNAL"
+
+
+def error_field(exc: BaseException) -> str | None:
+    return getattr(exc, "field", None)

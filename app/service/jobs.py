@@ -1,0 +1,211 @@
+"""The service layer: submit, inspect, cancel and fetch plans.
+
+REST routes and the gRPC servicer call only these functions; workers run
+``workers.jobs.plan`` (enqueued by dotted path, so this process never imports
+numba or torch).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+import uuid
+from typing import Any
+
+import numpy as np
+import redis
+from rq import Queue
+
+from app.core.config import Settings
+from app.service import codec
+from app.service.errors import ResultNotReadyError, ServiceUnavailableError
+from app.service.schemas import (
+    TERMINAL,
+    Catalog,
+    ErrorInfo,
+    JobView,
+    PlanRequest,
+    PlanResult,
+    Progress,
+    SolverInfo,
+)
+from app.service.store import (
+    RUNNING,
+    JobStore,
+    cancel_key,
+    job_key,
+    sites_key,
+    workers_alive,
+)
+from dttgf_core.errors import InvalidInputError, TooLargeError
+
+PLAN_FUNC = "workers.jobs.plan"
+
+
+class PlannerService:
+    """One instance per process; holds the Redis client and the queues."""
+
+    def __init__(self, r: redis.Redis, settings: Settings) -> None:
+        self.r = r
+        self.settings = settings
+        self.store = JobStore(r, settings)
+        self.queue = Queue(settings.queue_name, connection=r)
+        self.sync_queue = Queue(settings.sync_queue_name, connection=r)
+
+    # ------------------------------------------------------------ validation
+    def validate(self, req: PlanRequest, *, sync: bool = False) -> dict[str, Any]:
+        """Checks that need settings or registries; returns the job parameters."""
+        from dttgf_core.decoders import DECODERS
+        from dttgf_core.params import build_params
+        from dttgf_core.subsolvers import SUBSOLVERS
+
+        n = len(req.sites)
+        limit = self.settings.sync_max_sites if sync else self.settings.max_sites
+        if n > limit:
+            where = "synchronous solve" if sync else "a job"
+            raise TooLargeError(f"sites: {n} sites exceed the limit of {limit} for {where}")
+        for field, reg, name, params in (("solver", SUBSOLVERS, req.solver, req.solver_params),
+                                          ("decoder", DECODERS, req.decoder, req.decoder_params)):
+            factory = reg.factory(name)  # raises UnknownNameError naming the field
+            cls = getattr(factory, "params_class", None)
+            if cls is not None:
+                build_params(cls, f"{field}_params", params or {})
+        tl = req.time_limit_s
+        if tl is None:
+            tl = self.settings.default_time_limit_s
+        if tl > self.settings.max_time_limit_s:
+            raise InvalidInputError("time_limit_s", f"{tl} exceeds the maximum of "
+                                    f"{self.settings.max_time_limit_s} s")
+        try:
+            home = req.home_index()
+        except ValueError as exc:
+            raise InvalidInputError("home", str(exc)) from None
+        return {"solver": req.solver, "decoder": req.decoder, "warmup": req.warmup,
+                "time_limit_s": tl, "seed": req.seed, "home": home,
+                "solver_params": req.solver_params or {},
+                "decoder_params": req.decoder_params or {}}
+
+    # ------------------------------------------------------------ jobs
+    def submit(self, req: PlanRequest, *, sync: bool = False) -> JobView:
+        params = self.validate(req, sync=sync)
+        job_id = uuid.uuid4().hex
+        if req.kind == "geo":
+            coords = np.array([(s.lat, s.lon) for s in req.sites], dtype=np.float64)
+        else:
+            coords = np.array([(s.x, s.y) for s in req.sites], dtype=np.float64)
+        ids = [s.id for s in req.sites] if req.sites[0].id is not None else None
+        now = time.time()
+        ttl = self.settings.pending_ttl_s
+        timeout = math.ceil(params["time_limit_s"] + self.settings.job_timeout_margin_s)
+        try:
+            p = self.r.pipeline()
+            p.set(sites_key(job_id), codec.pack(coords=coords), ex=ttl)
+            p.hset(job_key(job_id), mapping={
+                "status": "queued", "created_at": str(now), "n": str(len(req.sites)),
+                "kind": req.kind, "attempts": "0",
+                "params": _json(params), "ids": _json(ids), "progress": _json({})})
+            p.expire(job_key(job_id), ttl)
+            p.execute()
+            queue = self.sync_queue if sync else self.queue
+            queue.enqueue_call(PLAN_FUNC, args=(job_id,), job_id=job_id, timeout=timeout,
+                               result_ttl=0, failure_ttl=self.settings.result_ttl_s,
+                               ttl=ttl)
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        return self.view(job_id)
+
+    def view(self, job_id: str) -> JobView:
+        h = self.store.get(job_id)
+        err = h.get("error")
+        return JobView(
+            job_id=job_id, status=h["status"], progress=Progress(**(h.get("progress") or {})),
+            error=ErrorInfo(**err) if err else None, n_sites=int(h.get("n", 0)),
+            attempts=int(h.get("attempts", 0)),
+            created_at=_float(h.get("created_at")), started_at=_float(h.get("started_at")),
+            finished_at=_float(h.get("finished_at")))
+
+    def cancel(self, job_id: str) -> JobView:
+        """A queued job never runs; a running one stops within about a second."""
+        h = self.store.get(job_id)
+        status = h["status"]
+        try:
+            if status == "queued":
+                # Mark first: a worker that dequeues it meanwhile sees "cancelled".
+                self.store.finish(job_id, "cancelled",
+                                  error={"type": "cancelled", "message": "cancelled while queued"})
+                from rq.job import Job
+
+                with contextlib.suppress(Exception):
+                    Job.fetch(job_id, connection=self.r).cancel()
+            elif status == "running":
+                self.r.set(cancel_key(job_id), b"1", ex=self.settings.pending_ttl_s)
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        return self.view(job_id)
+
+    def result(self, job_id: str) -> PlanResult:
+        h = self.store.get(job_id)
+        res = h.get("result")
+        if h["status"] not in TERMINAL or res is None:
+            err = h.get("error")
+            raise ResultNotReadyError(job_id, h["status"], err["message"] if err else None)
+        return PlanResult(**res)
+
+    def wait(self, job_id: str, timeout_s: float) -> PlanResult:
+        """Block until the job is terminal (synchronous solve)."""
+        deadline = time.monotonic() + timeout_s
+        delay = 0.01
+        while True:
+            view = self.view(job_id)
+            if view.status in TERMINAL:
+                return self.result(job_id)
+            if time.monotonic() > deadline:
+                self.cancel(job_id)
+                raise ServiceUnavailableError(
+                    f"no worker finished job {job_id} within {timeout_s:.0f} s "
+                    f"(status {view.status}); it was cancelled")
+            time.sleep(delay)
+            delay = min(0.1, delay * 1.5)
+
+    # ------------------------------------------------------------ service info
+    def ready(self) -> dict[str, Any]:
+        try:
+            self.r.ping()
+            workers = workers_alive(self.r)
+            running = self.r.scard(RUNNING)
+            queued = self.queue.count + self.sync_queue.count
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        if not workers:
+            raise ServiceUnavailableError("no worker is alive")
+        return {"redis": "ok", "workers": sorted(workers), "queued": queued, "running": running}
+
+
+def catalog() -> Catalog:
+    """Every registered solver and decoder with its parameters and defaults."""
+    from dttgf_core.decoders import DECODERS
+    from dttgf_core.params import describe_params
+    from dttgf_core.subsolvers import SUBSOLVERS
+
+    def infos(reg, kind_of) -> list[SolverInfo]:  # type: ignore[no-untyped-def]
+        out = []
+        for name in reg.names():
+            f = reg.factory(name)
+            cls = getattr(f, "params_class", None)
+            out.append(SolverInfo(name=name, kind=kind_of(f),
+                                  params=describe_params(cls) if cls else {}))
+        return out
+
+    return Catalog(solvers=infos(SUBSOLVERS, lambda f: f.kind or "unknown"),
+                   decoders=infos(DECODERS, lambda f: f.kind or "decoder"))
+
+
+def _json(v: Any) -> str:
+    import json
+
+    return json.dumps(v)
+
+
+def _float(v: str | None) -> float | None:
+    return float(v) if v not in (None, "", "None") else None

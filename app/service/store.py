@@ -1,0 +1,105 @@
+"""Redis access: the connection, key names and the job hash.
+
+A job lives in the hash ``dttgf:job:<id>`` (status, timestamps, progress, the
+request's parameters, the result) beside ``dttgf:job:<id>:sites`` (the site
+coordinates, binary). Running jobs are in the set ``dttgf:running`` and hold a
+lease key renewed by their worker; workers announce themselves with
+``dttgf:worker:<name>`` keys.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import redis
+
+from app.core.config import Settings
+from app.service.errors import JobNotFoundError, ServiceUnavailableError
+
+RUNNING = "dttgf:running"
+
+
+def job_key(job_id: str) -> str:
+    return f"dttgf:job:{job_id}"
+
+
+def sites_key(job_id: str) -> str:
+    return f"dttgf:job:{job_id}:sites"
+
+
+def cancel_key(job_id: str) -> str:
+    return f"dttgf:job:{job_id}:cancel"
+
+
+def lease_key(job_id: str) -> str:
+    return f"dttgf:job:{job_id}:lease"
+
+
+def worker_key(name: str) -> str:
+    return f"dttgf:worker:{name}"
+
+
+def connect(settings: Settings, *, blocking: bool = False) -> redis.Redis:
+    """A client for ``settings.redis_url`` (bytes responses: RQ needs them).
+
+    ``blocking`` clients (the worker's queue connection) have no read timeout:
+    RQ waits on the queue with a blocking pop longer than any sane timeout.
+    """
+    if not settings.redis_url:
+        raise ServiceUnavailableError("DTTGF_REDIS_URL is not set (dttgf serve starts one)")
+    timeout = None if blocking else settings.redis_socket_timeout_s
+    return redis.Redis.from_url(settings.redis_url, socket_timeout=timeout,
+                                socket_connect_timeout=settings.redis_socket_timeout_s,
+                                health_check_interval=30)
+
+
+def _decode(raw: dict[bytes, bytes]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        key = k.decode()
+        text = v.decode()
+        out[key] = json.loads(text) if key in JSON_FIELDS else text
+    return out
+
+
+JSON_FIELDS = {"progress", "error", "result", "params", "ids", "geo"}
+
+
+class JobStore:
+    """Typed access to job hashes. Redis errors surface as ServiceUnavailableError."""
+
+    def __init__(self, r: redis.Redis, settings: Settings) -> None:
+        self.r = r
+        self.settings = settings
+
+    def get(self, job_id: str) -> dict[str, Any]:
+        try:
+            raw = self.r.hgetall(job_key(job_id))
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        if not raw:
+            raise JobNotFoundError(job_id)
+        return _decode(raw)
+
+    def update(self, job_id: str, **fields: Any) -> None:
+        enc = {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
+        self.r.hset(job_key(job_id), mapping=enc)
+
+    def finish(self, job_id: str, status: str, **fields: Any) -> None:
+        """Move to a terminal state and start the result TTL on every key of the job."""
+        ttl = self.settings.result_ttl_s
+        enc = {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
+        enc.update(status=status, finished_at=str(time.time()))
+        p = self.r.pipeline()
+        p.hset(job_key(job_id), mapping=enc)
+        for key in (job_key(job_id), sites_key(job_id)):
+            p.expire(key, ttl)
+        p.delete(cancel_key(job_id), lease_key(job_id))
+        p.srem(RUNNING, job_id)
+        p.execute()
+
+
+def workers_alive(r: redis.Redis) -> list[str]:
+    return [k.decode().rsplit(":", 1)[1] for k in r.scan_iter("dttgf:worker:*", count=100)]

@@ -1,0 +1,205 @@
+"""End-to-end: REST API in-process, real Redis, real worker processes."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import redis
+from fastapi.testclient import TestClient
+
+from app.api.main import create_app
+from tests.app.conftest import (
+    WorkerPool,
+    free_port,
+    make_settings,
+    redis_server_binary,
+    wait_status,
+)
+from tests.naive import is_permutation
+
+TERMINAL = {"succeeded", "failed", "cancelled"}
+
+
+def planar_sites(n: int, seed: int, scale: float = 5000.0) -> list[dict]:
+    pts = np.random.default_rng(seed).random((n, 2)) * scale
+    return [{"id": f"p{i}", "x": float(x), "y": float(y)} for i, (x, y) in enumerate(pts)]
+
+
+def closed_length(pts: np.ndarray, tour: list[int]) -> float:
+    p = pts[tour + tour[:1]]
+    return float(np.hypot(*np.diff(p, axis=0).T).sum())
+
+
+def haversine_closed(lat: np.ndarray, lon: np.ndarray, tour: list[int]) -> float:
+    r = 6_371_008.8
+    t = tour + tour[:1]
+    la, lo = np.radians(lat[t]), np.radians(lon[t])
+    dla, dlo = np.diff(la), np.diff(lo)
+    a = np.sin(dla / 2) ** 2 + np.cos(la[:-1]) * np.cos(la[1:]) * np.sin(dlo / 2) ** 2
+    return float((2 * r * np.arcsin(np.sqrt(a))).sum())
+
+
+def test_submit_poll_result(client: TestClient, pool: WorkerPool) -> None:
+    sites = planar_sites(300, 1)
+    resp = client.post("/v1/jobs", json={"sites": sites, "home": "p17", "time_limit_s": 1.5,
+                                         "decoder": "ls", "seed": 3})
+    assert resp.status_code == 202
+    job_id = resp.json()["job_id"]
+    assert resp.headers["location"] == f"/v1/jobs/{job_id}"
+    seen = {wait_status(client, job_id, TERMINAL | {"running"})["status"]}
+    view = wait_status(client, job_id, TERMINAL)
+    seen.add(view["status"])
+    assert view["status"] == "succeeded" and view["progress"]["fraction"] == 1.0
+    res = client.get(f"/v1/jobs/{job_id}/result").json()
+    assert res["tour"][0] == "p17" and res["tour_indices"][0] == 17
+    assert is_permutation(np.array(res["tour_indices"]), 300)
+    pts = np.array([(s["x"], s["y"]) for s in sites])
+    assert math.isclose(res["length_m"], closed_length(pts, res["tour_indices"]), rel_tol=1e-9)
+    assert res["solver"] == "softdist" and res["decoder"] == "ls" and res["seed"] == 3
+    assert set(res["timings"]) >= {"delaunay", "decode"}
+
+
+def test_result_is_409_until_finished(client: TestClient, pool: WorkerPool) -> None:
+    job = client.post("/v1/jobs", json={"sites": planar_sites(2000, 2), "time_limit_s": 3}).json()
+    r = client.get(f"/v1/jobs/{job['job_id']}/result")
+    assert r.status_code == 409
+    assert r.headers["content-type"].startswith("application/problem+json")
+    wait_status(client, job["job_id"], TERMINAL)
+    assert client.get(f"/v1/jobs/{job['job_id']}/result").status_code == 200
+
+
+def test_geographic_sites_start_at_home_and_match_haversine(client: TestClient,
+                                                            pool: WorkerPool) -> None:
+    rng = np.random.default_rng(4)
+    lat = 59.3 + rng.random(150) * 0.3
+    lon = 18.0 + rng.random(150) * 0.5
+    sites = [{"id": i, "lat": float(a), "lon": float(b)}
+             for i, (a, b) in enumerate(zip(lat, lon, strict=True))]
+    job = client.post("/v1/jobs", json={"sites": sites, "home": 42, "time_limit_s": 1}).json()
+    assert wait_status(client, job["job_id"], TERMINAL)["status"] == "succeeded"
+    res = client.get(f"/v1/jobs/{job['job_id']}/result").json()
+    assert res["tour"][0] == 42
+    hav = haversine_closed(lat, lon, res["tour_indices"])
+    assert abs(res["length_m"] / hav - 1) < 0.005
+
+
+def test_cancel_queued_job_never_runs(redis_client: redis.Redis, pool: WorkerPool) -> None:
+    parked = {"queue_name": "dttgf-test-parked"}
+    with TestClient(create_app(make_settings(**parked))) as c:
+        job = c.post("/v1/jobs", json={"sites": planar_sites(50, 5)}).json()
+        assert c.get(f"/v1/jobs/{job['job_id']}").json()["status"] == "queued"
+        assert c.delete(f"/v1/jobs/{job['job_id']}").json()["status"] == "cancelled"
+        # A worker on that queue now drains it: the cancelled job must not run.
+        pool.start({"DTTGF_QUEUE_NAME": "dttgf-test-parked"}, burst=True).wait(timeout=300)
+        view = c.get(f"/v1/jobs/{job['job_id']}").json()
+        assert view["status"] == "cancelled" and view["started_at"] is None
+        assert c.get(f"/v1/jobs/{job['job_id']}/result").status_code == 409
+
+
+def test_cancel_running_job_keeps_best_tour(client: TestClient, pool: WorkerPool) -> None:
+    job = client.post("/v1/jobs", json={"sites": planar_sites(3000, 6), "time_limit_s": 60,
+                                        "decoder": "ls"}).json()
+    deadline = time.monotonic() + 60
+    while True:
+        view = client.get(f"/v1/jobs/{job['job_id']}").json()
+        if view["status"] == "running" and view["progress"].get("stage") == "decode":
+            break
+        assert time.monotonic() < deadline, view
+        time.sleep(0.05)
+    t = time.monotonic()
+    client.delete(f"/v1/jobs/{job['job_id']}")
+    view = wait_status(client, job["job_id"], TERMINAL, timeout=10)
+    assert view["status"] == "cancelled"
+    assert time.monotonic() - t < 2.5
+    res = client.get(f"/v1/jobs/{job['job_id']}/result").json()
+    assert res["status"] == "cancelled" and is_permutation(np.array(res["tour_indices"]), 3000)
+
+
+def test_repeat_hits_the_caches(client: TestClient, pool: WorkerPool) -> None:
+    body = {"sites": planar_sites(800, 7), "time_limit_s": 0.5}
+    first = client.post("/v1/jobs", json=body).json()["job_id"]
+    wait_status(client, first, TERMINAL)
+    second = client.post("/v1/jobs", json=body).json()["job_id"]
+    wait_status(client, second, TERMINAL)
+    a = client.get(f"/v1/jobs/{first}/result").json()
+    b = client.get(f"/v1/jobs/{second}/result").json()
+    assert a["cache"] == {"triangulation": False, "heatmap": False}
+    assert b["cache"] == {"triangulation": True, "heatmap": True}
+    assert "delaunay" not in b["timings"] and "subsolve" not in b["timings"]
+
+
+def test_killed_worker_job_still_finishes(client: TestClient, redis_client: redis.Redis,
+                                          pool: WorkerPool) -> None:
+    job = client.post("/v1/jobs", json={"sites": planar_sites(2000, 8), "time_limit_s": 6}).json()
+    job_id = job["job_id"]
+    wait_status(client, job_id, {"running"} | TERMINAL)
+    worker = redis_client.hget(f"dttgf:job:{job_id}", "worker").decode()
+    pid = int(worker.split("-")[-2])
+    os.kill(pid, signal.SIGKILL)
+    view = wait_status(client, job_id, TERMINAL, timeout=60)
+    # Retried once on the surviving worker.
+    assert view["status"] == "succeeded", view
+    assert view["attempts"] == 2
+    assert redis_client.hget(f"dttgf:job:{job_id}", "worker").decode() != worker
+
+
+def test_redis_down_gives_503_then_recovers(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    cmd = [redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", "",
+           "--appendonly", "no", "--dir", str(tmp_path)]
+
+    def start() -> subprocess.Popen:
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
+        r = redis.Redis(port=port)
+        for _ in range(100):
+            try:
+                r.ping()
+                return p
+            except redis.ConnectionError:
+                time.sleep(0.05)
+        raise RuntimeError("private redis did not start")
+
+    server = start()
+    settings = make_settings(redis_url=f"redis://127.0.0.1:{port}/0", redis_socket_timeout_s=1)
+    body = {"sites": planar_sites(20, 9)}
+    try:
+        with TestClient(create_app(settings)) as c:
+            ok = c.post("/v1/jobs", json=body)
+            assert ok.status_code == 202
+            job_id = ok.json()["job_id"]
+            server.terminate()
+            server.wait()
+            for resp in (c.post("/v1/jobs", json=body), c.get(f"/v1/jobs/{job_id}"),
+                         c.get("/readyz"), c.delete(f"/v1/jobs/{job_id}")):
+                assert resp.status_code == 503, resp.text
+                assert resp.headers["content-type"].startswith("application/problem+json")
+            assert c.get("/healthz").status_code == 200
+            server = start()
+            again = c.post("/v1/jobs", json=body)
+            assert again.status_code == 202
+    finally:
+        server.terminate()
+        server.wait()
+
+
+def test_sync_solve(client: TestClient, pool: WorkerPool) -> None:
+    sites = planar_sites(200, 10)
+    r = client.post("/v1/solve", json={"sites": sites, "time_limit_s": 0.5})
+    assert r.status_code == 200
+    assert is_permutation(np.array(r.json()["tour_indices"]), 200)
+
+
+def test_readyz_and_solvers(client: TestClient, pool: WorkerPool) -> None:
+    ready = client.get("/readyz")
+    assert ready.status_code == 200 and len(ready.json()["workers"]) >= 2
+    cat = client.get("/v1/solvers").json()
+    from dttgf_core.decoders import DECODERS
+    from dttgf_core.subsolvers import SUBSOLVERS
+
+    assert [s["name"] for s in cat["solvers"]] == SUBSOLVERS.names()
+    assert [d["name"] for d in cat["decoders"]] == DECODERS.names()

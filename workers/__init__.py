@@ -1,0 +1,1 @@
+"""Queue workers: run the DTTGF pipeline for jobs taken from Redis (RQ)."""

@@ -1,0 +1,171 @@
+"""The job function RQ runs: ``workers.jobs.plan(job_id)``."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import redis
+
+from app.core.config import get_settings
+from app.service import codec, geo
+from app.service.cache import ArtifactCache, heat_key, tri_key
+from app.service.schemas import PlanResult
+from app.service.store import RUNNING, JobStore, cancel_key, sites_key
+from workers.runtime import Lease
+
+log = logging.getLogger("dttgf.worker")
+
+# Progress fraction at the start of each stage; the decode stage then moves
+# with elapsed time against the time limit.
+_STAGE_START = {"delaunay": 0.0, "sampling": 0.03, "subsolve": 0.05, "merge": 0.25,
+                "warmup": 0.27, "decode": 0.35}
+
+
+class JobCallbacks:
+    """Pipeline callbacks that publish throttled progress and poll the cancel flag."""
+
+    def __init__(self, r: redis.Redis, store: JobStore, job_id: str, time_limit: float,
+                 to_metres, interval: float, cancel_poll: float) -> None:  # type: ignore[no-untyped-def]
+        self.r = r
+        self.store = store
+        self.job_id = job_id
+        self.t0 = time.monotonic()
+        self.time_limit = time_limit
+        self.to_metres = to_metres
+        self.interval = interval
+        self.cancel_poll = cancel_poll
+        self.stage: str | None = None
+        self.best: float | None = None
+        self._last_pub = 0.0
+        self._last_poll = 0.0
+        self._cancelled = False
+
+    def _publish(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_pub < self.interval:
+            return
+        self._last_pub = now
+        elapsed = now - self.t0
+        frac = _STAGE_START.get(self.stage or "", 0.0)
+        if self.stage in ("warmup", "decode"):
+            frac = max(frac, min(0.99, elapsed / max(self.time_limit, 1e-9)))
+        self.store.update(self.job_id, progress={
+            "stage": self.stage, "fraction": round(frac, 4),
+            "best_length_m": self.best, "elapsed_s": round(elapsed, 3)})
+
+    def on_stage_start(self, stage: str) -> None:
+        self.stage = stage
+        self._publish(force=True)
+
+    def on_stage_end(self, stage: str, seconds: float) -> None:
+        self._publish()
+
+    def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
+        self.best = float(self.to_metres(length))
+        self._publish()
+
+    def should_stop(self) -> bool:
+        now = time.monotonic()
+        if not self._cancelled and now - self._last_poll >= self.cancel_poll:
+            self._last_poll = now
+            self._cancelled = bool(self.r.exists(cancel_key(self.job_id)))
+        return self._cancelled
+
+
+def plan(job_id: str) -> None:
+    """Run one job. Never raises for bad data: failures are recorded on the job."""
+    from workers.worker import current_connection, current_name
+
+    settings = get_settings()
+    r = current_connection()
+    store = JobStore(r, settings)
+    try:
+        h = store.get(job_id)
+    except Exception:
+        log.warning("job %s vanished before it ran", job_id)
+        return
+    if h["status"] != "queued":
+        log.info("job %s is %s; not running it", job_id, h["status"])
+        return
+    attempts = int(h.get("attempts", 0)) + 1
+    me = current_name()
+    lease = Lease(r, job_id, me, settings.lease_ttl_s)
+    p = r.pipeline()
+    p.hset(f"dttgf:job:{job_id}", mapping={"status": "running", "started_at": str(time.time()),
+                                            "worker": me, "attempts": str(attempts)})
+    p.sadd(RUNNING, job_id)
+    p.execute()
+    lease.start()
+    t_start = time.monotonic()
+    try:
+        result = _run(r, settings, store, job_id, h)
+        status = "cancelled" if result.pop("_cancelled") else "succeeded"
+        result["status"] = status
+        store.finish(job_id, status, result=result,
+                     progress={"stage": "done", "fraction": 1.0,
+                               "best_length_m": result["length_m"],
+                               "elapsed_s": round(time.monotonic() - t_start, 3)})
+    except Exception as exc:
+        log.exception("job %s failed", job_id)
+        store.finish(job_id, "failed", error={"type": type(exc).__name__, "message": str(exc)})
+    finally:
+        lease.stop()
+        lease.join(timeout=1)
+
+
+def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore[no-untyped-def]
+         h: dict[str, Any]) -> dict[str, Any]:
+    import dttgf_core
+    from dttgf_core.instance import make_instance
+    from dttgf_core.subsolvers import get_subsolver
+
+    params = h["params"]
+    blob = r.get(sites_key(job_id))
+    if blob is None:
+        raise RuntimeError("the job's sites expired before it ran")
+    raw = codec.unpack(blob)["coords"]
+    is_geo = h["kind"] == "geo"
+    coords = geo.project(raw[:, 0], raw[:, 1]) if is_geo else raw
+    n = coords.shape[0]
+
+    inst = make_instance(coords)
+    cache = ArtifactCache(r, settings)
+    solver = get_subsolver(params["solver"], **params["solver_params"])
+    tkey = tri_key(inst.unit)
+    hkey = heat_key(inst.unit, params["solver"], params["solver_params"], solver.version)
+    graph = heatmap = None
+    if inst.n_unique > 3:
+        graph = cache.get_graph(tkey, inst.unit)
+        heatmap = cache.get_heatmap(hkey, inst.unit) if graph is not None else None
+    hits = {"triangulation": graph is not None, "heatmap": heatmap is not None}
+
+    cb = JobCallbacks(r, store, job_id, params["time_limit_s"], lambda x: x,
+                      settings.progress_interval_s, settings.cancel_poll_s)
+    res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
+                           warmup=params["warmup"], time_limit=params["time_limit_s"],
+                           seed=params["seed"], callbacks=cb,
+                           solver_params=params["solver_params"],
+                           decoder_params=params["decoder_params"],
+                           graph=graph, heatmap=heatmap)
+    if res.graph is not None and not hits["triangulation"]:
+        cache.put_graph(tkey, res.graph)
+    if res.merged_heatmap is not None and not hits["heatmap"]:
+        cache.put_heatmap(hkey, res.merged_heatmap)
+
+    tour = res.tour.astype(np.int64)
+    home = int(params["home"])
+    start = int(np.flatnonzero(tour == home)[0])
+    tour = np.roll(tour, -start)
+    length_m = geo.geodesic_length(raw[:, 0], raw[:, 1], tour) if is_geo else res.length
+    ids = h.get("ids")
+    out = PlanResult(
+        job_id=job_id, status="succeeded",
+        tour=[ids[i] for i in tour] if ids else tour.tolist(), tour_indices=tour.tolist(),
+        length_m=float(length_m), n_sites=n, solver=res.solver, decoder=res.decoder,
+        seed=res.seed, warmup=bool(res.stats.get("warmup", False)),
+        timings={k: round(v, 6) for k, v in res.timings.items()}, cache=hits).model_dump()
+    out["_cancelled"] = bool(res.stats.get("cancelled"))
+    return out

@@ -1,0 +1,159 @@
+"""Worker process set-up: thread caps, kernel preloading, heartbeats and the reaper."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import socket
+import threading
+import time
+import uuid
+
+import redis
+
+from app.core.config import Settings
+from app.service.store import RUNNING, JobStore, lease_key, worker_key
+
+log = logging.getLogger("dttgf.worker")
+
+
+def configure_threads(settings: Settings) -> dict[str, str]:
+    """Cap numba and BLAS/torch threads so that N workers share the cores.
+
+    Must run before numba is imported: numba reads these at import time.
+    ``workqueue`` is numba's built-in layer; jobs run in the worker's main
+    thread (RQ SimpleWorker, no fork), so its lack of fork safety never matters.
+    """
+    cores = os.cpu_count() or 1
+    numba_threads = settings.numba_threads or max(1, cores // settings.workers_per_host)
+    env = {
+        "NUMBA_THREADING_LAYER": "workqueue",
+        "NUMBA_NUM_THREADS": str(numba_threads),
+        "OMP_NUM_THREADS": str(settings.torch_threads),
+        "MKL_NUM_THREADS": str(settings.torch_threads),
+        "OPENBLAS_NUM_THREADS": str(settings.torch_threads),
+    }
+    for k, v in env.items():
+        os.environ.setdefault(k, v)
+    return {k: os.environ[k] for k in env}
+
+
+def preload() -> float:
+    """Import the pipeline and run every solver and decoder once on a tiny instance,
+    so numba kernels are loaded (or compiled) before the first job. Returns seconds."""
+    import numpy as np
+
+    import dttgf_core
+    from dttgf_core.decoders import DECODERS
+    from dttgf_core.subsolvers import SUBSOLVERS
+
+    t = time.perf_counter()
+    pts = np.random.default_rng(0).random((120, 2))
+    for solver in SUBSOLVERS.names():
+        dttgf_core.solve(pts, solver=solver, decoder="sample2opt", time_limit=2.0,
+                         solver_params={"subgraph_size": 30})
+    for decoder in DECODERS.names():
+        dttgf_core.solve(pts, decoder=decoder, time_limit=0.5)
+    return time.perf_counter() - t
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+
+
+class _Loop(threading.Thread):
+    def __init__(self, interval: float, name: str) -> None:
+        super().__init__(name=name, daemon=True)
+        self.interval = interval
+        self.stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                self.tick()
+            except redis.RedisError as exc:
+                log.warning("%s: redis error: %s", self.name, exc)
+            except Exception:
+                log.exception("%s failed", self.name)
+            self.stop_event.wait(self.interval)
+
+    def tick(self) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+
+class Heartbeat(_Loop):
+    """Announces the worker (for /readyz) with a key that expires if the process dies."""
+
+    def __init__(self, r: redis.Redis, name: str, ttl: float) -> None:
+        super().__init__(ttl / 3, "heartbeat")
+        self.r = r
+        self.key = worker_key(name)
+        self.ttl = ttl
+
+    def tick(self) -> None:
+        self.r.set(self.key, str(time.time()), px=int(self.ttl * 1000))
+
+    def stop(self) -> None:
+        super().stop()
+        with contextlib.suppress(redis.RedisError):
+            self.r.delete(self.key)
+
+
+class Lease(_Loop):
+    """Renews a running job's lease; a job whose lease lapses is presumed lost."""
+
+    def __init__(self, r: redis.Redis, job_id: str, owner: str, ttl: float) -> None:
+        super().__init__(ttl / 3, "lease")
+        self.r = r
+        self.key = lease_key(job_id)
+        self.owner = owner
+        self.ttl = ttl
+        self.tick()
+
+    def tick(self) -> None:
+        self.r.set(self.key, self.owner, px=int(self.ttl * 1000))
+
+
+class Reaper(_Loop):
+    """Finds running jobs whose worker died (lease lapsed): retries once, then fails.
+
+    Every worker runs one; ``SREM`` on the running set is the claim, so only one
+    reaper acts on a lost job even with workers on several hosts.
+    """
+
+    def __init__(self, r: redis.Redis, settings: Settings, requeue) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(max(0.5, settings.lease_ttl_s / 3), "reaper")
+        self.r = r
+        self.settings = settings
+        self.store = JobStore(r, settings)
+        self.requeue = requeue
+
+    def tick(self) -> None:
+        for raw in self.r.smembers(RUNNING):
+            job_id = raw.decode()
+            if self.r.exists(lease_key(job_id)):
+                continue
+            if not self.r.srem(RUNNING, job_id):
+                continue  # another reaper (or the worker itself) took it
+            try:
+                h = self.store.get(job_id)
+            except Exception:
+                continue
+            if h["status"] != "running":
+                continue
+            attempts = int(h.get("attempts", 0))
+            if attempts < self.settings.max_attempts:
+                log.warning("job %s lost its worker; retrying (attempt %d)", job_id,
+                            attempts + 1)
+                self.store.update(job_id, status="queued", progress={},
+                                  lost_worker=h.get("worker", "?"))
+                self.requeue(job_id, attempts)
+            else:
+                self.store.finish(job_id, "failed", error={
+                    "type": "worker_lost",
+                    "message": f"the worker running the job died {attempts} times "
+                               f"(last: {h.get('worker', '?')}); giving up"})
