@@ -68,6 +68,9 @@ class JobCallbacks:
         self._publish()
 
     def should_stop(self) -> bool:
+        # Polled every few ms while searching: also keeps the fraction moving
+        # between improvements.
+        self._publish()
         now = time.monotonic()
         if not self._cancelled and now - self._last_poll >= self.cancel_poll:
             self._last_poll = now
