@@ -78,10 +78,14 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None) -> i
         url, redis_handle = start_embedded_redis()
         print(f"dttgf: embedded Redis at {url}", file=sys.stderr)
     env = {**os.environ, "DTTGF_REDIS_URL": url, "DTTGF_WORKERS_PER_HOST": str(workers)}
+    if grpc_port is not None:
+        env["DTTGF_GRPC_PORT"] = str(grpc_port)
     api_cmd = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", host,
                "--port", str(port), "--log-level", "warning"]
     worker_cmd = [sys.executable, "-m", "workers"]
     procs: dict[str, subprocess.Popen] = {"api": subprocess.Popen(api_cmd, env=env)}
+    if grpc_port is not None:
+        procs["grpc"] = subprocess.Popen([sys.executable, "-m", "app.grpc"], env=env)
     for i in range(workers):
         procs[f"worker-{i}"] = subprocess.Popen(worker_cmd, env=env)
 
@@ -95,7 +99,8 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None) -> i
     signal.signal(signal.SIGTERM, _stop)
     base = f"http://{host}:{port}"
     if _wait_http(base + "/healthz", 30):
-        print(f"dttgf: serving on {base} (docs: {base}/docs), {workers} worker(s)",
+        grpc_note = f", gRPC on :{grpc_port}" if grpc_port is not None else ""
+        print(f"dttgf: serving on {base} (docs: {base}/docs){grpc_note}, {workers} worker(s)",
               file=sys.stderr)
         print("try:\n"
               f"  curl -s -X POST {base}/v1/jobs -H 'content-type: application/json' "
@@ -108,8 +113,9 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None) -> i
     try:
         while not stopping:
             time.sleep(0.5)
-            if procs["api"].poll() is not None:
-                print("dttgf: the API process exited; stopping", file=sys.stderr)
+            dead = [n for n in ("api", "grpc") if n in procs and procs[n].poll() is not None]
+            if dead:
+                print(f"dttgf: the {dead[0]} process exited; stopping", file=sys.stderr)
                 break
             for name, p in list(procs.items()):
                 if name.startswith("worker") and p.poll() is not None and not stopping:

@@ -25,6 +25,9 @@ class Settings(BaseSettings):
     api_host: str = "127.0.0.1"
     api_port: int = 8000
     grpc_port: int = 50051
+    grpc_threads: int = Field(32, ge=1)
+    # 100k sites are ~4 MB as messages; leave room for results and headroom.
+    grpc_max_message_bytes: int = Field(64 * 1024 * 1024, ge=4 * 1024 * 1024)
 
     # Request limits.
     max_sites: int = Field(100_000, ge=1)

@@ -1,0 +1,5 @@
+import sys
+
+from app.grpc.server import main
+
+sys.exit(main())

@@ -1,0 +1,241 @@
+"""The gRPC server: the RoutePlanner servicer, standard health and reflection.
+
+The servicer only maps messages to the REST schemas and calls the same
+service layer (:class:`app.service.jobs.PlannerService`), so jobs are shared
+with REST. Errors map to gRPC codes through :func:`app.service.errors.grpc_code_name`.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent import futures
+from typing import Any
+
+import grpc
+from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection
+from pydantic import ValidationError
+
+from app.core.config import Settings, get_settings
+from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
+from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
+from app.service.errors import grpc_code_name
+from app.service.jobs import PlannerService, catalog
+from app.service.schemas import TERMINAL, JobView, PlanRequest, PlanResult
+from app.service.store import connect
+from dttgf_core.errors import DTTGFError, InvalidInputError
+
+log = logging.getLogger("dttgf.grpc")
+SERVICE_NAME = pb.DESCRIPTOR.services_by_name["RoutePlanner"].full_name
+
+_STATUS = {"queued": pb.JOB_STATUS_QUEUED, "running": pb.JOB_STATUS_RUNNING,
+           "succeeded": pb.JOB_STATUS_SUCCEEDED, "failed": pb.JOB_STATUS_FAILED,
+           "cancelled": pb.JOB_STATUS_CANCELLED}
+
+
+def _field(loc: tuple) -> str:
+    out = ""
+    for p in loc:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def _json_obj(text: str, field: str) -> dict[str, Any] | None:
+    if not text:
+        return None
+    try:
+        val = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(field, f"not JSON: {exc}") from None
+    if not isinstance(val, dict):
+        raise InvalidInputError(field, "expected a JSON object")
+    return val
+
+
+def to_plan_request(msg: pb.PlanRequest) -> PlanRequest:
+    """pb.PlanRequest -> the REST schema (pydantic validates both the same way)."""
+    sites = []
+    for s in msg.sites:
+        d: dict[str, Any] = {}
+        for name in ("id", "lat", "lon", "x", "y"):
+            if s.HasField(name):
+                d[name] = getattr(s, name)
+        sites.append(d)
+    body: dict[str, Any] = {"sites": sites, "seed": msg.seed}
+    which = msg.WhichOneof("home")
+    if which:
+        body["home"] = getattr(msg, which)
+    if msg.solver:
+        body["solver"] = msg.solver
+    if msg.decoder:
+        body["decoder"] = msg.decoder
+    if msg.HasField("warmup"):
+        body["warmup"] = msg.warmup
+    if msg.HasField("time_limit_s"):
+        body["time_limit_s"] = msg.time_limit_s
+    body["solver_params"] = _json_obj(msg.solver_params_json, "solver_params_json")
+    body["decoder_params"] = _json_obj(msg.decoder_params_json, "decoder_params_json")
+    return PlanRequest(**body)
+
+
+def job_msg(v: JobView) -> pb.Job:
+    p = v.progress
+    prog = pb.Progress(stage=p.stage or "", fraction=p.fraction, elapsed_s=p.elapsed_s)
+    if p.best_length_m is not None:
+        prog.best_length_m = p.best_length_m
+    return pb.Job(job_id=v.job_id, status=_STATUS[v.status], progress=prog,
+                  error_type=v.error.type if v.error else "",
+                  error_message=v.error.message if v.error else "",
+                  n_sites=v.n_sites or 0, attempts=v.attempts)
+
+
+def result_msg(r: PlanResult) -> pb.PlanResult:
+    return pb.PlanResult(
+        job_id=r.job_id, status=_STATUS[r.status], tour_ids=[str(t) for t in r.tour],
+        tour_indices=r.tour_indices, length_m=r.length_m, n_sites=r.n_sites, solver=r.solver,
+        decoder=r.decoder, seed=r.seed, warmup=r.warmup, timings=r.timings,
+        triangulation_cache_hit=r.cache.get("triangulation", False),
+        heatmap_cache_hit=r.cache.get("heatmap", False))
+
+
+def _mapped(fn: Callable) -> Callable:
+    """Translate service errors to gRPC status codes (the one mapping in errors.py)."""
+
+    @functools.wraps(fn)
+    def wrapper(self: Any, request: Any, context: grpc.ServicerContext) -> Any:
+        try:
+            return fn(self, request, context)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            field = _field(err.get("loc", ()))
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"{field}: {err.get('msg')}")
+        except DTTGFError as exc:
+            context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
+
+    return wrapper
+
+
+class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
+    def __init__(self, svc: PlannerService, watch_interval_s: float = 0.1) -> None:
+        self.svc = svc
+        self.watch_interval_s = watch_interval_s
+
+    @_mapped
+    def SubmitJob(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.Job:
+        return job_msg(self.svc.submit(to_plan_request(request)))
+
+    @_mapped
+    def GetJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.Job:
+        return job_msg(self.svc.view(request.job_id))
+
+    @_mapped
+    def CancelJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.Job:
+        return job_msg(self.svc.cancel(request.job_id))
+
+    @_mapped
+    def GetResult(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.PlanResult:
+        return result_msg(self.svc.result(request.job_id))
+
+    @_mapped
+    def Plan(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.PlanResult:
+        req = to_plan_request(request)
+        view = self.svc.submit(req, sync=True)
+        tl = req.time_limit_s or self.svc.settings.default_time_limit_s
+        return result_msg(self.svc.wait(view.job_id, tl + self.svc.settings.sync_wait_margin_s))
+
+    @_mapped
+    def ListSolvers(self, request: pb.ListSolversRequest,
+                    context: grpc.ServicerContext) -> pb.ListSolversResponse:
+        cat = catalog()
+
+        def info(items: list) -> list[pb.PluginInfo]:
+            return [pb.PluginInfo(name=i.name, kind=i.kind, params_json=json.dumps(i.params))
+                    for i in items]
+
+        return pb.ListSolversResponse(solvers=info(cat.solvers), decoders=info(cat.decoders))
+
+    def WatchJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> Iterator[pb.JobUpdate]:
+        # A generator cannot use the decorator's abort-on-return path for the
+        # first error, so map it here.
+        gone = threading.Event()
+        context.add_callback(gone.set)
+        last = None
+        while not gone.is_set():
+            try:
+                view = self.svc.view(request.job_id)
+            except DTTGFError as exc:
+                context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
+            key = (view.status, view.progress.stage, view.progress.fraction,
+                   view.progress.best_length_m)
+            if key != last:
+                last = key
+                yield pb.JobUpdate(job=job_msg(view))
+            if view.status in TERMINAL:
+                return
+            gone.wait(self.watch_interval_s)
+        log.info("watch of %s ended: the client went away", request.job_id)
+
+
+class HealthReporter(threading.Thread):
+    """Keeps grpc.health.v1 in step with Redis and worker readiness."""
+
+    def __init__(self, svc: PlannerService, servicer: health.HealthServicer,
+                 interval: float = 1.0) -> None:
+        super().__init__(daemon=True, name="grpc-health")
+        self.svc = svc
+        self.servicer = servicer
+        self.interval = interval
+        self.stop_event = threading.Event()
+
+    def check(self) -> None:
+        try:
+            self.svc.ready()
+            status = health_pb2.HealthCheckResponse.SERVING
+        except Exception:
+            status = health_pb2.HealthCheckResponse.NOT_SERVING
+        for name in ("", SERVICE_NAME):
+            self.servicer.set(name, status)
+
+    def run(self) -> None:
+        while not self.stop_event.is_set():
+            self.check()
+            self.stop_event.wait(self.interval)
+
+
+def build_server(settings: Settings | None = None, port: int | None = None,
+                 host: str = "[::]") -> tuple[grpc.Server, int, HealthReporter]:
+    """A started server bound to ``port`` (0: any free port). Returns (server, port, health)."""
+    settings = settings or get_settings()
+    svc = PlannerService(connect(settings), settings)
+    limit = settings.grpc_max_message_bytes
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=settings.grpc_threads),
+                         options=[("grpc.max_receive_message_length", limit),
+                                  ("grpc.max_send_message_length", limit)])
+    pb_grpc.add_RoutePlannerServicer_to_server(RoutePlannerServicer(svc), server)
+    hs = health.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(hs, server)
+    reflection.enable_server_reflection(
+        (SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
+    bound = server.add_insecure_port(f"{host}:{settings.grpc_port if port is None else port}")
+    reporter = HealthReporter(svc, hs)
+    reporter.check()
+    reporter.start()
+    server.start()
+    return server, bound, reporter
+
+
+def main() -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    server, port, _ = build_server()
+    log.info("gRPC RoutePlanner on port %d", port)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        server.stop(grace=2)
+    return 0

@@ -1,0 +1,199 @@
+"""gRPC end to end: an in-process server, a real client, real Redis and workers."""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+
+import grpc
+import numpy as np
+import pytest
+import redis
+from fastapi.testclient import TestClient
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
+from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
+from app.grpc.server import SERVICE_NAME, build_server
+from tests.app.conftest import WorkerPool, free_port, make_settings, redis_server_binary
+from tests.naive import is_permutation
+
+
+def request(n: int, seed: int, **kw: object) -> pb.PlanRequest:
+    pts = np.random.default_rng(seed).random((n, 2)) * 1000
+    sites = [pb.Site(id=f"g{i}", x=float(x), y=float(y)) for i, (x, y) in enumerate(pts)]
+    return pb.PlanRequest(sites=sites, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def channel(redis_client: redis.Redis) -> Iterator[grpc.Channel]:
+    server, port, reporter = build_server(make_settings(), port=0, host="127.0.0.1")
+    ch = grpc.insecure_channel(f"127.0.0.1:{port}")
+    yield ch
+    ch.close()
+    reporter.stop_event.set()
+    server.stop(grace=None)
+
+
+@pytest.fixture()
+def stub(channel: grpc.Channel) -> pb_grpc.RoutePlannerStub:
+    return pb_grpc.RoutePlannerStub(channel)
+
+
+def test_submit_watch_result(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -> None:
+    job = stub.SubmitJob(request(300, 1, home_id="g5", time_limit_s=1.0))
+    assert job.status == pb.JOB_STATUS_QUEUED
+    updates = list(stub.WatchJob(pb.JobRef(job_id=job.job_id), timeout=60))
+    assert updates[-1].job.status == pb.JOB_STATUS_SUCCEEDED
+    assert len(updates) >= 2
+    res = stub.GetResult(pb.JobRef(job_id=job.job_id))
+    assert res.tour_ids[0] == "g5"
+    assert is_permutation(np.array(res.tour_indices), 300) and res.length_m > 0
+
+
+def test_cancel_during_watch(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -> None:
+    job = stub.SubmitJob(request(3000, 2, time_limit_s=60))
+    statuses = []
+    for upd in stub.WatchJob(pb.JobRef(job_id=job.job_id), timeout=90):
+        statuses.append(upd.job.status)
+        if upd.job.status == pb.JOB_STATUS_RUNNING and upd.job.progress.stage == "decode":
+            stub.CancelJob(pb.JobRef(job_id=job.job_id))
+    assert statuses[-1] == pb.JOB_STATUS_CANCELLED
+    res = stub.GetResult(pb.JobRef(job_id=job.job_id))
+    assert res.status == pb.JOB_STATUS_CANCELLED and len(res.tour_indices) == 3000
+
+
+@pytest.mark.parametrize(
+    ("msg", "needle"),
+    [(pb.PlanRequest(), "sites"),
+     (pb.PlanRequest(sites=[pb.Site(lat=91, lon=0)]), "sites[0].lat"),
+     (pb.PlanRequest(sites=[pb.Site(x=1, y=2)], solver="nope"), "solver"),
+     (pb.PlanRequest(sites=[pb.Site(x=1, y=2)], decoder_params_json="{oops"),
+      "decoder_params_json")],
+)
+def test_invalid_argument_names_the_field(stub: pb_grpc.RoutePlannerStub, msg: pb.PlanRequest,
+                                          needle: str) -> None:
+    with pytest.raises(grpc.RpcError) as err:
+        stub.SubmitJob(msg)
+    assert err.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert needle in err.value.details()
+
+
+def test_not_found_and_not_ready(stub: pb_grpc.RoutePlannerStub, redis_client: redis.Redis) -> None:
+    for call in (stub.GetJob, stub.GetResult, stub.CancelJob):
+        with pytest.raises(grpc.RpcError) as err:
+            call(pb.JobRef(job_id="nope"))
+        assert err.value.code() == grpc.StatusCode.NOT_FOUND
+    with pytest.raises(grpc.RpcError) as err:
+        list(stub.WatchJob(pb.JobRef(job_id="nope")))
+    assert err.value.code() == grpc.StatusCode.NOT_FOUND
+    # A parked job's result is not ready.
+    server, port, rep = build_server(make_settings(queue_name="dttgf-test-grpc-parked"), port=0,
+                                     host="127.0.0.1")
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+            s = pb_grpc.RoutePlannerStub(ch)
+            job = s.SubmitJob(request(10, 3))
+            with pytest.raises(grpc.RpcError) as err:
+                s.GetResult(pb.JobRef(job_id=job.job_id))
+            assert err.value.code() == grpc.StatusCode.FAILED_PRECONDITION
+    finally:
+        rep.stop_event.set()
+        server.stop(grace=None)
+
+
+def test_too_many_sites_is_resource_exhausted(redis_client: redis.Redis) -> None:
+    server, port, rep = build_server(make_settings(max_sites=20), port=0, host="127.0.0.1")
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+            with pytest.raises(grpc.RpcError) as err:
+                pb_grpc.RoutePlannerStub(ch).SubmitJob(request(21, 4))
+            assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    finally:
+        rep.stop_event.set()
+        server.stop(grace=None)
+
+
+def test_health_and_unavailable_when_redis_down(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    proc = subprocess.Popen([redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1",
+                             "--save", "", "--appendonly", "no", "--dir", str(tmp_path)],
+                            stdout=subprocess.DEVNULL)
+    r = redis.Redis(port=port)
+    for _ in range(100):
+        try:
+            r.ping()
+            break
+        except redis.ConnectionError:
+            time.sleep(0.05)
+    # Pretend a worker is alive on this private Redis.
+    r.set("dttgf:worker:fake", "1", ex=300)
+    settings = make_settings(redis_url=f"redis://127.0.0.1:{port}/0", redis_socket_timeout_s=1)
+    server, gport, rep = build_server(settings, port=0, host="127.0.0.1")
+    rep.interval = 0.2
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{gport}") as ch:
+            h = health_pb2_grpc.HealthStub(ch)
+            resp = h.Check(health_pb2.HealthCheckRequest(service=SERVICE_NAME))
+            assert resp.status == health_pb2.HealthCheckResponse.SERVING
+            proc.terminate()
+            proc.wait()
+            deadline = time.monotonic() + 10
+            while h.Check(health_pb2.HealthCheckRequest(service="")).status != \
+                    health_pb2.HealthCheckResponse.NOT_SERVING:
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+            with pytest.raises(grpc.RpcError) as err:
+                pb_grpc.RoutePlannerStub(ch).SubmitJob(request(10, 5))
+            assert err.value.code() == grpc.StatusCode.UNAVAILABLE
+    finally:
+        rep.stop_event.set()
+        server.stop(grace=None)
+        if proc.poll() is None:
+            proc.terminate()
+
+
+def test_reflection_lists_the_service(channel: grpc.Channel) -> None:
+    stub = reflection_pb2_grpc.ServerReflectionStub(channel)
+    reqs = iter([reflection_pb2.ServerReflectionRequest(list_services="")])
+    names = {s.name for resp in stub.ServerReflectionInfo(reqs)
+             for s in resp.list_services_response.service}
+    assert SERVICE_NAME in names and "grpc.health.v1.Health" in names
+
+
+def test_rest_and_grpc_share_jobs(stub: pb_grpc.RoutePlannerStub, client: TestClient,
+                                  pool: WorkerPool) -> None:
+    job = stub.SubmitJob(request(100, 6, time_limit_s=0.5))
+    rest_view = client.get(f"/v1/jobs/{job.job_id}")
+    assert rest_view.status_code == 200
+    sites = [{"id": f"r{i}", "x": float(i % 10), "y": float(i // 10)} for i in range(50)]
+    rest_job = client.post("/v1/jobs", json={"sites": sites, "time_limit_s": 0.5}).json()
+    done = list(stub.WatchJob(pb.JobRef(job_id=rest_job["job_id"]), timeout=60))
+    assert done[-1].job.status == pb.JOB_STATUS_SUCCEEDED
+    assert stub.GetResult(pb.JobRef(job_id=rest_job["job_id"])).tour_ids[0] == "r0"
+    list(stub.WatchJob(pb.JobRef(job_id=job.job_id), timeout=60))
+    assert client.get(f"/v1/jobs/{job.job_id}/result").json()["n_sites"] == 100
+
+
+def test_plan_and_list_solvers(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -> None:
+    res = stub.Plan(request(200, 7, time_limit_s=0.5), timeout=60)
+    assert is_permutation(np.array(res.tour_indices), 200)
+    from dttgf_core.decoders import DECODERS
+
+    assert [d.name for d in stub.ListSolvers(pb.ListSolversRequest()).decoders] == DECODERS.names()
+
+
+def test_watch_notices_a_client_that_goes_away(stub: pb_grpc.RoutePlannerStub,
+                                               pool: WorkerPool) -> None:
+    job = stub.SubmitJob(request(2000, 8, time_limit_s=5))
+    call = stub.WatchJob(pb.JobRef(job_id=job.job_id))
+    first = next(call)
+    assert first.job.job_id == job.job_id
+    done = threading.Event()
+    call.add_done_callback(lambda _: done.set())
+    call.cancel()
+    assert done.wait(5)
+    assert call.code() == grpc.StatusCode.CANCELLED
