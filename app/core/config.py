@@ -7,6 +7,7 @@ Every field can be set from the environment with the ``DTTGF_`` prefix, e.g.
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -57,6 +58,8 @@ class Settings(BaseSettings):
     workers_per_host: int = Field(1, ge=1)
     numba_threads: int | None = Field(None, ge=1)
     torch_threads: int = Field(1, ge=1)
+    # Where learned sub-solvers run (the CUDA image sets "cuda").
+    torch_device: Literal["cpu", "cuda", "auto"] = "auto"
 
 
 @lru_cache
