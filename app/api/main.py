@@ -12,7 +12,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.api.deps import get_service
 from app.api.routes import router
 from app.core.config import Settings, get_settings
-from app.service.errors import TITLES, error_field, http_status
+from app.service.errors import TITLES, error_field, field_path, http_status
 from dttgf_core import __version__
 from dttgf_core.errors import DTTGFError
 
@@ -21,14 +21,6 @@ def problem(status: int, detail: str, **extra: Any) -> JSONResponse:
     body = {"type": "about:blank", "title": TITLES.get(status, "Error"), "status": status,
             "detail": detail, **extra}
     return JSONResponse(body, status_code=status, media_type="application/problem+json")
-
-
-def _loc(loc: tuple | list) -> str:
-    parts = [p for p in loc if p not in ("body",)]
-    out = ""
-    for p in parts:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
-    return out or "body"
 
 
 class BodyLimit:
@@ -87,7 +79,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = [{"field": _loc(e.get("loc", ())), "message": e.get("msg", ""),
+        errors = [{"field": field_path(e.get("loc", ())), "message": e.get("msg", ""),
                    "type": e.get("type", "")} for e in exc.errors()]
         if any(e["type"] == "json_invalid" for e in errors):
             return problem(400, "the body is not valid JSON: " + errors[0]["message"],

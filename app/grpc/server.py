@@ -24,7 +24,7 @@ from pydantic import ValidationError
 from app.core.config import Settings, get_settings
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
-from app.service.errors import grpc_code_name
+from app.service.errors import field_path, grpc_code_name
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import TERMINAL, JobView, PlanRequest, PlanResult
 from app.service.store import connect
@@ -36,13 +36,6 @@ SERVICE_NAME = pb.DESCRIPTOR.services_by_name["RoutePlanner"].full_name
 _STATUS = {"queued": pb.JOB_STATUS_QUEUED, "running": pb.JOB_STATUS_RUNNING,
            "succeeded": pb.JOB_STATUS_SUCCEEDED, "failed": pb.JOB_STATUS_FAILED,
            "cancelled": pb.JOB_STATUS_CANCELLED}
-
-
-def _field(loc: tuple) -> str:
-    out = ""
-    for p in loc:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
-    return out
 
 
 def _json_obj(text: str, field: str) -> dict[str, Any] | None:
@@ -112,7 +105,7 @@ def _mapped(fn: Callable) -> Callable:
             return fn(self, request, context)
         except ValidationError as exc:
             err = exc.errors()[0]
-            field = _field(err.get("loc", ()))
+            field = field_path(err.get("loc", ()))
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"{field}: {err.get('msg')}")
         except DTTGFError as exc:
             context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))

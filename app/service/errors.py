@@ -69,3 +69,13 @@ def grpc_code_name(exc: BaseException) -> str:
 
 def error_field(exc: BaseException) -> str | None:
     return getattr(exc, "field", None)
+
+
+def field_path(loc: tuple | list) -> str:
+    """A pydantic error location as a field path: ("body", "sites", 3, "lat") -> sites[3].lat."""
+    out = ""
+    for p in loc:
+        if p == "body" and not out:
+            continue
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "body"

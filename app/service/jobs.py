@@ -8,6 +8,7 @@ numba or torch).
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import time
 import uuid
@@ -202,8 +203,6 @@ def catalog() -> Catalog:
 
 
 def _json(v: Any) -> str:
-    import json
-
     return json.dumps(v)
 
 
