@@ -71,7 +71,7 @@ class LSParams:
     candidates: Literal["heatmap", "knn"] = "heatmap"
     three_opt: bool = True
     window: int = 50
-    accept: float = 1e-5
+    accept: float = 3e-5
     lk_depth: int = 0
     lk_breadth: int = 3
     threads: int = 1
