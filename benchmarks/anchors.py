@@ -64,6 +64,7 @@ def main() -> None:
     ap.add_argument("--decoder-params", default=None)
     ap.add_argument("--no-elkai", action="store_true")
     ap.add_argument("--no-fast-tsp", action="store_true")
+    ap.add_argument("--no-ours", action="store_true", help="only the anchors")
     args = ap.parse_args()
     data = default_data_dir()
     insts = load_set(data, args.set, args.count)
@@ -81,10 +82,11 @@ def main() -> None:
     solve(insts[0][:200], solver=args.solver, decoder=args.decoder, time_limit=0.5)
     ours = f"dttgf {args.solver}+{args.decoder}"
     for i, c in enumerate(insts):
-        t = time.perf_counter()
-        res = solve(c, solver=args.solver, decoder=args.decoder, time_limit=args.budget,
-                    seed=i, decoder_params=dparams)
-        record(ours, i, res.tour, time.perf_counter() - t, c)
+        if not args.no_ours:
+            t = time.perf_counter()
+            res = solve(c, solver=args.solver, decoder=args.decoder, time_limit=args.budget,
+                        seed=i, decoder_params=dparams)
+            record(ours, i, res.tour, time.perf_counter() - t, c)
         if not args.no_elkai:
             t = time.perf_counter()
             tour = run_elkai(c, args.budget, i)

@@ -28,13 +28,12 @@ class JobCallbacks:
     """Pipeline callbacks that publish throttled progress and poll the cancel flag."""
 
     def __init__(self, r: redis.Redis, store: JobStore, job_id: str, time_limit: float,
-                 to_metres, interval: float, cancel_poll: float) -> None:  # type: ignore[no-untyped-def]
+                 interval: float, cancel_poll: float) -> None:
         self.r = r
         self.store = store
         self.job_id = job_id
         self.t0 = time.monotonic()
         self.time_limit = time_limit
-        self.to_metres = to_metres
         self.interval = interval
         self.cancel_poll = cancel_poll
         self.stage: str | None = None
@@ -64,7 +63,9 @@ class JobCallbacks:
         self._publish()
 
     def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
-        self.best = float(self.to_metres(length))
+        # Planar sites are metres and geographic ones are projected to metres,
+        # so the pipeline's input units are metres (geodesic only at the end).
+        self.best = float(length)
         self._publish()
 
     def should_stop(self) -> bool:
@@ -145,8 +146,8 @@ def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore
         heatmap = cache.get_heatmap(hkey, inst.unit) if graph is not None else None
     hits = {"triangulation": graph is not None, "heatmap": heatmap is not None}
 
-    cb = JobCallbacks(r, store, job_id, params["time_limit_s"], lambda x: x,
-                      settings.progress_interval_s, settings.cancel_poll_s)
+    cb = JobCallbacks(r, store, job_id, params["time_limit_s"], settings.progress_interval_s,
+                      settings.cancel_poll_s)
     res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
                            warmup=params["warmup"], time_limit=params["time_limit_s"],
                            seed=params["seed"], callbacks=cb,

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 import sys
 
 import redis
@@ -34,9 +36,6 @@ def requeue(r: redis.Redis, settings: Settings):  # type: ignore[no-untyped-def]
     q = Queue(settings.queue_name, connection=r)
 
     def _requeue(job_id: str, attempt: int) -> None:
-        import json
-        import math
-
         params = json.loads(r.hget(f"dttgf:job:{job_id}", "params") or b"{}")
         timeout = math.ceil(float(params.get("time_limit_s", 60)) + settings.job_timeout_margin_s)
         q.enqueue_call("workers.jobs.plan", args=(job_id,), job_id=f"{job_id}-retry{attempt}",
