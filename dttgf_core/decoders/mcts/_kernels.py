@@ -21,7 +21,13 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from dttgf_core.decoders._kernels import grid_build, grid_nearest, grid_remove
+from dttgf_core.decoders._kernels import (
+    _dist,
+    _reverse,
+    grid_build,
+    grid_nearest,
+    grid_remove,
+)
 
 EPS = 1e-12
 # W / mean(W) of a row whose weights are all equal is 1 up to rounding; without
@@ -29,31 +35,13 @@ EPS = 1e-12
 Z_SLACK = 1e-9
 
 
-@nb.njit(cache=True, inline="always")
-def _dist(coords, a, b):
-    dx = coords[a, 0] - coords[b, 0]
-    dy = coords[a, 1] - coords[b, 1]
-    return np.sqrt(dx * dx + dy * dy)
-
-
 @nb.njit(cache=True)
-def _reverse(tour, pos, n, i, j):
-    """Reverse the cyclic position range i..j, or its complement when that is
-    shorter (the same cycle read backwards). Returns the swaps made."""
+def _flip(tour, pos, n, i, j):
+    """Shorter-side reversal of the cyclic range i..j (the shared kernel, no
+    journal). Returns the swaps made, which the chunk budget counts as work."""
     inner = (j - i) % n + 1
-    if 2 * inner > n:
-        i, j = (j + 1) % n, (i - 1) % n
-        inner = n - inner
-    for _ in range(inner // 2):
-        a = tour[i]
-        b = tour[j]
-        tour[i] = b
-        pos[b] = i
-        tour[j] = a
-        pos[a] = j
-        i = (i + 1) % n
-        j = (j - 1) % n
-    return inner // 2
+    _reverse(tour, pos, n, i, j, np.empty((0, 2), dtype=np.int64), 0)
+    return min(inner, n - inner) // 2
 
 
 @nb.njit(cache=True, nogil=True)
@@ -232,9 +220,9 @@ def two_opt_w(coords, cand, ncand, W, Wsum, tour, pos, queue, inq, qstate, lengt
                 if delta > EPS:
                     inc = beta * (np.exp(delta / L) - 1.0)
                     if direction == 0:
-                        work += _reverse(tour, pos, n, pos[b], pos[c])
+                        work += _flip(tour, pos, n, pos[b], pos[c])
                     else:
-                        work += _reverse(tour, pos, n, pos[c], pos[b])
+                        work += _flip(tour, pos, n, pos[c], pos[b])
                     L -= delta
                     _bump(cand, ncand, W, Wsum, a, c, inc)
                     _bump(cand, ncand, W, Wsum, b, d, inc)
@@ -407,7 +395,7 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length
                 else:
                     lo = pos[bi1]
                     hi = pos[bi]
-                work += _reverse(tour, pos, n, lo, hi)
+                work += _flip(tour, pos, n, lo, hi)
             inc = beta * (np.exp(best / L) - 1.0)
             for i in range(best_k):
                 _bump(cand, ncand, W, Wsum, seq[2 * i + 1], seq[2 * i + 2], inc)
