@@ -23,7 +23,7 @@ import redis
 
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
-from benchmarks.service_bench import free_port, start_worker
+from benchmarks.service_bench import free_port, start_worker, stop_all
 
 
 def request(n: int, seed: int, **kw: object) -> pb.PlanRequest:
@@ -101,13 +101,7 @@ def main() -> None:
         print(f"SubmitJob n=200, 50 concurrent x {per}: {len(a) / wall:.0f} req/s, "
               f"p50 {1e3 * np.percentile(a, 50):.1f} ms, p99 {1e3 * np.percentile(a, 99):.1f} ms")
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)
         r.flushdb()
 
 

@@ -44,6 +44,17 @@ def wait_done(c: httpx.Client, job_id: str) -> dict:
         time.sleep(0.005)
 
 
+def stop_all(procs: list[subprocess.Popen]) -> None:
+    """Terminate, then kill what is still up after 3 s (idle RQ workers block in a pop)."""
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
 def start_api(env: dict, port: int) -> subprocess.Popen:
     p = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--port", str(port),
                           "--log-level", "warning"], env=env)
@@ -155,13 +166,7 @@ def main() -> None:
                 print(f"throughput n=200 ls 0.25 s, {workers} worker(s): {jobs / wall:.2f} jobs/s "
                       f"({jobs} jobs in {wall:.1f} s)")
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)
         r.flushdb()
 
 
