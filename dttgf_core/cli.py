@@ -101,6 +101,58 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+_TRAIN_CONFIGS = {"pomo": "PomoTrainConfig", "gcn": "GcnTrainConfig"}
+
+
+def _train_fields(model: str) -> list[tuple[str, type, object]]:
+    """(name, type, default) of a training config, read without importing torch."""
+    import ast
+    from importlib import util
+
+    # The configs live beside torch code; parsing the source keeps `dttgf --help`
+    # and argument errors free of a torch import.
+    spec = util.find_spec("dttgf_core.nn.train")
+    assert spec is not None and spec.origin is not None
+    tree = ast.parse(Path(spec.origin).read_text())
+    cls = next(n for n in tree.body
+               if isinstance(n, ast.ClassDef) and n.name == _TRAIN_CONFIGS[model])
+    out = []
+    for node in cls.body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            ann = ast.unparse(node.annotation)
+            default = ast.literal_eval(node.value) if node.value is not None else None
+            typ = float if "float" in ann else int if "int" in ann else str
+            out.append((node.target.id, typ, default))
+    return out
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import os
+    from dataclasses import replace
+
+    # Before numba and torch load: spinning OpenMP pools (numba's default
+    # layer, libgomp's active wait) made two training runs on two cores 7x
+    # slower than one; passive waits and numba's workqueue layer do not spin.
+    os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    if args.threads is not None:
+        for var in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS"):
+            os.environ.setdefault(var, str(args.threads))
+
+    from dttgf_core.nn import train
+
+    cfg_cls = getattr(train, _TRAIN_CONFIGS[args.model])
+    given = {name: getattr(args, name) for name, _, _ in _train_fields(args.model)
+             if getattr(args, name) is not None}
+    cfg = replace(cfg_cls(), **given)
+    out = Path(args.out or f"runs/{args.model}-n{cfg.n}-seed{cfg.seed}")
+    fn = train.train_pomo if args.model == "pomo" else train.train_gcn
+    res = fn(cfg, out, log=lambda line: print(line, file=sys.stderr, flush=True))
+    print(json.dumps({"checkpoint": str(res.checkpoint), "seconds": round(res.seconds, 1),
+                      "last": res.rows[-1] if res.rows else None}))
+    return 0
+
+
 def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-untyped-def]
     """The ``dttgf`` parser; ``extend(subparsers)`` may add commands (the service's)."""
     from dttgf_core.decoders import DECODERS
@@ -135,6 +187,17 @@ def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-unt
     b.add_argument("--count", type=int, default=16)
     common(b)
     b.set_defaults(func=_cmd_bench)
+
+    t = sub.add_parser("train", help="train a learned sub-solver (pomo, gcn)")
+    tsub = t.add_subparsers(dest="model", required=True)
+    for model in _TRAIN_CONFIGS:
+        tp = tsub.add_parser(model, help=f"train {model}; writes {model}.pt, config.json, "
+                                         "curve.csv and curve.png into --out")
+        tp.add_argument("--out", metavar="DIR", help="default runs/<model>-n<n>-seed<seed>")
+        for name, typ, default in _train_fields(model):
+            tp.add_argument(f"--{name.replace('_', '-')}", dest=name, type=typ, default=None,
+                            help=f"default {default}")
+        tp.set_defaults(func=_cmd_train)
     if extend is not None:
         extend(sub)
     return ap

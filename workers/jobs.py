@@ -24,6 +24,16 @@ _STAGE_START = {"delaunay": 0.0, "sampling": 0.03, "subsolve": 0.05, "merge": 0.
                 "warmup": 0.27, "decode": 0.35}
 
 
+def host_solver_params(settings: Any, solver: str, params: dict[str, Any]) -> dict[str, Any]:
+    """The client's solver params plus the host's checkpoint choice for learned solvers.
+
+    The heatmap cache key needs no entry for it: a learned solver's ``version``
+    carries the digest of its checkpoint file.
+    """
+    ckpt = {"pomo": settings.pomo_checkpoint, "gcn": settings.gcn_checkpoint}.get(solver)
+    return {**params, "checkpoint": ckpt} if ckpt else dict(params)
+
+
 class JobCallbacks:
     """Pipeline callbacks that publish throttled progress and poll the cancel flag."""
 
@@ -137,7 +147,9 @@ def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore
 
     inst = make_instance(coords)
     cache = ArtifactCache(r, settings)
-    solver = get_subsolver(params["solver"], **params["solver_params"])
+    solver_params = host_solver_params(settings, params["solver"],
+                                       params["solver_params"])
+    solver = get_subsolver(params["solver"], **solver_params)
     tkey = tri_key(inst.unit)
     hkey = heat_key(inst.unit, params["solver"], params["solver_params"], solver.version)
     graph = heatmap = None
@@ -151,7 +163,7 @@ def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore
     res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
                            warmup=params["warmup"], time_limit=params["time_limit_s"],
                            seed=params["seed"], callbacks=cb,
-                           solver_params=params["solver_params"],
+                           solver_params=solver_params,
                            decoder_params=params["decoder_params"],
                            graph=graph, heatmap=heatmap)
     if res.graph is not None and not hits["triangulation"]:

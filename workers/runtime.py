@@ -39,16 +39,19 @@ def configure_threads(settings: Settings) -> dict[str, str]:
     return {k: os.environ[k] for k in env}
 
 
-def preload() -> float:
+def preload(torch_device: str = "auto") -> float:
     """Import the pipeline and run every solver and decoder once on a tiny instance,
-    so numba kernels are loaded (or compiled) before the first job. Returns seconds."""
+    so numba kernels are loaded (or compiled) and the learned sub-solvers' models
+    are in memory on ``torch_device`` before the first job. Returns seconds."""
     import numpy as np
 
     import dttgf_core
     from dttgf_core.decoders import DECODERS
+    from dttgf_core.nn.device import set_default_device
     from dttgf_core.subsolvers import SUBSOLVERS
 
     t = time.perf_counter()
+    set_default_device(torch_device)
     pts = np.random.default_rng(0).random((120, 2))
     for solver in SUBSOLVERS.names():
         dttgf_core.solve(pts, solver=solver, decoder="sample2opt", time_limit=2.0,

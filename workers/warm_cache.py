@@ -13,7 +13,7 @@ from workers.runtime import configure_threads, preload
 
 def main() -> int:
     configure_threads(get_settings())
-    print(f"numba kernels compiled and cached in {preload():.1f} s")
+    print(f"numba kernels compiled and cached in {preload(get_settings().torch_device):.1f} s")
     return 0
 
 

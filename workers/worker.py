@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     name = args.name or worker_name()
     _STATE.update(redis=r, name=name)
     log.info("worker %s: threads %s", name, env)
-    log.info("worker %s: kernels ready in %.1fs", name, preload())
+    log.info("worker %s: kernels ready in %.1fs", name, preload(settings.torch_device))
 
     from rq import Queue, SimpleWorker
 

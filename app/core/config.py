@@ -60,6 +60,10 @@ class Settings(BaseSettings):
     torch_threads: int = Field(1, ge=1)
     # Where learned sub-solvers run (the CUDA image sets "cuda").
     torch_device: Literal["cpu", "cuda", "auto"] = "auto"
+    # Checkpoints of the learned sub-solvers (None: the weights bundled in the
+    # package). Only the host chooses files: clients cannot pass a path.
+    pomo_checkpoint: str | None = None
+    gcn_checkpoint: str | None = None
 
 
 @lru_cache

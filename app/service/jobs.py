@@ -44,6 +44,10 @@ from dttgf_core.errors import InvalidInputError, TooLargeError
 PLAN_FUNC = "workers.jobs.plan"
 
 
+# Solver parameters that pick files, devices or threads on the worker host.
+HOST_SOLVER_PARAMS = frozenset({"checkpoint", "device", "threads"})
+
+
 class PlannerService:
     """One instance per process; holds the Redis client and the queues."""
 
@@ -69,6 +73,10 @@ class PlannerService:
         for field, reg, name, params in (("solver", SUBSOLVERS, req.solver, req.solver_params),
                                           ("decoder", DECODERS, req.decoder, req.decoder_params)):
             factory = reg.factory(name)  # raises UnknownNameError naming the field
+            if field == "solver":
+                for key in sorted(set(params or {}) & HOST_SOLVER_PARAMS):
+                    raise InvalidInputError(f"solver_params.{key}",
+                                            "chosen by the server's settings, not by clients")
             cls = getattr(factory, "params_class", None)
             if cls is not None:
                 build_params(cls, f"{field}_params", params or {})
@@ -189,17 +197,19 @@ def catalog() -> Catalog:
     from dttgf_core.params import describe_params
     from dttgf_core.subsolvers import SUBSOLVERS
 
-    def infos(reg, kind_of) -> list[SolverInfo]:  # type: ignore[no-untyped-def]
+    def infos(reg, kind_of, hidden) -> list[SolverInfo]:  # type: ignore[no-untyped-def]
         out = []
         for name in reg.names():
             f = reg.factory(name)
             cls = getattr(f, "params_class", None)
+            params = describe_params(cls) if cls else {}
             out.append(SolverInfo(name=name, kind=kind_of(f),
-                                  params=describe_params(cls) if cls else {}))
+                                  params={k: v for k, v in params.items() if k not in hidden}))
         return out
 
-    return Catalog(solvers=infos(SUBSOLVERS, lambda f: f.kind or "unknown"),
-                   decoders=infos(DECODERS, lambda f: f.kind or "decoder"))
+    # Host-only solver parameters are refused from clients, so not listed to them.
+    return Catalog(solvers=infos(SUBSOLVERS, lambda f: f.kind or "unknown", HOST_SOLVER_PARAMS),
+                   decoders=infos(DECODERS, lambda f: f.kind or "decoder", frozenset()))
 
 
 def _json(v: Any) -> str:

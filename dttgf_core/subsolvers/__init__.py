@@ -5,7 +5,7 @@ A new sub-solver is one module here that registers a factory in
 """
 
 # Imported for their registration side effect.
-from dttgf_core.subsolvers import heuristic, insertion, softdist  # noqa: F401
+from dttgf_core.subsolvers import gcn, heuristic, insertion, pomo, softdist  # noqa: F401
 from dttgf_core.subsolvers.base import SUBSOLVERS, OneStageSolver, SubSolver, TwoStageSolver
 
 

@@ -9,6 +9,7 @@ import subprocess
 import time
 
 import numpy as np
+import pytest
 import redis
 from fastapi.testclient import TestClient
 
@@ -203,3 +204,29 @@ def test_readyz_and_solvers(client: TestClient, pool: WorkerPool) -> None:
 
     assert [s["name"] for s in cat["solvers"]] == SUBSOLVERS.names()
     assert [d["name"] for d in cat["decoders"]] == DECODERS.names()
+    pomo = next(s for s in cat["solvers"] if s["name"] == "pomo")
+    assert pomo["kind"] == "one-stage" and pomo["params"]["augment"] == 8
+    assert not {"checkpoint", "device", "threads"} & set(pomo["params"])
+
+
+@pytest.mark.parametrize("solver", ["pomo", "gcn"])
+def test_learned_solvers_plan_in_the_workers(client: TestClient, pool: WorkerPool,
+                                             solver: str) -> None:
+    body = {"sites": planar_sites(300, 11), "solver": solver, "decoder": "sample2opt",
+            "time_limit_s": 2}
+    job = client.post("/v1/jobs", json=body).json()["job_id"]
+    assert wait_status(client, job, TERMINAL)["status"] == "succeeded"
+    res = client.get(f"/v1/jobs/{job}/result").json()
+    assert is_permutation(np.array(res["tour_indices"]), 300)
+    assert "subsolve" in res["timings"]
+
+
+def test_host_checkpoint_setting_reaches_the_solver(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from app.core.config import Settings
+    from workers.jobs import host_solver_params
+
+    s = Settings(pomo_checkpoint=str(tmp_path / "p.pt"))
+    assert host_solver_params(s, "pomo", {"augment": 2}) == {
+        "augment": 2, "checkpoint": str(tmp_path / "p.pt")}
+    assert host_solver_params(s, "gcn", {}) == {}
+    assert host_solver_params(Settings(), "pomo", {"augment": 2}) == {"augment": 2}

@@ -53,6 +53,12 @@ CASES = [
     ({"sites": OK, "home": "nowhere"}, 422, "home"),
     ({"sites": OK, "solver_params": {"k": 0}}, 422, "solver_params"),
     ({"sites": OK, "decoder_params": {"bogus": 1}}, 422, "decoder_params.bogus"),
+    # Host-only parameters of the learned solvers: a client must not pick files.
+    ({"sites": OK, "solver": "pomo", "solver_params": {"checkpoint": "/etc/passwd"}}, 422,
+     "solver_params.checkpoint"),
+    ({"sites": OK, "solver": "gcn", "solver_params": {"device": "cuda"}}, 422,
+     "solver_params.device"),
+    ({"sites": OK, "solver": "gcn", "solver_params": {"batch_size": 0}}, 422, "solver_params"),
     ({"sites": OK, "colour": "red"}, 422, "colour"),
     ({"sites": [{"x": i, "y": 0} for i in range(51)]}, 413, "sites"),
 ]

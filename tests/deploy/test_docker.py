@@ -125,3 +125,16 @@ def test_hadolint() -> None:
     res = subprocess.run(["hadolint", "--failure-threshold", "warning",
                           str(ROOT / "docker" / "Dockerfile")], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_image_installs_the_bundled_checkpoints() -> None:
+    # The image runs `pip install .`, so the weights reach it only as package data.
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    pkg = ROOT / "dttgf_core"
+    shipped = {p for g in cfg["tool"]["setuptools"]["package-data"]["dttgf_core"]
+               for p in pkg.glob(g) if p.is_file()}
+    bundled = {p for p in (pkg / "data" / "checkpoints").rglob("*") if p.is_file()}
+    assert {pkg / "data/checkpoints/pomo/pomo.pt", pkg / "data/checkpoints/gcn/gcn.pt"} <= bundled
+    assert bundled <= shipped

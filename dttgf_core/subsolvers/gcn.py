@@ -1,0 +1,82 @@
+"""`gcn`: a residual gated graph-conv edge classifier as a two-stage sub-solver.
+
+The network (``dttgf_core.nn.gcn``) scores the k-nearest-neighbour edges of
+each sub-graph; the sub-heatmap is the sigmoid of those scores, symmetrised,
+and zero elsewhere. Weights: ``dttgf train gcn`` on uniform TSP-50 with
+labels from our ``heuristic`` sub-solver (``dttgf_core/data/checkpoints/gcn/``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from dttgf_core.sampling import SubgraphBatch
+
+from dttgf_core.params import build_params
+from dttgf_core.subsolvers.base import SUBSOLVERS
+from dttgf_core.subsolvers.learned import (
+    LearnedParamsMixin,
+    checkpoint_version,
+    load_model,
+)
+
+CHECKPOINT = "gcn/gcn.pt"
+
+
+@dataclass(frozen=True)
+class GcnParams(LearnedParamsMixin):
+    """batch_size: sub-graphs per forward pass. checkpoint: a file from
+    ``dttgf train gcn`` (None: the bundled weights). device: cpu | cuda | auto
+    (None: the process default). threads: torch intra-op threads."""
+
+    batch_size: int = 256
+    checkpoint: str | None = None
+    device: str | None = None
+    threads: int | None = None
+    subgraph_size: int = 50
+
+    def __post_init__(self) -> None:
+        self.check_common()
+
+
+class Gcn:
+    name = "gcn"
+
+    def __init__(self, params: GcnParams) -> None:
+        self.params = params
+        self.subgraph_size = params.subgraph_size
+        self.version = checkpoint_version("1", params.checkpoint, CHECKPOINT)
+
+    def solve_heatmaps(self, batch: SubgraphBatch, seed: int) -> np.ndarray:
+        """float64 (k, s, s) symmetric sub-heatmaps in [0, 1]; ``seed`` is unused."""
+        import torch
+
+        from dttgf_core.nn import gcn as net
+
+        s = batch.size
+        out = np.zeros((batch.count, s, s), dtype=np.float64)
+        if s < 2:
+            return out
+        if s <= 3:
+            # Every pair is a tour edge of the only tour.
+            out[:] = 1.0
+            out[:, np.arange(s), np.arange(s)] = 0.0
+            return out
+        model, dev = load_model(self.params, CHECKPOINT, "gcn", net.VERSION, net.GatedGCN)
+        step = self.params.batch_size
+        with torch.inference_mode():
+            for i in range(0, batch.count, step):
+                x = torch.from_numpy(batch.coords[i : i + step]).float().to(dev)
+                logits, nbr = model(x)
+                heat = net.dense_heatmap(torch.sigmoid(logits), nbr)
+                out[i : i + step] = heat.double().cpu().numpy()
+        return out
+
+
+@SUBSOLVERS.register("gcn", params_class=GcnParams, kind="two-stage")
+def _make(**params: object) -> Gcn:
+    return Gcn(build_params(GcnParams, "solver_params", params))

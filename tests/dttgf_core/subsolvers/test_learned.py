@@ -1,0 +1,116 @@
+"""The learned sub-solvers with their bundled checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.decoders import get_decoder
+from dttgf_core.decoders.localsearch import two_opt
+from dttgf_core.errors import InvalidInputError
+from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
+from dttgf_core.sampling import SubgraphBatch
+from dttgf_core.subsolvers import get_subsolver
+from dttgf_core.subsolvers.learned import load_model
+from tests.naive import is_permutation, tour_length
+
+
+def random_batch(count, n, seed):
+    c = np.random.default_rng(seed).random((count, n, 2))
+    return SubgraphBatch(np.tile(np.arange(n, dtype=np.int32), (count, 1)), c,
+                         np.ones(count), n)
+
+
+def mean_length(batch, tours):
+    return float(np.mean([tour_length(c, t) for c, t in zip(batch.coords, tours, strict=True)]))
+
+
+def greedy_tours(batch, heat):
+    """The sub-heatmaps decoded by heatmap-greedy edge insertion, then plain 2-opt."""
+    dec = get_decoder("greedy", two_opt=True, or_opt=False)
+    out = []
+    for c, h in zip(batch.coords, heat, strict=True):
+        edges = EdgeSet.from_pairs(len(c), np.argwhere(np.triu(h, 1) > 0).astype(np.int32), c)
+        out.append(dec.decode(Heatmap(edges, h[edges.u, edges.v]), c, SearchContext()))
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def tsp50():
+    return random_batch(64, 50, seed=2024)
+
+
+@pytest.fixture(scope="module")
+def insertion_length(tsp50):
+    return mean_length(tsp50, get_subsolver("insertion").solve_tours(tsp50, 0))
+
+
+def test_pomo_beats_insertion_on_tsp50(tsp50, insertion_length):
+    tours = get_subsolver("pomo", subgraph_size=50).solve_tours(tsp50, 0)
+    assert all(is_permutation(t, 50) for t in tours)
+    # Insertion is ~6% above optimal here; the checkpoint must be clearly better.
+    assert mean_length(tsp50, tours) <= 0.97 * insertion_length
+
+
+def test_gcn_heatmap_beats_insertion_on_tsp50(tsp50):
+    # A heatmap is not a tour: both sides get the same plain 2-opt, so the test
+    # compares the starting points (greedy on the heatmap vs farthest insertion).
+    insertion = get_subsolver("insertion").solve_tours(tsp50, 0)
+    polished = [two_opt(c, t, knn_lists(c, 10), SearchContext(), False)
+                for c, t in zip(tsp50.coords, insertion, strict=True)]
+    heat = get_subsolver("gcn").solve_heatmaps(tsp50, 0)
+    # Measured at training time: 0.980 (BENCHMARKS.md); 0.995 leaves room for BLAS noise.
+    assert mean_length(tsp50, greedy_tours(tsp50, heat)) <= 0.995 * mean_length(tsp50, polished)
+
+
+@pytest.mark.parametrize("name", ["pomo", "gcn"])
+def test_batch_size_does_not_change_the_answer(name):
+    batch = random_batch(10, 30, seed=5)
+    a = get_subsolver(name, batch_size=3, subgraph_size=30)
+    b = get_subsolver(name, batch_size=64, subgraph_size=30)
+    if name == "pomo":
+        la = [tour_length(c, t) for c, t in zip(batch.coords, a.solve_tours(batch, 0),
+                                                strict=True)]
+        lb = [tour_length(c, t) for c, t in zip(batch.coords, b.solve_tours(batch, 0),
+                                                strict=True)]
+        assert np.allclose(la, lb, rtol=1e-5)
+    else:
+        assert np.allclose(a.solve_heatmaps(batch, 0), b.solve_heatmaps(batch, 0), atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["pomo", "gcn"])
+def test_model_is_loaded_once_per_process(name):
+    from dttgf_core.nn import gcn, pomo
+
+    solver = get_subsolver(name)
+    net = {"pomo": pomo, "gcn": gcn}[name]
+    cls = {"pomo": pomo.POMO, "gcn": gcn.GatedGCN}[name]
+    bundled = f"{name}/{name}.pt"
+    first, _ = load_model(solver.params, bundled, name, net.VERSION, cls)
+    again, _ = load_model(get_subsolver(name).params, bundled, name, net.VERSION, cls)
+    assert first is again and not first.training
+
+
+@pytest.mark.parametrize("name", ["pomo", "gcn"])
+def test_version_names_the_weights(name, tmp_path):
+    bundled = get_subsolver(name).version
+    assert bundled.startswith("1+") and len(bundled) == len("1+") + 12
+    other = tmp_path / "w.pt"
+    other.write_bytes(b"other weights")
+    assert get_subsolver(name, checkpoint=str(other)).version != bundled
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this host has CUDA")
+@pytest.mark.parametrize("name", ["pomo", "gcn"])
+def test_cuda_without_a_gpu_is_a_clear_input_error(name):
+    solver = get_subsolver(name, device="cuda", subgraph_size=20)
+    with pytest.raises(InvalidInputError, match=r"solver_params\.device.*no CUDA"):
+        (solver.solve_tours if name == "pomo" else solver.solve_heatmaps)(
+            random_batch(2, 20, 0), 0)
+
+
+@pytest.mark.parametrize("name", ["pomo", "gcn"])
+@pytest.mark.parametrize("bad", [{"batch_size": 0}, {"device": "tpu"}, {"threads": 0}])
+def test_bad_learned_params_name_the_field(name, bad):
+    with pytest.raises(InvalidInputError, match=next(iter(bad))):
+        get_subsolver(name, **bad)
