@@ -136,6 +136,11 @@ class _Run:
 
     def __init__(self, model: str, config: Any, out: Path, log: Log) -> None:
         self.model, self.config, self.out, self.log = model, config, out, log
+        try:  # fail before hours of training, not at the first plot
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise InvalidInputError("model", "dttgf train draws its curves with matplotlib: "
+                                    "pip install 'dttgf[train]'") from None
         out.mkdir(parents=True, exist_ok=True)
         cap_threads(config.threads)
         self.device = resolve_device(config.device)
