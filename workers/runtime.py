@@ -33,6 +33,10 @@ def configure_threads(settings: Settings) -> dict[str, str]:
         "OMP_NUM_THREADS": str(settings.torch_threads),
         "MKL_NUM_THREADS": str(settings.torch_threads),
         "OPENBLAS_NUM_THREADS": str(settings.torch_threads),
+        # libgomp's default active wait keeps idle OpenMP threads spinning after
+        # every parallel region; with two processes on two cores that made
+        # torch work 7x slower (measured while training, see dttgf train).
+        "OMP_WAIT_POLICY": "PASSIVE",
     }
     for k, v in env.items():
         os.environ.setdefault(k, v)
