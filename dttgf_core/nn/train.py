@@ -176,25 +176,38 @@ class _Run:
         self.log(" ".join(f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}"
                           for k, v in row.items()))
 
-    def plot(self, loss_key: str, metric_key: str, metric_label: str) -> None:
-        import matplotlib
+    def plot(self) -> None:
+        plot_curve(self.out, self.model)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        minutes = [r["seconds"] / 60 for r in self.rows]
-        fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-        a.plot(minutes, [r[loss_key] for r in self.rows])
-        a.set_xlabel("training time (min)")
-        a.set_ylabel(loss_key)
-        a.set_title(f"{self.model}: training loss")
-        b.plot(minutes, [r[metric_key] for r in self.rows])
-        b.set_xlabel("training time (min)")
-        b.set_ylabel(metric_label)
-        b.set_title(f"{self.model}: validation")
-        fig.tight_layout()
-        fig.savefig(self.out / "curve.png", dpi=90)
-        plt.close(fig)
+# What the two panels of curve.png show, per model: (left, right) columns of curve.csv.
+_PANELS = {"pomo": (("train_len", "mean sampled tour length (training)"),
+                    ("val_gap_pct", "greedy gap % vs heuristic, no augmentation")),
+           "gcn": (("loss", "weighted BCE (training)"),
+                   ("val_top2_recall", "tour edges among each node's top-2"))}
+
+
+def plot_curve(out: Path, model: str) -> Path:
+    """Draws ``out/curve.png`` from ``out/curve.csv`` (also usable after a run)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(out / "curve.csv", newline="") as fh:
+        rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, (key, label) in zip(axes, _PANELS[model], strict=True):
+        pts = [(r["seconds"] / 60, r[key]) for r in rows if not math.isnan(r[key])]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=".")
+        ax.set_xlabel("training time (min)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{model}: training curve")
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=90)
+    plt.close(fig)
+    return out / "curve.png"
 
 
 def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> TrainResult:
@@ -253,7 +266,7 @@ def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> Tr
             save_checkpoint(ckpt, "pomo", pomo_net.VERSION, hparams, model.state_dict(),
                             {"n": config.n, "seed": config.seed, "step": step, "epoch": epoch + 1,
                              "val_gap_pct": gap, "init": config.init or ""})
-        run.plot("loss", "val_gap_pct", "greedy gap (%), no augmentation")
+        run.plot()
         if run.out_of_time():
             log(f"time limit reached after {step} steps")
             break
@@ -351,7 +364,7 @@ def train_gcn(config: GcnTrainConfig, out: str | Path, log: Log = print) -> Trai
                              "epoch": epoch + 1, "val_loss": val_loss,
                              "val_top2_recall": recall,
                              "labels": f"heuristic ILS, {config.label_iterations} kicks"})
-        run.plot("loss", "val_top2_recall", "tour edges among each node's top-2")
+        run.plot()
         if run.out_of_time():
             log(f"time limit reached after {step} steps")
             break
