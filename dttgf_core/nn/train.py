@@ -182,7 +182,7 @@ class _Run:
 
 # What the two panels of curve.png show, per model: (left, right) columns of curve.csv.
 _PANELS = {"pomo": (("train_len", "mean sampled tour length (training)"),
-                    ("val_gap_pct", "greedy gap % vs heuristic, no augmentation")),
+                    ("val_gap_pct", "validation greedy gap %")),
            "gcn": (("loss", "weighted BCE (training)"),
                    ("val_top2_recall", "tour edges among each node's top-2"))}
 
@@ -202,7 +202,9 @@ def plot_curve(out: Path, model: str) -> Path:
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=".")
         ax.set_xlabel("training time (min)")
         ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
+        if key == "val_gap_pct" and pts and min(p[1] for p in pts) > 0:
+            ax.set_yscale("log")  # from ~80% untrained to a few percent
+        ax.grid(alpha=0.3, which="both")
     fig.suptitle(f"{model}: training curve")
     fig.tight_layout()
     fig.savefig(out / "curve.png", dpi=90)
