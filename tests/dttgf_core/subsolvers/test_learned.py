@@ -3,12 +3,15 @@
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders import get_decoder
 from dttgf_core.decoders.localsearch import two_opt
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
+from dttgf_core.pipeline import solve
 from dttgf_core.sampling import SubgraphBatch
 from dttgf_core.subsolvers import get_subsolver
 from dttgf_core.subsolvers.learned import load_model
@@ -114,3 +117,16 @@ def test_cuda_without_a_gpu_is_a_clear_input_error(name):
 def test_bad_learned_params_name_the_field(name, bad):
     with pytest.raises(InvalidInputError, match=next(iter(bad))):
         get_subsolver(name, **bad)
+
+
+@settings(max_examples=15, deadline=None)
+@given(pts=st.lists(st.tuples(st.integers(-3, 3), st.integers(-3, 3)), min_size=1, max_size=40),
+       collinear=st.booleans(), solver=st.sampled_from(["pomo", "gcn"]))
+def test_learned_solvers_on_random_and_degenerate_inputs(pts, collinear, solver):
+    # Duplicates and collinear points give sub-graphs of 1..40 distinct nodes, some
+    # with zero extent along one axis.
+    c = np.array([(x, -x if collinear else y) for x, y in pts], float) * 77.0
+    res = solve(c, solver=solver, decoder="sample2opt", seed=1,
+                solver_params={"subgraph_size": 12})
+    assert is_permutation(res.tour, len(pts))
+    assert res.length == pytest.approx(tour_length(c, res.tour), abs=1e-9)
