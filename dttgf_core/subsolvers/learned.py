@@ -6,6 +6,8 @@ costs nothing in processes that never run them.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import threading
 from importlib import resources
 from pathlib import Path
@@ -48,14 +50,22 @@ def checkpoint_version(code_version: str, checkpoint: str | None, bundled: str) 
     """``<code version>+<sha256 prefix of the weights file>``: caches keyed by a
     solver's version then miss when the weights change. A file that cannot be
     read gives ``+unreadable``; solving then raises the checkpoint's clear error."""
-    import hashlib
-
     path = Path(checkpoint) if checkpoint else bundled_path(bundled)
     try:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+        st = path.stat()
     except OSError:
-        digest = "unreadable"
-    return f"{code_version}+{digest}"
+        return f"{code_version}+unreadable"
+    return f"{code_version}+{_digest(str(path.resolve()), st.st_mtime_ns, st.st_size)}"
+
+
+@functools.lru_cache(maxsize=32)
+def _digest(path: str, mtime_ns: int, size: int) -> str:
+    # Keyed like the model cache: a worker builds each solver twice per job, and
+    # re-hashing megabytes of weights every time is wasted I/O.
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    except OSError:
+        return "unreadable"
 
 
 def trivial_tours(batch: Any) -> np.ndarray:
