@@ -269,11 +269,27 @@ def _reverse(tour, pos, n, i, j, jour, jl):
 
 
 @nb.njit(cache=True)
-def _undo(tour, pos, n, jour, jl):
-    """Replay the journal backwards, restoring the tour before its first entry."""
+def _undo(tour, pos, n, jour, jl, ubuf):
+    """Replay the journal backwards, restoring the tour before its first entry.
+
+    Rows (i, j) with i >= 0 are reversals; rows (-(base + 1), m) are rewrites
+    of m positions from ``base`` whose old contents sit on the ``ubuf`` stack.
+    """
     none = np.empty((0, 2), dtype=np.int64)
+    ul = ubuf[0]
     for t in range(jl - 1, -1, -1):
-        _rev_exact(tour, pos, n, jour[t, 0], jour[t, 1], none, 0)
+        if jour[t, 0] >= 0:
+            _rev_exact(tour, pos, n, jour[t, 0], jour[t, 1], none, 0)
+        else:
+            base = -jour[t, 0] - 1
+            m = jour[t, 1]
+            ul -= m
+            for q in range(m):
+                node = ubuf[1 + ul + q]
+                p = (base + q) % n
+                tour[p] = node
+                pos[node] = p
+    ubuf[0] = 0
 
 
 @nb.njit(cache=True)
@@ -527,145 +543,188 @@ def _try_lk(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl, d
     return 0.0, size, jl
 
 
-@nb.njit(cache=True, inline="always")
-def _nxt(tour, pos, n, x, s):
-    """The neighbour of x after it in orientation s (+1 forward, -1 backward)."""
-    return tour[(pos[x] + s) % n]
-
-
-@nb.njit(cache=True, inline="always")
-def _between(pos, n, a, b, c, s):
-    """True when b lies on the path a -> c walked in orientation s (inclusive)."""
-    return ((pos[b] - pos[a]) * s) % n <= ((pos[c] - pos[a]) * s) % n
+# ------------------------------------------------------- sequential k-opt moves
+# LKH's basis move: a sequential k-opt move (k <= 6) searched depth-first over
+# the candidate lists with the positive-gain rule and checked for feasibility
+# only when it closes, so moves whose intermediate 2-opt steps would not be
+# tours (which LK chains of flips cannot reach) are found too. A found move is
+# applied by rewriting every segment but the longest, and journaled as a
+# rewrite whose old contents go to ``ubuf`` (int32; ubuf[0] holds the fill).
 
 
 @nb.njit(cache=True)
-def _move2(tour, pos, n, a, b, c, d, jour, jl):
-    """2-opt move: remove (a, b), (c, d), add (a, c), (b, d).
-
-    b must follow a and d follow c in the same direction (either), which is
-    what makes the result one cycle. Returns jl.
+def _kopt_walk(tour, pos, n, t, k, slot, at_slot, key, seg_r, seg_fwd):
+    """Reconnect the k removed edges (t[2i], t[2i+1]) by the added edges
+    (t[2i+1], t[2i+2 mod 2k]) on paper. Fills seg_r / seg_fwd with the
+    segments in the order the new cycle visits them (segment r runs forward
+    from the succ-end of the r-th removed edge in tour order to the pred-end
+    of the next). Returns the number of segments on the cycle through t[0]:
+    the move is a tour iff that is k. All 2k nodes must be distinct.
     """
-    if tour[(pos[a] + 1) % n] == b:
-        return _reverse(tour, pos, n, pos[b], pos[c], jour, jl)
-    return _reverse(tour, pos, n, pos[c], pos[b], jour, jl)
+    for i in range(k):
+        a = t[2 * i]
+        b = t[2 * i + 1]
+        key[i] = pos[a] if tour[(pos[a] + 1) % n] == b else pos[b]
+    # Rank the removed edges by position (insertion sort: k <= 6).
+    for i in range(k):
+        seg_r[i] = i
+    for i in range(1, k):
+        j = i
+        while j > 0 and key[seg_r[j - 1]] > key[seg_r[j]]:
+            tmp = seg_r[j - 1]
+            seg_r[j - 1] = seg_r[j]
+            seg_r[j] = tmp
+            j -= 1
+    for r in range(k):
+        i = seg_r[r]
+        a = t[2 * i]
+        if key[i] == pos[a]:
+            pe, se = 2 * i, 2 * i + 1
+        else:
+            pe, se = 2 * i + 1, 2 * i
+        slot[se] = 2 * r
+        slot[pe] = 2 * ((r - 1 + k) % k) + 1
+    for ti in range(2 * k):
+        at_slot[slot[ti]] = ti
+    s = slot[0]
+    start = s
+    cnt = 0
+    while cnt <= k:
+        seg_r[cnt] = s >> 1
+        seg_fwd[cnt] = 1 - (s & 1)
+        cnt += 1
+        ti = at_slot[s ^ 1]
+        tj = (ti + 1) % (2 * k) if ti & 1 else (ti - 1) % (2 * k)
+        s = slot[tj]
+        if s == start:
+            break
+    return cnt
 
 
 @nb.njit(cache=True)
-def _swap_blocks(tour, pos, n, i, m, j, jour, jl):
-    """Swap the forward-adjacent position blocks [i..m] and [m+1..j].
-
-    The three blocks A = [i..m], B = [m+1..j], C = the rest form a cycle in
-    which swapping any adjacent pair gives the same cyclic order, so the pair
-    with the fewest nodes is swapped (three exact reversals). Returns jl.
-    """
-    la = (m - i) % n + 1
-    lb = (j - m) % n
-    lc = n - la - lb
-    if la + lb <= lb + lc and la + lb <= la + lc:
-        x, y, z = i, m, j
-    elif lb + lc <= la + lc:
-        x, y, z = (m + 1) % n, j, (i - 1) % n
-    else:
-        x, y, z = (j + 1) % n, (i - 1) % n, m
-    jl = _rev_exact(tour, pos, n, x, y, jour, jl)
-    jl = _rev_exact(tour, pos, n, (y + 1) % n, z, jour, jl)
-    jl = _rev_exact(tour, pos, n, x, z, jour, jl)
+def _kopt_apply(tour, pos, n, t, k, at_slot, seg_r, seg_fwd, ps, pe, jour, jl, ubuf):
+    """Apply the feasible move of the last ``_kopt_walk``. Returns jl, or -1 when
+    ``ubuf`` lacks room to journal it (then nothing is changed)."""
+    best = 0
+    best_len = -1
+    for j in range(k):
+        r = seg_r[j]
+        ps[r] = pos[t[at_slot[2 * r]]]
+        pe[r] = pos[t[at_slot[2 * r + 1]]]
+        ln = (pe[r] - ps[r]) % n + 1
+        if ln > best_len:
+            best_len = ln
+            best = j
+    m = n - best_len
+    ul = ubuf[0] if jour.shape[0] > 0 else 0
+    if 1 + ul + m > ubuf.shape[0]:
+        return -1
+    fixed = seg_r[best]
+    # Read the cycle so that the longest segment runs forward and stays put;
+    # the others fill the complement of its positions in cycle order.
+    rev = seg_fwd[best] == 0
+    base = (pe[fixed] + 1) % n
+    for q in range(m):
+        ubuf[1 + ul + q] = tour[(base + q) % n]
+    p = base
+    for step in range(1, k):
+        j = (best - step) % k if rev else (best + step) % k
+        r = seg_r[j]
+        fwd = seg_fwd[j] == 1
+        if rev:
+            fwd = not fwd
+        ln = (pe[r] - ps[r]) % n + 1
+        for q in range(ln):
+            src = (ps[r] + q) % n if fwd else (pe[r] - q) % n
+            node = ubuf[1 + ul + (src - base) % n]
+            tour[p] = node
+            pos[node] = p
+            p = (p + 1) % n
+    if jour.shape[0] > 0:
+        jour[jl, 0] = -(base + 1)
+        jour[jl, 1] = m
+        jl += 1
+        ubuf[0] = ul + m
     return jl
 
 
 @nb.njit(cache=True)
-def _try_three_opt(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl):
-    """First improving sequential 3-opt move from t1 (LK depth 3, full breadth).
+def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jour, jl,
+              ubuf, scratch, g):
+    """First improving sequential k-opt move (k <= depth) from t1, depth-first.
 
-    Remove (t1,t2), add (t2,t3), remove (t3,t4), add (t4,t5), remove (t5,t6),
-    add (t6,t1), with t3 and t5 from the candidate lists and positive partial
-    gains. Both t4 choices are searched: the 2-opt-valid one (then t6 keeps
-    the tour one cycle on the t4 side of t5) and the other (then t5 must lie
-    between t2 and t3, giving a segment swap or a double reversal), so pure
-    3-opt segment moves of any length are found, which 2-opt and Or-opt miss.
+    Level i removes (t[2i], t[2i+1]) with t[2i] a candidate of t[2i-1] under a
+    positive partial gain, both tour neighbours of t[2i] tried as t[2i+1]; each
+    level also tries to close with (t[2i+1], t1). All 2k nodes are distinct.
+    ``scratch``: int64 (9, 2 * depth + 2); ``g``: float64 (depth + 1,) scratch.
     Returns (gain, size, jl).
     """
-    k = neigh.shape[1]
-    for s in (1, -1):
-        t2 = _nxt(tour, pos, n, t1, s)
-        d12 = _dist(coords, t1, t2)
-        for a in range(k):
-            t3 = neigh[t2, a]
-            g1 = d12 - _dist(coords, t2, t3)
-            if g1 <= EPS:
-                break
-            if t3 == t1 or t3 == _nxt(tour, pos, n, t2, s):
+    if n < 8:
+        return 0.0, size, jl
+    kc = neigh.shape[1]
+    t = scratch[0]
+    idx = scratch[1]
+    slot = scratch[2]
+    at_slot = scratch[3]
+    key = scratch[4]
+    seg_r = scratch[5]
+    seg_fwd = scratch[6]
+    ps = scratch[7]
+    pe = scratch[8]
+    for direction in range(2):
+        t[0] = t1
+        t[1] = tour[(pos[t1] + 1) % n] if direction == 0 else tour[(pos[t1] - 1) % n]
+        g[0] = _dist(coords, t[0], t[1])
+        lev = 1
+        idx[1] = 0
+        while lev >= 1:
+            if idx[lev] >= 2 * kc:
+                lev -= 1
                 continue
-            for x4 in range(2):
-                t4 = _nxt(tour, pos, n, t3, -s) if x4 == 0 else _nxt(tour, pos, n, t3, s)
-                if t4 == t1 or t4 == t2:
-                    continue
-                g2 = g1 + _dist(coords, t3, t4)
-                if x4 == 0 and g2 - _dist(coords, t4, t1) > EPS:
-                    jl = _move2(tour, pos, n, t1, t2, t4, t3, jour, jl)
-                    size = _push(queue, inq, head, size, n, t2)
-                    size = _push(queue, inq, head, size, n, t3)
-                    size = _push(queue, inq, head, size, n, t4)
-                    return g2 - _dist(coords, t4, t1), size, jl
-                for b in range(k):
-                    t5 = neigh[t4, b]
-                    g3 = g2 - _dist(coords, t4, t5)
-                    if g3 <= EPS:
-                        break
-                    if t5 == t1 or t5 == t2 or t5 == t3:
-                        continue
-                    if x4 == 1:
-                        if not _between(pos, n, t2, t5, t3, s):
-                            continue
-                        for x6 in range(2):
-                            t6 = _nxt(tour, pos, n, t5, s if x6 == 0 else -s)
-                            gain = g3 + _dist(coords, t5, t6) - _dist(coords, t6, t1)
-                            if gain <= EPS:
-                                continue
-                            if x6 == 0:
-                                # t1 [t2..t5][t6..t3] t4 -> t1 [t6..t3][t2..t5] t4.
-                                if s == 1:
-                                    jl = _swap_blocks(tour, pos, n, pos[t2], pos[t5], pos[t3],
-                                                      jour, jl)
-                                else:
-                                    jl = _swap_blocks(tour, pos, n, pos[t3], pos[t6], pos[t2],
-                                                      jour, jl)
-                            else:
-                                # t1 [t2..t6][t5..t3] t4 -> t1 [t6..t2][t3..t5] t4.
-                                jl = _move2(tour, pos, n, t1, t2, t6, t5, jour, jl)
-                                jl = _move2(tour, pos, n, t2, t5, t3, t4, jour, jl)
-                            size = _push(queue, inq, head, size, n, t2)
-                            size = _push(queue, inq, head, size, n, t3)
-                            size = _push(queue, inq, head, size, n, t4)
-                            size = _push(queue, inq, head, size, n, t5)
-                            size = _push(queue, inq, head, size, n, t6)
-                            return gain, size, jl
-                    else:
-                        # After the 2-opt flip the tour is t1 t4 ... t1; t6 must be
-                        # t5's neighbour on the t4 side.
-                        if _between(pos, n, t2, t5, t4, s):
-                            t6 = _nxt(tour, pos, n, t5, s)
-                        else:
-                            t6 = _nxt(tour, pos, n, t5, -s)
-                        if t6 == t4 or t6 == t1 or t6 == t2:
-                            continue
-                        gain = g3 + _dist(coords, t5, t6) - _dist(coords, t6, t1)
-                        if gain > EPS:
-                            jl = _move2(tour, pos, n, t1, t2, t4, t3, jour, jl)
-                            jl = _move2(tour, pos, n, t1, t4, t6, t5, jour, jl)
-                            size = _push(queue, inq, head, size, n, t2)
-                            size = _push(queue, inq, head, size, n, t3)
-                            size = _push(queue, inq, head, size, n, t4)
-                            size = _push(queue, inq, head, size, n, t5)
-                            size = _push(queue, inq, head, size, n, t6)
-                            return gain, size, jl
+            c = idx[lev] >> 1
+            x = idx[lev] & 1
+            idx[lev] += 1
+            a = t[2 * lev - 1]
+            t3 = neigh[a, c]
+            g1 = g[lev - 1] - _dist(coords, a, t3)
+            if g1 <= EPS:
+                idx[lev] = 2 * kc
+                continue
+            pa = pos[a]
+            if t3 == tour[(pa + 1) % n] or t3 == tour[(pa - 1) % n]:
+                continue
+            t4 = tour[(pos[t3] + 1) % n] if x == 0 else tour[(pos[t3] - 1) % n]
+            dup = False
+            for q in range(2 * lev):
+                if t[q] == t3 or t[q] == t4:
+                    dup = True
+                    break
+            if dup:
+                continue
+            t[2 * lev] = t3
+            t[2 * lev + 1] = t4
+            g[lev] = g1 + _dist(coords, t3, t4)
+            kk = lev + 1
+            p1 = pos[t1]
+            if t4 != tour[(p1 + 1) % n] and t4 != tour[(p1 - 1) % n]:
+                gain = g[lev] - _dist(coords, t4, t1)
+                if gain > EPS and _kopt_walk(tour, pos, n, t, kk, slot, at_slot, key, seg_r,
+                                             seg_fwd) == kk:
+                    jl2 = _kopt_apply(tour, pos, n, t, kk, at_slot, seg_r, seg_fwd, ps, pe,
+                                      jour, jl, ubuf)
+                    if jl2 >= 0:
+                        for q in range(2 * kk):
+                            size = _push(queue, inq, head, size, n, t[q])
+                        return gain, size, jl2
+            if kk < depth:
+                lev += 1
+                idx[lev] = 0
     return 0.0, size, jl
 
 
 @nb.njit(cache=True)
 def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_moves,
-                  sweep, jour, jl, lk_depth=0, lk_breadth=0, three_opt=False):
+                  sweep, jour, jl, ubuf, lk_depth=0, lk_breadth=0, kopt=0):
     """Process the queue of active nodes until it empties.
 
     A node stays at the head while it keeps improving; then its don't-look bit
@@ -681,6 +740,8 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
     since_sweep = 0
     cap = jour.shape[0]
     added = np.empty((max(lk_depth, 1), 2), dtype=np.int64)
+    scratch = np.zeros((9, 2 * max(kopt, 1) + 2), dtype=np.int64)
+    gscr = np.zeros(max(kopt, 1) + 1)
     while max_moves < 0 or moves < max_moves:
         if cap > 0 and jl > cap - 4:
             break
@@ -699,9 +760,9 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
         if g == 0.0 and or_opt:
             g, size, jl = _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head,
                                       size, jour, jl)
-        if g == 0.0 and three_opt:
-            g, size, jl = _try_three_opt(coords, tour, pos, neigh, n, a, queue, inq, head,
-                                         size, jour, jl)
+        if g == 0.0 and kopt >= 3:
+            g, size, jl = _try_kopt(coords, tour, pos, neigh, n, a, kopt, queue, inq, head,
+                                    size, jour, jl, ubuf, scratch, gscr)
         if g == 0.0 and lk_depth > 1:
             g, size, jl = _try_lk(coords, tour, pos, neigh, n, a, queue, inq, head, size,
                                   jour, jl, lk_depth, lk_breadth, added)
@@ -739,20 +800,21 @@ def two_opt(coords, tour, neigh, max_moves, or_opt):
     for i in range(n):
         queue[i] = tour[i]
     none = np.empty((0, 2), dtype=np.int64)
+    ubuf = np.zeros(1, dtype=np.int32)
     moves, _, _, _, _ = _local_search(coords, tour, pos, neigh, queue, inq, 0, n, or_opt,
-                                      max_moves, True, none, 0)
+                                      max_moves, True, none, 0, ubuf)
     return moves
 
 
 @nb.njit(cache=True, nogil=True)
 def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, lk_depth,
-        lk_breadth, accept, three_opt):
+        lk_breadth, accept, kopt, ubuf):
     """Iterated local search: local double-bridge kicks, each re-optimised locally.
 
     A kick is a double bridge confined to ``window`` consecutive positions, so
     it costs O(window), not O(n); only the eight nodes at its ends are re-activated for
-    2-opt / Or-opt / LK. The result is kept when it is at most ``accept`` times
-    the current length longer (threshold accepting: with 0 the walk stalls in
+    2-opt / Or-opt / k-opt / LK. The result is kept when it is at most ``accept``
+    (a length) longer than the current tour (threshold accepting: with 0 the walk stalls in
     the first deep local optimum), else the journal undoes it.
 
     Args:
@@ -761,7 +823,8 @@ def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, 
         ``best_len``; neigh int32 (n, k) nearest-first candidates; kicks: how many;
         seed: RNG seed; window: kick span in positions; jour: int64 (cap, 2);
         lk_depth / lk_breadth: LK chain depth (< 2: no LK) and first-level breadth;
-        accept: relative worsening accepted per kick.
+        accept: worsening accepted per kick, in length units; kopt: sequential
+        k-opt depth (< 3: none); ubuf: int32 (>= n + 1,) rewrite journal stack.
     Returns (current length, best length, improving kicks).
     """
     n = tour.shape[0]
@@ -797,6 +860,7 @@ def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, 
                  + _dist(coords, b2, y) - _dist(coords, x, b1) - _dist(coords, b2, c1)
                  - _dist(coords, c2, d1) - _dist(coords, d2, y))
         jl = 0
+        ubuf[0] = 0
         p1 = (i + 1) % n
         pe = (i + l1 + l2 + l3) % n
         # Reverse the whole window, then each block back: D C B in order.
@@ -815,12 +879,12 @@ def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, 
         size = _push(queue, inq, head, size, n, x)
         size = _push(queue, inq, head, size, n, y)
         _, gain, head, size, jl = _local_search(coords, tour, pos, neigh, queue, inq, head,
-                                                size, or_opt, -1, False, jour, jl,
-                                                lk_depth, lk_breadth, three_opt)
+                                                size, or_opt, -1, False, jour, jl, ubuf,
+                                                lk_depth, lk_breadth, kopt)
         for t in range(size):
             inq[queue[(head + t) % n]] = False
         new = cur + delta - gain
-        if new <= cur * (1.0 + accept) + 1e-10:
+        if new <= cur + accept + 1e-10:
             cur = new
             if cur < best_len - 1e-10:
                 # Exact length: the incremental sum drifts over millions of kicks.
@@ -830,7 +894,7 @@ def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, 
                     best[:] = tour
                     better += 1
         else:
-            _undo(tour, pos, n, jour, jl)
+            _undo(tour, pos, n, jour, jl, ubuf)
     return tour_length(coords, tour), best_len, better
 
 
@@ -875,4 +939,223 @@ def heatmap_candidates(coords, indptr, indices, slot_p, knn, k):
         row = out[i, :cnt].copy()
         for s in range(cnt):
             out[i, s] = row[idx[s]]
+    return out
+
+
+# ------------------------------------------------------ alpha-nearness (LKH)
+# Candidates ranked by alpha-nearness (Helsgaun 2000): alpha(i, j) is how much
+# the minimum 1-tree grows when it is forced to contain (i, j), computed on
+# node-penalised weights d + pi_i + pi_j after a Held-Karp subgradient ascent.
+# Everything runs on a sparse pool of edges (Delaunay and k-nearest), whose
+# minimum spanning tree is the Euclidean one because that lies in the Delaunay
+# graph.
+
+
+@nb.njit(cache=True)
+def _kruskal(n, eu, ev, w, in_tree, deg):
+    """Minimum spanning forest of the pool under weights w (float64 (m,)).
+    Fills in_tree (bool (m,)) and deg (int64 (n,)). Returns (weight, edges)."""
+    order = np.argsort(w)
+    parent = np.arange(n)
+    in_tree[:] = False
+    deg[:] = 0
+    total = 0.0
+    cnt = 0
+    for e in order:
+        ru = _find(parent, eu[e])
+        rv = _find(parent, ev[e])
+        if ru == rv:
+            continue
+        parent[ru] = rv
+        in_tree[e] = True
+        deg[eu[e]] += 1
+        deg[ev[e]] += 1
+        total += w[e]
+        cnt += 1
+        if cnt == n - 1:
+            break
+    return total, cnt
+
+
+@nb.njit(cache=True)
+def _one_tree(n, eu, ev, w, in_tree, deg):
+    """Minimum 1-tree in LKH's form: the spanning tree plus, at the leaf whose
+    cheapest non-tree edge is the most expensive, that edge. Returns
+    (weight, ok); ok is False when the pool is not connected."""
+    total, cnt = _kruskal(n, eu, ev, w, in_tree, deg)
+    if cnt < n - 1:
+        return total, False
+    second = np.full(n, np.inf)
+    for e in range(eu.shape[0]):
+        if in_tree[e]:
+            continue
+        a = eu[e]
+        b = ev[e]
+        if deg[a] == 1 and w[e] < second[a]:
+            second[a] = w[e]
+        if deg[b] == 1 and w[e] < second[b]:
+            second[b] = w[e]
+    leaf = -1
+    for i in range(n):
+        if deg[i] == 1 and second[i] < np.inf and (leaf < 0 or second[i] > second[leaf]):
+            leaf = i
+    if leaf >= 0:
+        total += second[leaf]
+        for e in range(eu.shape[0]):
+            if not in_tree[e] and (eu[e] == leaf or ev[e] == leaf) and w[e] == second[leaf]:
+                deg[eu[e]] += 1
+                deg[ev[e]] += 1
+                break
+    return total, True
+
+
+@nb.njit(cache=True)
+def held_karp_pi(n, eu, ev, d, iters, step):
+    """Subgradient ascent on the 1-tree bound over the pool.
+
+    Args: eu, ev int32 (m,) pool edges, d float64 (m,) lengths; iters: rounds;
+    step: initial step in length units, decayed geometrically to 1% of it.
+    Returns (pi float64 (n,), the best lower bound); pi is zero when the pool
+    is not connected.
+    """
+    pi = np.zeros(n)
+    best = pi.copy()
+    best_w = -np.inf
+    vprev = np.zeros(n)
+    in_tree = np.zeros(eu.shape[0], dtype=np.bool_)
+    deg = np.zeros(n, dtype=np.int64)
+    decay = 0.01 ** (1.0 / max(iters, 1))
+    t = step
+    w = np.empty(eu.shape[0])
+    for _ in range(iters):
+        for e in range(eu.shape[0]):
+            w[e] = d[e] + pi[eu[e]] + pi[ev[e]]
+        total, ok = _one_tree(n, eu, ev, w, in_tree, deg)
+        if not ok:
+            return np.zeros(n), -np.inf
+        bound = total - 2.0 * pi.sum()
+        if bound > best_w:
+            best_w = bound
+            best[:] = pi
+        norm = 0
+        for i in range(n):
+            norm += (deg[i] - 2) * (deg[i] - 2)
+        if norm == 0:
+            break
+        for i in range(n):
+            v = deg[i] - 2.0
+            pi[i] += t * (0.7 * v + 0.3 * vprev[i])
+            vprev[i] = v
+        t *= decay
+    return best, best_w
+
+
+@nb.njit(cache=True)
+def alpha_values(n, eu, ev, d, pi):
+    """alpha-nearness of every pool edge: its penalised weight minus the
+    heaviest edge on the tree path between its ends (0 on tree edges).
+    float64 (m,). The pool must be connected."""
+    m = eu.shape[0]
+    w = np.empty(m)
+    for e in range(m):
+        w[e] = d[e] + pi[eu[e]] + pi[ev[e]]
+    in_tree = np.zeros(m, dtype=np.bool_)
+    deg = np.zeros(n, dtype=np.int64)
+    _kruskal(n, eu, ev, w, in_tree, deg)
+    # Tree adjacency in CSR, then BFS from node 0 for parents and depths.
+    start = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        start[i + 1] = start[i] + deg[i]
+    fill = start[:-1].copy()
+    adj = np.empty(2 * (n - 1), dtype=np.int64)
+    adjw = np.empty(2 * (n - 1))
+    for e in range(m):
+        if in_tree[e]:
+            a = eu[e]
+            b = ev[e]
+            adj[fill[a]] = b
+            adjw[fill[a]] = w[e]
+            fill[a] += 1
+            adj[fill[b]] = a
+            adjw[fill[b]] = w[e]
+            fill[b] += 1
+    levels = 1
+    while (1 << levels) < n:
+        levels += 1
+    up = np.zeros((levels, n), dtype=np.int64)
+    mx = np.zeros((levels, n))
+    depth = np.full(n, -1, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    queue[0] = 0
+    depth[0] = 0
+    qh = 0
+    qt = 1
+    while qh < qt:
+        x = queue[qh]
+        qh += 1
+        for s in range(start[x], start[x + 1]):
+            y = adj[s]
+            if depth[y] < 0:
+                depth[y] = depth[x] + 1
+                up[0, y] = x
+                mx[0, y] = adjw[s]
+                queue[qt] = y
+                qt += 1
+    for lv in range(1, levels):
+        for x in range(n):
+            mid = up[lv - 1, x]
+            up[lv, x] = up[lv - 1, mid]
+            mx[lv, x] = max(mx[lv - 1, x], mx[lv - 1, mid])
+    alpha = np.zeros(m)
+    for e in range(m):
+        if in_tree[e]:
+            continue
+        a = eu[e]
+        b = ev[e]
+        best = 0.0
+        if depth[a] < depth[b]:
+            a, b = b, a
+        diff = depth[a] - depth[b]
+        lv = 0
+        while diff > 0:
+            if diff & 1:
+                best = max(best, mx[lv, a])
+                a = up[lv, a]
+            diff >>= 1
+            lv += 1
+        if a != b:
+            for lv in range(levels - 1, -1, -1):
+                if up[lv, a] != up[lv, b]:
+                    best = max(best, mx[lv, a], mx[lv, b])
+                    a = up[lv, a]
+                    b = up[lv, b]
+            best = max(best, mx[0, a], mx[0, b])
+        alpha[e] = w[e] - best
+    return alpha
+
+
+@nb.njit(cache=True)
+def alpha_candidates(n, indptr, indices, slot_edge, d, alpha, k):
+    """Per node, the k pool neighbours of least alpha (ties: shorter), then
+    sorted nearest first for the local searches' distance pruning.
+
+    Args: the pool's CSR (indptr int32 (n+1,), indices / slot_edge int32 (2m,)),
+    d / alpha float64 (m,). Every row must hold >= k pool edges. int32 (n, k).
+    """
+    out = np.empty((n, k), dtype=np.int32)
+    for i in range(n):
+        lo = indptr[i]
+        hi = indptr[i + 1]
+        cnt = hi - lo
+        key = np.empty(cnt)
+        for s in range(cnt):
+            e = slot_edge[lo + s]
+            key[s] = alpha[e] + 1e-9 * d[e]
+        order = np.argsort(key)[:k]
+        dd = np.empty(order.shape[0])
+        for s in range(order.shape[0]):
+            dd[s] = d[slot_edge[lo + order[s]]]
+        o2 = np.argsort(dd)
+        for s in range(order.shape[0]):
+            out[i, s] = indices[lo + order[o2[s]]]
     return out

@@ -5,14 +5,19 @@
 2. Iterated local search until the time limit: a double-bridge kick (a
    non-sequential 4-opt move) confined to ``window`` consecutive tour
    positions, re-optimised only around the eight nodes it touched (don't-look
-   bits) by 2-opt, Or-opt and sequential 3-opt, kept under threshold
-   accepting, undone from a journal of reversals otherwise. Optionally each
-   node also tries a Lin-Kernighan chain of 2-opt flips (``lk_depth`` >= 3).
+   bits) by 2-opt, Or-opt and LKH-style sequential k-opt moves (``kopt``, up
+   to 6 exchanged edges, searched depth-first under the positive-gain rule and
+   checked for feasibility only when they close), kept when it is not longer
+   than the current tour plus ``accept`` mean edges, undone from a journal
+   otherwise. Optionally each node also tries a Lin-Kernighan chain of 2-opt
+   flips (``lk_depth`` >= 3).
 
-Candidates are the top-k heatmap edges of each node topped up from its
-k-nearest neighbours (``candidates="heatmap"``), or the k nearest only
-(``"knn"``). The tour is an array with a position index; a 2-opt move reverses
-the shorter side, and kicks cost O(window), not O(n).
+Candidates (``k`` per node, nearest first) are the least alpha-near edges of a
+Delaunay + 10-nearest pool after a Held-Karp subgradient ascent
+(``candidates="alpha"``, as LKH), the top-k heatmap edges topped up from the
+k nearest (``"heatmap"``), or the k nearest (``"knn"``). The tour is an array
+with a position index; a 2-opt move reverses the shorter side, a k-opt move
+rewrites every segment but the longest, and kicks cost O(window), not O(n).
 
 Threads: with ``threads=2`` two independent walks run in parallel (numba
 releases the GIL) and the worse adopts the better's tour after every chunk.
@@ -35,7 +40,7 @@ from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.decoders.localsearch import tour_length, two_opt
-from dttgf_core.graph import Heatmap, knn_lists
+from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.params import build_params
 
 _kernels = lazy_module("dttgf_core.decoders._kernels")
@@ -56,9 +61,12 @@ def chunk_kicks(n: int) -> int:
 class LSParams:
     """Parameters of the `ls` decoder.
 
-    k: candidates per node. candidates: "heatmap" or "knn".
-    three_opt: add sequential 3-opt moves (LK depth 3) to 2-opt + Or-opt.
-    window: kick span in tour positions. accept: relative worsening a kick may keep.
+    k: candidates per node. candidates: "alpha", "heatmap" or "knn".
+    kopt: most edges a sequential k-opt move exchanges (0: off, else 3..6).
+    ascent_iters: Held-Karp subgradient rounds for "alpha" candidates.
+    window: kick span in tour positions (None: min(n, 1000)).
+    accept: how much longer than the current tour a kicked tour may be kept,
+    in mean edge lengths (L / n), so the threshold means the same at every n.
     lk_depth: Lin-Kernighan chain depth (0: off, else >= 3); lk_breadth: first-level
     alternatives. threads: 1 or 2 parallel walks.
     max_kicks: kicks in all (None: unlimited with a deadline, else
@@ -67,11 +75,12 @@ class LSParams:
     call has no deadline (None: none beyond the kick counts).
     """
 
-    k: int = 8
-    candidates: Literal["heatmap", "knn"] = "heatmap"
-    three_opt: bool = True
-    window: int = 50
-    accept: float = 3e-5
+    k: int = 5
+    candidates: Literal["alpha", "heatmap", "knn"] = "alpha"
+    kopt: int = 5
+    ascent_iters: int = 300
+    window: int | None = None
+    accept: float = 0.05
     lk_depth: int = 0
     lk_breadth: int = 3
     threads: int = 1
@@ -82,12 +91,17 @@ class LSParams:
     def __post_init__(self) -> None:
         if self.k < 2:
             raise ValueError(f"k must be >= 2, got {self.k}")
-        if self.candidates not in ("heatmap", "knn"):
-            raise ValueError(f"candidates must be 'heatmap' or 'knn', got {self.candidates!r}")
-        if self.window < 4:
+        if self.candidates not in ("alpha", "heatmap", "knn"):
+            raise ValueError("candidates must be 'alpha', 'heatmap' or 'knn', "
+                             f"got {self.candidates!r}")
+        if self.kopt != 0 and not 3 <= self.kopt <= 6:
+            raise ValueError(f"kopt must be 0 or in 3..6, got {self.kopt}")
+        if self.ascent_iters < 1:
+            raise ValueError(f"ascent_iters must be >= 1, got {self.ascent_iters}")
+        if self.window is not None and self.window < 4:
             raise ValueError(f"window must be >= 4, got {self.window}")
-        if not 0.0 <= self.accept < 0.01:
-            raise ValueError(f"accept must be in [0, 0.01), got {self.accept}")
+        if not 0.0 <= self.accept <= 10.0:
+            raise ValueError(f"accept must be in [0, 10] mean edges, got {self.accept}")
         if self.lk_depth != 0 and not 3 <= self.lk_depth <= 20:
             raise ValueError(f"lk_depth must be 0 or in 3..20, got {self.lk_depth}")
         if self.lk_breadth < 1:
@@ -103,13 +117,41 @@ class LSParams:
 
 
 def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
-                    source: str = "heatmap") -> np.ndarray:
+                    source: str = "heatmap", ascent_iters: int = 300) -> np.ndarray:
     """int32 (n, min(k, n-1)) candidate neighbours, nearest first."""
     knn = knn_lists(coords, k)
     if source == "knn":
         return knn
     e = heatmap.edges
-    return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
+    if source == "heatmap":
+        return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
+    return alpha_candidates(coords, e, k, ascent_iters)
+
+
+def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
+                     ascent_iters: int = 300) -> np.ndarray:
+    """int32 (n, min(k, n-1)): the k least alpha-near neighbours, nearest first.
+
+    The pool is ``graph`` (the Delaunay edges) plus the 10 nearest neighbours,
+    so every node has at least k pool edges. Falls back to the k nearest when
+    the pool is not connected (alpha needs a spanning tree).
+    """
+    n = coords.shape[0]
+    kk = min(k, n - 1)
+    knn = knn_lists(coords, max(kk, 10))
+    if n < 4:
+        return knn[:, :kk]
+    pairs = np.concatenate([
+        np.stack([graph.u, graph.v], axis=1).astype(np.int64),
+        np.stack([np.repeat(np.arange(n), knn.shape[1]), knn.ravel()], axis=1)])
+    pool = EdgeSet.from_pairs(n, pairs, coords)
+    step = 0.2 * float(pool.length.mean()) if pool.m else 0.0
+    pi, bound = _kernels.held_karp_pi(n, pool.u, pool.v, pool.length, ascent_iters, step)
+    if not np.isfinite(bound):
+        return knn[:, :kk]
+    alpha = _kernels.alpha_values(n, pool.u, pool.v, pool.length, pi)
+    return _kernels.alpha_candidates(n, pool.indptr, pool.indices, pool.slot_edge,
+                                     pool.length, alpha, kk)
 
 
 class _Walk:
@@ -121,12 +163,14 @@ class _Walk:
         self.best_len = length
         self.rng = np.random.default_rng(seed)
         self.journal = np.empty((_JOURNAL_ROWS, 2), dtype=np.int64)
+        self.ubuf = np.zeros(max(_JOURNAL_ROWS, 8 * tour.shape[0]) + 1, dtype=np.int32)
 
-    def run(self, coords: np.ndarray, neigh: np.ndarray, kicks: int, p: LSParams) -> int:
+    def run(self, coords: np.ndarray, neigh: np.ndarray, kicks: int, p: LSParams,
+            window: int, accept: float) -> int:
         _, self.best_len, better = _kernels.ils(
             coords, self.tour, self.best, self.best_len, neigh, kicks,
-            int(self.rng.integers(2**31 - 1)), p.window, True, self.journal,
-            p.lk_depth, p.lk_breadth, p.accept, p.three_opt)
+            int(self.rng.integers(2**31 - 1)), window, True, self.journal,
+            p.lk_depth, p.lk_breadth, accept, p.kopt, self.ubuf)
         return int(better)
 
     def adopt(self, other: _Walk) -> None:
@@ -149,7 +193,7 @@ class LS:
         tour = _kernels.greedy_tour(coords, e.u, e.v, order, grid_side(n))
         if n < 4:
             return tour
-        neigh = candidate_lists(heatmap, coords, p.k, p.candidates)
+        neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters)
         tour = two_opt(coords, tour, neigh, ctx, or_opt=True)
         length = tour_length(coords, tour)
         ctx.improved(length)
@@ -165,9 +209,12 @@ class LS:
             stall_limit = p.stall_kicks if p.stall_kicks is not None else 20 * n
             if max_kicks is None:
                 max_kicks = min(50 * n, 500_000)
+        window = p.window if p.window is not None else min(n, 1000)
+        accept = p.accept * length / n
         walks = [_Walk(tour, length, ctx.seed * 7919 + w) for w in range(p.threads)]
         pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
         kicks = chunk_kicks(n)
+        per_kick = 1e-4
         done = 0
         stall = 0
         best_len = length
@@ -175,15 +222,24 @@ class LS:
             while True:
                 if ctx.should_stop() or (t_end is not None and time.monotonic() >= t_end):
                     break
+                if ctx.deadline is not None:
+                    # Under a deadline the run is not reproducible anyway, so the
+                    # chunk follows the measured kick rate: about 20 ms, and never
+                    # much past the deadline (a k-opt kick can take 0.1 ms at n=500).
+                    left = ctx.time_left()
+                    kicks = max(1, min(chunk_kicks(n), int(min(0.02, left) / per_kick)))
                 if max_kicks is not None:
                     kicks = min(kicks, max_kicks - done)
                     if kicks <= 0:
                         break
+                t_chunk = time.monotonic()
                 if pool is None:
-                    walks[0].run(coords, neigh, kicks, p)
+                    walks[0].run(coords, neigh, kicks, p, window, accept)
                 else:
-                    list(pool.map(lambda w, kk=kicks: w.run(coords, neigh, kk, p), walks))
+                    list(pool.map(
+                        lambda w, kk=kicks: w.run(coords, neigh, kk, p, window, accept), walks))
                 done += kicks
+                per_kick = max((time.monotonic() - t_chunk) / kicks, 1e-7)
                 lead = min(walks, key=lambda w: w.best_len)
                 for w in walks:
                     if w is not lead and w.best_len > lead.best_len + 1e-12:
