@@ -78,3 +78,58 @@ def is_permutation(tour, n: int) -> bool:
     if not np.issubdtype(arr.dtype, np.integer):
         return False
     return bool(np.array_equal(np.sort(arr), np.arange(n)))
+
+
+def edge_set_is_one_tour(n: int, edges) -> bool:
+    """True iff the undirected edges (pairs) form one Hamiltonian cycle on n nodes."""
+    adj: dict[int, list[int]] = {i: [] for i in range(n)}
+    for a, b in edges:
+        adj[int(a)].append(int(b))
+        adj[int(b)].append(int(a))
+    if any(len(v) != 2 for v in adj.values()):
+        return False
+    prev, cur, seen = -1, 0, 0
+    while True:
+        seen += 1
+        nxt = adj[cur][0] if adj[cur][0] != prev else adj[cur][1]
+        prev, cur = cur, nxt
+        if cur == 0:
+            return seen == n
+
+
+def tour_edges(tour) -> set[frozenset[int]]:
+    t = [int(v) for v in tour]
+    return {frozenset((t[k], t[(k + 1) % len(t)])) for k in range(len(t))}
+
+
+def alpha_naive(n: int, u, v, w) -> np.ndarray:
+    """alpha of every edge of a connected graph: w minus the heaviest edge on the
+    minimum-spanning-tree path between its ends, by Prim and a DFS per edge."""
+    m = len(u)
+    adj: dict[int, list[tuple[int, float]]] = {i: [] for i in range(n)}
+    for e in range(m):
+        adj[int(u[e])].append((int(v[e]), float(w[e])))
+        adj[int(v[e])].append((int(u[e]), float(w[e])))
+    in_tree = {0}
+    tree: dict[int, list[tuple[int, float]]] = {i: [] for i in range(n)}
+    while len(in_tree) < n:
+        best = None
+        for a in in_tree:
+            for b, wb in adj[a]:
+                if b not in in_tree and (best is None or wb < best[2]):
+                    best = (a, b, wb)
+        a, b, wb = best
+        tree[a].append((b, wb))
+        tree[b].append((a, wb))
+        in_tree.add(b)
+    out = np.zeros(m)
+    for e in range(m):
+        src, dst = int(u[e]), int(v[e])
+        stack = [(src, -1, -math.inf)]
+        while stack:
+            x, par, mx = stack.pop()
+            if x == dst:
+                out[e] = float(w[e]) - mx
+                break
+            stack.extend((y, x, max(mx, wy)) for y, wy in tree[x] if y != par)
+    return out

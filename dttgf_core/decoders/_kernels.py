@@ -778,14 +778,15 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
 
 
 @nb.njit(cache=True, nogil=True)
-def two_opt(coords, tour, neigh, max_moves, or_opt):
+def two_opt(coords, tour, neigh, max_moves, or_opt, kopt):
     """2-opt (and optionally Or-opt) with neighbour lists and don't-look bits.
 
     Args:
         coords: float64 (n, 2); tour: int32 (n,), improved in place;
         neigh: int32 (n, k) candidate neighbours, nearest first;
         max_moves: stop after this many improving moves (-1: none);
-        or_opt: also try moving segments of 1-3 nodes (Or-opt).
+        or_opt: also try moving segments of 1-3 nodes (Or-opt);
+        kopt: also try sequential k-opt moves up to this k (< 3: none).
     Returns the number of improving moves made. A node's scan is O(k), so a
     pass over the active nodes is O(n k) plus the reversals.
     """
@@ -800,9 +801,9 @@ def two_opt(coords, tour, neigh, max_moves, or_opt):
     for i in range(n):
         queue[i] = tour[i]
     none = np.empty((0, 2), dtype=np.int64)
-    ubuf = np.zeros(1, dtype=np.int32)
+    ubuf = np.zeros(n + 1 if kopt >= 3 else 1, dtype=np.int32)
     moves, _, _, _, _ = _local_search(coords, tour, pos, neigh, queue, inq, 0, n, or_opt,
-                                      max_moves, True, none, 0, ubuf)
+                                      max_moves, True, none, 0, ubuf, 0, 0, kopt)
     return moves
 
 
@@ -1112,7 +1113,7 @@ def alpha_values(n, eu, ev, d, pi):
             continue
         a = eu[e]
         b = ev[e]
-        best = 0.0
+        best = -np.inf
         if depth[a] < depth[b]:
             a, b = b, a
         diff = depth[a] - depth[b]

@@ -15,10 +15,12 @@ _CHUNK_MOVES = 20_000
 
 
 def two_opt(coords: np.ndarray, tour: np.ndarray, neigh: np.ndarray,
-            ctx: SearchContext | None = None, or_opt: bool = False) -> np.ndarray:
+            ctx: SearchContext | None = None, or_opt: bool = False,
+            kopt: int = 0) -> np.ndarray:
     """2-opt ``tour`` to a local optimum over ``neigh``, or until ``ctx`` says stop.
 
-    With ``or_opt`` the neighbourhood also moves segments of 1-3 nodes (Or-opt).
+    With ``or_opt`` the neighbourhood also moves segments of 1-3 nodes (Or-opt),
+    with ``kopt`` >= 3 also sequential k-opt moves up to that k.
 
     coords float64 (n, 2); tour int32 (n,) (copied, not modified); neigh int32 (n, k).
     Returns the improved int32 (n,) tour.
@@ -33,7 +35,7 @@ def two_opt(coords: np.ndarray, tour: np.ndarray, neigh: np.ndarray,
     c = np.ascontiguousarray(coords)
     nb_ = np.ascontiguousarray(neigh)
     while True:
-        moves = _kernels.two_opt(c, out, nb_, _CHUNK_MOVES, or_opt)
+        moves = _kernels.two_opt(c, out, nb_, _CHUNK_MOVES, or_opt, kopt)
         if moves < _CHUNK_MOVES or (ctx is not None and ctx.should_stop()):
             return out
 

@@ -64,7 +64,7 @@ class LSParams:
     k: candidates per node. candidates: "alpha", "heatmap" or "knn".
     kopt: most edges a sequential k-opt move exchanges (0: off, else 3..6).
     ascent_iters: Held-Karp subgradient rounds for "alpha" candidates.
-    window: kick span in tour positions (None: min(n, 1000)).
+    window: kick span in tour positions (None: min(n, 400)).
     accept: how much longer than the current tour a kicked tour may be kept,
     in mean edge lengths (L / n), so the threshold means the same at every n.
     lk_depth: Lin-Kernighan chain depth (0: off, else >= 3); lk_breadth: first-level
@@ -194,7 +194,9 @@ class LS:
         if n < 4:
             return tour
         neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters)
-        tour = two_opt(coords, tour, neigh, ctx, or_opt=True)
+        # The whole tour goes to a k-opt local optimum first: kicks only wake the
+        # nodes they touch, so a region never kicked would keep its 2-opt flaws.
+        tour = two_opt(coords, tour, neigh, ctx, or_opt=True, kopt=p.kopt)
         length = tour_length(coords, tour)
         ctx.improved(length)
         if n < 8 or ctx.should_stop():
@@ -209,7 +211,7 @@ class LS:
             stall_limit = p.stall_kicks if p.stall_kicks is not None else 20 * n
             if max_kicks is None:
                 max_kicks = min(50 * n, 500_000)
-        window = p.window if p.window is not None else min(n, 1000)
+        window = p.window if p.window is not None else min(n, 400)
         accept = p.accept * length / n
         walks = [_Walk(tour, length, ctx.seed * 7919 + w) for w in range(p.threads)]
         pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
