@@ -19,6 +19,20 @@ def _dist(coords, a, b):
     return np.sqrt(dx * dx + dy * dy)
 
 
+@nb.njit(cache=True, inline="always")
+def _sn(tour, pos, n, x):
+    """Successor of node x (a branch, not ``%``: numba's modulo is a division)."""
+    p = pos[x] + 1
+    return tour[p if p < n else 0]
+
+
+@nb.njit(cache=True, inline="always")
+def _pn(tour, pos, n, x):
+    """Predecessor of node x."""
+    p = pos[x] - 1
+    return tour[p if p >= 0 else n - 1]
+
+
 @nb.njit(cache=True)
 def tour_length(coords, tour):
     """Closed length of int32 (n,) ``tour`` over float64 (n, 2) ``coords``."""
@@ -253,8 +267,12 @@ def _rev_exact(tour, pos, n, i, j, jour, jl):
         pos[b] = i
         tour[j] = a
         pos[a] = j
-        i = (i + 1) % n
-        j = (j - 1) % n
+        i += 1
+        if i == n:
+            i = 0
+        j -= 1
+        if j < 0:
+            j = n - 1
     return jl
 
 
@@ -340,16 +358,14 @@ def _try_two_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size, jour, j
     """First improving 2-opt move at node a. Returns (gain, size, jl); gain 0: none."""
     k = neigh.shape[1]
     for direction in range(2):
-        pa = pos[a]
-        b = tour[(pa + 1) % n] if direction == 0 else tour[(pa - 1) % n]
+        b = _sn(tour, pos, n, a) if direction == 0 else _pn(tour, pos, n, a)
         d_ab = _dist(coords, a, b)
         for t in range(k):
             c = neigh[a, t]
             g1 = d_ab - _dist(coords, a, c)
             if g1 <= EPS:
                 break
-            pc = pos[c]
-            d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
+            d = _sn(tour, pos, n, c) if direction == 0 else _pn(tour, pos, n, c)
             if c == b or d == a:
                 continue
             delta = g1 + _dist(coords, c, d) - _dist(coords, b, d)
@@ -385,7 +401,7 @@ def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size, jour, jl
                 s2 = a
             ps1 = pos[s1]
             p = tour[(ps1 - 1) % n]
-            nx = tour[(pos[s2] + 1) % n]
+            nx = _sn(tour, pos, n, s2)
             g0 = _dist(coords, p, s1) + _dist(coords, s2, nx) - _dist(coords, p, nx)
             if g0 <= EPS:
                 continue
@@ -402,10 +418,10 @@ def _try_or_opt(coords, tour, pos, neigh, n, a, queue, inq, head, size, jour, jl
                     for which in range(2):
                         if which == 0:
                             e1 = c
-                            e2 = tour[(pos[c] + 1) % n]
+                            e2 = _sn(tour, pos, n, c)
                             other = e2
                         else:
-                            e1 = tour[(pos[c] - 1) % n]
+                            e1 = _pn(tour, pos, n, c)
                             e2 = c
                             other = e1
                         if (pos[e1] - ps1) % n < length or (pos[e2] - ps1) % n < length:
@@ -445,7 +461,7 @@ def _lk_chain(coords, tour, pos, neigh, n, t1, t2, t3, depth, jour, jl, added):
     cur = t2
     steps = 0
     for step in range(depth):
-        fwd = tour[(pos[t1] + 1) % n] == cur
+        fwd = _sn(tour, pos, n, t1) == cur
         if step > 0:
             t3 = -1
             best_val = -np.inf
@@ -456,7 +472,7 @@ def _lk_chain(coords, tour, pos, neigh, n, t1, t2, t3, depth, jour, jl, added):
                     break
                 if c == t1:
                     continue
-                d4 = tour[(pos[c] - 1) % n] if fwd else tour[(pos[c] + 1) % n]
+                d4 = _pn(tour, pos, n, c) if fwd else _sn(tour, pos, n, c)
                 if d4 == cur or _is_added(added, steps, c, d4):
                     continue
                 val = _dist(coords, c, d4) - _dist(coords, cur, c)
@@ -467,7 +483,7 @@ def _lk_chain(coords, tour, pos, neigh, n, t1, t2, t3, depth, jour, jl, added):
                 break
         # With cur = succ(t1) the only t4 that keeps one cycle is pred(t3):
         # t1 [cur .. t4] t3 -> t1 [t4 .. cur] t3 (mirrored when cur = pred(t1)).
-        t4 = tour[(pos[t3] - 1) % n] if fwd else tour[(pos[t3] + 1) % n]
+        t4 = _pn(tour, pos, n, t3) if fwd else _sn(tour, pos, n, t3)
         if t4 == cur or t4 == t1 or t3 == t1:
             break
         if fwd:
@@ -505,7 +521,7 @@ def _try_lk(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl, d
     if jour.shape[0] == 0 or n < 8:
         return 0.0, size, jl
     for direction in range(2):
-        t2 = tour[(pos[t1] + 1) % n] if direction == 0 else tour[(pos[t1] - 1) % n]
+        t2 = _sn(tour, pos, n, t1) if direction == 0 else _pn(tour, pos, n, t1)
         d12 = _dist(coords, t1, t2)
         tried = 0
         for t in range(neigh.shape[1]):
@@ -516,7 +532,7 @@ def _try_lk(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl, d
                 break
             if t3 == t1:
                 continue
-            t4 = tour[(pos[t3] - 1) % n] if direction == 0 else tour[(pos[t3] + 1) % n]
+            t4 = _pn(tour, pos, n, t3) if direction == 0 else _sn(tour, pos, n, t3)
             if t4 == t2 or t4 == t1:
                 continue
             tried += 1
@@ -534,8 +550,8 @@ def _try_lk(coords, tour, pos, neigh, n, t1, queue, inq, head, size, jour, jl, d
                     size = _push(queue, inq, head, size, n, added[s, 0])
                     size = _push(queue, inq, head, size, n, added[s, 1])
                     x = added[s, 1]
-                    size = _push(queue, inq, head, size, n, tour[(pos[x] + 1) % n])
-                    size = _push(queue, inq, head, size, n, tour[(pos[x] - 1) % n])
+                    size = _push(queue, inq, head, size, n, _sn(tour, pos, n, x))
+                    size = _push(queue, inq, head, size, n, _pn(tour, pos, n, x))
                 return gain, size, jl
             for e in range(jl - 1, jl0 - 1, -1):
                 _rev_exact(tour, pos, n, jour[e, 0], jour[e, 1], jour[:0], 0)
@@ -564,7 +580,7 @@ def _kopt_walk(tour, pos, n, t, k, slot, at_slot, key, seg_r, seg_fwd):
     for i in range(k):
         a = t[2 * i]
         b = t[2 * i + 1]
-        key[i] = pos[a] if tour[(pos[a] + 1) % n] == b else pos[b]
+        key[i] = pos[a] if _sn(tour, pos, n, a) == b else pos[b]
     # Rank the removed edges by position (insertion sort: k <= 6).
     for i in range(k):
         seg_r[i] = i
@@ -624,8 +640,12 @@ def _kopt_apply(tour, pos, n, t, k, at_slot, seg_r, seg_fwd, ps, pe, jour, jl, u
     # the others fill the complement of its positions in cycle order.
     rev = seg_fwd[best] == 0
     base = (pe[fixed] + 1) % n
+    q0 = base
     for q in range(m):
-        ubuf[1 + ul + q] = tour[(base + q) % n]
+        ubuf[1 + ul + q] = tour[q0]
+        q0 += 1
+        if q0 == n:
+            q0 = 0
     p = base
     for step in range(1, k):
         j = (best - step) % k if rev else (best + step) % k
@@ -634,12 +654,19 @@ def _kopt_apply(tour, pos, n, t, k, at_slot, seg_r, seg_fwd, ps, pe, jour, jl, u
         if rev:
             fwd = not fwd
         ln = (pe[r] - ps[r]) % n + 1
-        for q in range(ln):
-            src = (ps[r] + q) % n if fwd else (pe[r] - q) % n
-            node = ubuf[1 + ul + (src - base) % n]
+        # Offsets into the saved copy, which starts at position base.
+        src = ((ps[r] if fwd else pe[r]) - base) % n
+        for _ in range(ln):
+            node = ubuf[1 + ul + src]
             tour[p] = node
             pos[node] = p
-            p = (p + 1) % n
+            p += 1
+            if p == n:
+                p = 0
+            if fwd:
+                src += 1
+            else:
+                src -= 1
     if jour.shape[0] > 0:
         jour[jl, 0] = -(base + 1)
         jour[jl, 1] = m
@@ -650,13 +677,13 @@ def _kopt_apply(tour, pos, n, t, k, at_slot, seg_r, seg_fwd, ps, pe, jour, jl, u
 
 @nb.njit(cache=True)
 def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jour, jl,
-              ubuf, scratch, g):
+              ubuf, scratch, gbuf):
     """First improving sequential k-opt move (k <= depth) from t1, depth-first.
 
     Level i removes (t[2i], t[2i+1]) with t[2i] a candidate of t[2i-1] under a
     positive partial gain, both tour neighbours of t[2i] tried as t[2i+1]; each
     level also tries to close with (t[2i+1], t1). All 2k nodes are distinct.
-    ``scratch``: int64 (9, 2 * depth + 2); ``g``: float64 (depth + 1,) scratch.
+    ``scratch``: int64 (9, 2 * depth + 2); ``gbuf``: float64 (2, depth + 1) scratch.
     Returns (gain, size, jl).
     """
     if n < 8:
@@ -671,10 +698,15 @@ def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jo
     seg_fwd = scratch[6]
     ps = scratch[7]
     pe = scratch[8]
+    g = gbuf[0]
+    g1s = gbuf[1]
     for direction in range(2):
         t[0] = t1
-        t[1] = tour[(pos[t1] + 1) % n] if direction == 0 else tour[(pos[t1] - 1) % n]
+        t[1] = _sn(tour, pos, n, t1) if direction == 0 else _pn(tour, pos, n, t1)
         g[0] = _dist(coords, t[0], t[1])
+        # t1's tour neighbours change only when a move is applied, which returns.
+        t1n = _sn(tour, pos, n, t1)
+        t1p = _pn(tour, pos, n, t1)
         lev = 1
         idx[1] = 0
         while lev >= 1:
@@ -686,14 +718,19 @@ def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jo
             idx[lev] += 1
             a = t[2 * lev - 1]
             t3 = neigh[a, c]
-            g1 = g[lev - 1] - _dist(coords, a, t3)
-            if g1 <= EPS:
-                idx[lev] = 2 * kc
-                continue
-            pa = pos[a]
-            if t3 == tour[(pa + 1) % n] or t3 == tour[(pa - 1) % n]:
-                continue
-            t4 = tour[(pos[t3] + 1) % n] if x == 0 else tour[(pos[t3] - 1) % n]
+            if x == 0:
+                # Both t4 choices share t3's checks and partial gain.
+                g1 = g[lev - 1] - _dist(coords, a, t3)
+                if g1 <= EPS:
+                    idx[lev] = 2 * kc
+                    continue
+                if t3 == _sn(tour, pos, n, a) or t3 == _pn(tour, pos, n, a):
+                    idx[lev] += 1
+                    continue
+                g1s[lev] = g1
+            else:
+                g1 = g1s[lev]
+            t4 = _sn(tour, pos, n, t3) if x == 0 else _pn(tour, pos, n, t3)
             dup = False
             for q in range(2 * lev):
                 if t[q] == t3 or t[q] == t4:
@@ -705,8 +742,7 @@ def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jo
             t[2 * lev + 1] = t4
             g[lev] = g1 + _dist(coords, t3, t4)
             kk = lev + 1
-            p1 = pos[t1]
-            if t4 != tour[(p1 + 1) % n] and t4 != tour[(p1 - 1) % n]:
+            if t4 != t1n and t4 != t1p:
                 gain = g[lev] - _dist(coords, t4, t1)
                 if gain > EPS and _kopt_walk(tour, pos, n, t, kk, slot, at_slot, key, seg_r,
                                              seg_fwd) == kk:
@@ -741,7 +777,7 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
     cap = jour.shape[0]
     added = np.empty((max(lk_depth, 1), 2), dtype=np.int64)
     scratch = np.zeros((9, 2 * max(kopt, 1) + 2), dtype=np.int64)
-    gscr = np.zeros(max(kopt, 1) + 1)
+    gscr = np.zeros((2, max(kopt, 1) + 1))
     while max_moves < 0 or moves < max_moves:
         if cap > 0 and jl > cap - 4:
             break
