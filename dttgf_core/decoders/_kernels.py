@@ -287,15 +287,16 @@ def _reverse(tour, pos, n, i, j, jour, jl):
 
 
 @nb.njit(cache=True)
-def _undo(tour, pos, n, jour, jl, ubuf):
-    """Replay the journal backwards, restoring the tour before its first entry.
+def _undo(tour, pos, n, jour, jl, ubuf, jl0=0):
+    """Replay the journal backwards from row jl - 1 to row jl0, restoring the
+    tour as it was before row jl0.
 
     Rows (i, j) with i >= 0 are reversals; rows (-(base + 1), m) are rewrites
     of m positions from ``base`` whose old contents sit on the ``ubuf`` stack.
     """
     none = np.empty((0, 2), dtype=np.int64)
     ul = ubuf[0]
-    for t in range(jl - 1, -1, -1):
+    for t in range(jl - 1, jl0 - 1, -1):
         if jour[t, 0] >= 0:
             _rev_exact(tour, pos, n, jour[t, 0], jour[t, 1], none, 0)
         else:
@@ -307,7 +308,7 @@ def _undo(tour, pos, n, jour, jl, ubuf):
                 p = (base + q) % n
                 tour[p] = node
                 pos[node] = p
-    ubuf[0] = 0
+    ubuf[0] = ul
 
 
 @nb.njit(cache=True)
@@ -676,18 +677,20 @@ def _kopt_apply(tour, pos, n, t, k, at_slot, seg_r, seg_fwd, ps, pe, jour, jl, u
 
 
 @nb.njit(cache=True)
-def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jour, jl,
-              ubuf, scratch, gbuf):
-    """First improving sequential k-opt move (k <= depth) from t1, depth-first.
+def _kopt_dfs(coords, tour, pos, neigh, n, t1, t2, g0, depth, scratch, gbuf, tabu, ntabu,
+              want_best):
+    """Depth-first search for a sequential k-opt move (k <= depth) that removes
+    (t1, t2) first, with ``g0`` the gain already banked before it.
 
     Level i removes (t[2i], t[2i+1]) with t[2i] a candidate of t[2i-1] under a
     positive partial gain, both tour neighbours of t[2i] tried as t[2i+1]; each
-    level also tries to close with (t[2i+1], t1). All 2k nodes are distinct.
-    ``scratch``: int64 (9, 2 * depth + 2); ``gbuf``: float64 (2, depth + 1) scratch.
-    Returns (gain, size, jl).
+    level also tries to close with (t[2i+1], t1). The 2k nodes of a move are
+    distinct and no removed edge is one of the ``ntabu`` rows of ``tabu``.
+    Returns (1, gain, k) for the first improving move, else with ``want_best``
+    (2, G, depth) for the feasible depth-k move of largest partial gain G
+    before closing (LKH's basis for the next step), else (0, 0, 0); the move
+    is left in scratch[0].
     """
-    if n < 8:
-        return 0.0, size, jl
     kc = neigh.shape[1]
     t = scratch[0]
     idx = scratch[1]
@@ -696,71 +699,139 @@ def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jo
     key = scratch[4]
     seg_r = scratch[5]
     seg_fwd = scratch[6]
-    ps = scratch[7]
-    pe = scratch[8]
+    best_t = scratch[9]
     g = gbuf[0]
     g1s = gbuf[1]
+    t[0] = t1
+    t[1] = t2
+    g[0] = g0
+    t1n = _sn(tour, pos, n, t1)
+    t1p = _pn(tour, pos, n, t1)
+    best_g = -1.0
+    lev = 1
+    idx[1] = 0
+    while lev >= 1:
+        if idx[lev] >= 2 * kc:
+            lev -= 1
+            continue
+        c = idx[lev] >> 1
+        x = idx[lev] & 1
+        idx[lev] += 1
+        a = t[2 * lev - 1]
+        t3 = neigh[a, c]
+        if x == 0:
+            # Both t4 choices share t3's checks and partial gain.
+            g1 = g[lev - 1] - _dist(coords, a, t3)
+            if g1 <= EPS:
+                idx[lev] = 2 * kc
+                continue
+            if t3 == _sn(tour, pos, n, a) or t3 == _pn(tour, pos, n, a):
+                idx[lev] += 1
+                continue
+            g1s[lev] = g1
+        else:
+            g1 = g1s[lev]
+        t4 = _sn(tour, pos, n, t3) if x == 0 else _pn(tour, pos, n, t3)
+        dup = False
+        for q in range(2 * lev):
+            if t[q] == t3 or t[q] == t4:
+                dup = True
+                break
+        if dup or (ntabu > 0 and _is_added(tabu, ntabu, t3, t4)):
+            continue
+        t[2 * lev] = t3
+        t[2 * lev + 1] = t4
+        g[lev] = g1 + _dist(coords, t3, t4)
+        kk = lev + 1
+        if t4 != t1n and t4 != t1p:
+            gain = g[lev] - _dist(coords, t4, t1)
+            if gain > EPS:
+                if _kopt_walk(tour, pos, n, t, kk, slot, at_slot, key, seg_r, seg_fwd) == kk:
+                    return 1, gain, kk
+            elif (want_best and kk == depth and g[lev] > best_g
+                  and _kopt_walk(tour, pos, n, t, kk, slot, at_slot, key, seg_r,
+                                 seg_fwd) == kk):
+                best_g = g[lev]
+                for q in range(2 * kk):
+                    best_t[q] = t[q]
+        if kk < depth:
+            lev += 1
+            idx[lev] = 0
+    if best_g > 0.0:
+        for q in range(2 * depth):
+            t[q] = best_t[q]
+        return 2, best_g, depth
+    return 0, 0.0, 0
+
+
+@nb.njit(cache=True)
+def _try_kopt(coords, tour, pos, neigh, n, t1, depth, queue, inq, head, size, jour, jl,
+              ubuf, scratch, gbuf, tabu, touch, chain):
+    """First improving move from t1 made of up to 1 + ``chain`` sequential
+    k-opt steps (k <= depth), as LKH's Lin-Kernighan loop: when no step
+    closes with a gain, the best non-gainful one is applied and the search
+    goes on from its last node, never removing an edge an earlier step added;
+    a chain that ends without a gain is undone. Chains need a journal.
+
+    ``scratch``: int64 (10, 2 * depth + 2); ``gbuf``: float64 (2, depth + 1);
+    ``tabu``: int64 (chain * depth + 1, 2); ``touch``: int64 ((chain + 1) * 2 * depth,).
+    Returns (gain, size, jl).
+    """
+    if n < 8:
+        return 0.0, size, jl
+    t = scratch[0]
+    slot = scratch[2]
+    at_slot = scratch[3]
+    key = scratch[4]
+    seg_r = scratch[5]
+    seg_fwd = scratch[6]
+    ps = scratch[7]
+    pe = scratch[8]
+    can_chain = chain > 0 and jour.shape[0] > 0
     for direction in range(2):
-        t[0] = t1
-        t[1] = _sn(tour, pos, n, t1) if direction == 0 else _pn(tour, pos, n, t1)
-        g[0] = _dist(coords, t[0], t[1])
-        # t1's tour neighbours change only when a move is applied, which returns.
-        t1n = _sn(tour, pos, n, t1)
-        t1p = _pn(tour, pos, n, t1)
-        lev = 1
-        idx[1] = 0
-        while lev >= 1:
-            if idx[lev] >= 2 * kc:
-                lev -= 1
-                continue
-            c = idx[lev] >> 1
-            x = idx[lev] & 1
-            idx[lev] += 1
-            a = t[2 * lev - 1]
-            t3 = neigh[a, c]
-            if x == 0:
-                # Both t4 choices share t3's checks and partial gain.
-                g1 = g[lev - 1] - _dist(coords, a, t3)
-                if g1 <= EPS:
-                    idx[lev] = 2 * kc
-                    continue
-                if t3 == _sn(tour, pos, n, a) or t3 == _pn(tour, pos, n, a):
-                    idx[lev] += 1
-                    continue
-                g1s[lev] = g1
-            else:
-                g1 = g1s[lev]
-            t4 = _sn(tour, pos, n, t3) if x == 0 else _pn(tour, pos, n, t3)
-            dup = False
-            for q in range(2 * lev):
-                if t[q] == t3 or t[q] == t4:
-                    dup = True
-                    break
-            if dup:
-                continue
-            t[2 * lev] = t3
-            t[2 * lev + 1] = t4
-            g[lev] = g1 + _dist(coords, t3, t4)
-            kk = lev + 1
-            if t4 != t1n and t4 != t1p:
-                gain = g[lev] - _dist(coords, t4, t1)
-                if gain > EPS and _kopt_walk(tour, pos, n, t, kk, slot, at_slot, key, seg_r,
-                                             seg_fwd) == kk:
-                    jl2 = _kopt_apply(tour, pos, n, t, kk, at_slot, seg_r, seg_fwd, ps, pe,
-                                      jour, jl, ubuf)
-                    if jl2 >= 0:
-                        for q in range(2 * kk):
-                            size = _push(queue, inq, head, size, n, t[q])
-                        return gain, size, jl2
-            if kk < depth:
-                lev += 1
-                idx[lev] = 0
+        t2 = _sn(tour, pos, n, t1) if direction == 0 else _pn(tour, pos, n, t1)
+        g0 = _dist(coords, t1, t2)
+        jl0 = jl
+        ntabu = 0
+        ntouch = 0
+        steps = 0
+        while True:
+            status, val, kk = _kopt_dfs(coords, tour, pos, neigh, n, t1, t2, g0, depth,
+                                        scratch, gbuf, tabu, ntabu,
+                                        can_chain and steps < chain)
+            if status == 0:
+                break
+            _kopt_walk(tour, pos, n, t, kk, slot, at_slot, key, seg_r, seg_fwd)
+            jl2 = _kopt_apply(tour, pos, n, t, kk, at_slot, seg_r, seg_fwd, ps, pe, jour, jl,
+                              ubuf)
+            if jl2 < 0:
+                break
+            jl = jl2
+            for q in range(2 * kk):
+                touch[ntouch] = t[q]
+                ntouch += 1
+            if status == 1:
+                for q in range(ntouch):
+                    size = _push(queue, inq, head, size, n, touch[q])
+                return val, size, jl
+            # The step's added edges, but not the closing (t2k, t1) that the
+            # next step removes first, stay in the tour from now on.
+            for i in range(kk - 1):
+                tabu[ntabu, 0] = t[2 * i + 1]
+                tabu[ntabu, 1] = t[2 * i + 2]
+                ntabu += 1
+            t2 = t[2 * kk - 1]
+            g0 = val
+            steps += 1
+        if jl > jl0:
+            _undo(tour, pos, n, jour, jl, ubuf, jl0)
+            jl = jl0
     return 0.0, size, jl
 
 
 @nb.njit(cache=True)
 def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_moves,
-                  sweep, jour, jl, ubuf, lk_depth=0, lk_breadth=0, kopt=0):
+                  sweep, jour, jl, ubuf, lk_depth=0, lk_breadth=0, kopt=0, chain=0):
     """Process the queue of active nodes until it empties.
 
     A node stays at the head while it keeps improving; then its don't-look bit
@@ -776,8 +847,11 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
     since_sweep = 0
     cap = jour.shape[0]
     added = np.empty((max(lk_depth, 1), 2), dtype=np.int64)
-    scratch = np.zeros((9, 2 * max(kopt, 1) + 2), dtype=np.int64)
-    gscr = np.zeros((2, max(kopt, 1) + 1))
+    kd = max(kopt, 1)
+    scratch = np.zeros((10, 2 * kd + 2), dtype=np.int64)
+    gscr = np.zeros((2, kd + 1))
+    tabu = np.zeros((chain * kd + 1, 2), dtype=np.int64)
+    touch = np.zeros((chain + 1) * 2 * kd, dtype=np.int64)
     while max_moves < 0 or moves < max_moves:
         if cap > 0 and jl > cap - 4:
             break
@@ -798,7 +872,7 @@ def _local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_
                                       size, jour, jl)
         if g == 0.0 and kopt >= 3:
             g, size, jl = _try_kopt(coords, tour, pos, neigh, n, a, kopt, queue, inq, head,
-                                    size, jour, jl, ubuf, scratch, gscr)
+                                    size, jour, jl, ubuf, scratch, gscr, tabu, touch, chain)
         if g == 0.0 and lk_depth > 1:
             g, size, jl = _try_lk(coords, tour, pos, neigh, n, a, queue, inq, head, size,
                                   jour, jl, lk_depth, lk_breadth, added)
@@ -845,7 +919,7 @@ def two_opt(coords, tour, neigh, max_moves, or_opt, kopt):
 
 @nb.njit(cache=True, nogil=True)
 def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, lk_depth,
-        lk_breadth, accept, kopt, ubuf):
+        lk_breadth, accept, kopt, ubuf, chain):
     """Iterated local search: local double-bridge kicks, each re-optimised locally.
 
     A kick is a double bridge confined to ``window`` consecutive positions, so
@@ -861,7 +935,8 @@ def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, 
         seed: RNG seed; window: kick span in positions; jour: int64 (cap, 2);
         lk_depth / lk_breadth: LK chain depth (< 2: no LK) and first-level breadth;
         accept: worsening accepted per kick, in length units; kopt: sequential
-        k-opt depth (< 3: none); ubuf: int32 (>= n + 1,) rewrite journal stack.
+        k-opt depth (< 3: none); ubuf: int32 (>= n + 1,) rewrite journal stack;
+        chain: further k-opt steps after a non-gainful one (LKH-style).
     Returns (current length, best length, improving kicks).
     """
     n = tour.shape[0]
@@ -917,7 +992,7 @@ def ils(coords, tour, best, best_len, neigh, kicks, seed, window, or_opt, jour, 
         size = _push(queue, inq, head, size, n, y)
         _, gain, head, size, jl = _local_search(coords, tour, pos, neigh, queue, inq, head,
                                                 size, or_opt, -1, False, jour, jl, ubuf,
-                                                lk_depth, lk_breadth, kopt)
+                                                lk_depth, lk_breadth, kopt, chain)
         for t in range(size):
             inq[queue[(head + t) % n]] = False
         new = cur + delta - gain

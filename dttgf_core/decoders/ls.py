@@ -63,6 +63,8 @@ class LSParams:
 
     k: candidates per node. candidates: "alpha", "heatmap" or "knn".
     kopt: most edges a sequential k-opt move exchanges (0: off, else 3..6).
+    kopt_chain: when no k-opt move gains, apply the best non-gainful one and go
+    on from its end for up to this many more steps (LKH's LK loop; 0: off).
     ascent_iters: Held-Karp subgradient rounds for "alpha" candidates.
     window: kick span in tour positions (None: min(n, 400)).
     accept: how much longer than the current tour a kicked tour may be kept,
@@ -78,6 +80,7 @@ class LSParams:
     k: int = 5
     candidates: Literal["alpha", "heatmap", "knn"] = "alpha"
     kopt: int = 5
+    kopt_chain: int = 3
     ascent_iters: int = 300
     window: int | None = None
     accept: float = 0.05
@@ -96,6 +99,8 @@ class LSParams:
                              f"got {self.candidates!r}")
         if self.kopt != 0 and not 3 <= self.kopt <= 6:
             raise ValueError(f"kopt must be 0 or in 3..6, got {self.kopt}")
+        if not 0 <= self.kopt_chain <= 10:
+            raise ValueError(f"kopt_chain must be in 0..10, got {self.kopt_chain}")
         if self.ascent_iters < 1:
             raise ValueError(f"ascent_iters must be >= 1, got {self.ascent_iters}")
         if self.window is not None and self.window < 4:
@@ -170,7 +175,7 @@ class _Walk:
         _, self.best_len, better = _kernels.ils(
             coords, self.tour, self.best, self.best_len, neigh, kicks,
             int(self.rng.integers(2**31 - 1)), window, True, self.journal,
-            p.lk_depth, p.lk_breadth, accept, p.kopt, self.ubuf)
+            p.lk_depth, p.lk_breadth, accept, p.kopt, self.ubuf, p.kopt_chain)
         return int(better)
 
     def adopt(self, other: _Walk) -> None:

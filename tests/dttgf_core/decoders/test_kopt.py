@@ -17,6 +17,7 @@ from tests.naive import (
     is_permutation,
     tour_edges,
 )
+from tests.naive import tour_length as naive_length
 
 
 def _random_chain(rng, tour, k):
@@ -137,3 +138,37 @@ def test_alpha_candidates_hold_more_optimal_edges_than_nearest_neighbours():
 def test_ls_params_reject_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         LSParams(**{field: value})
+
+
+@pytest.mark.parametrize("chain", [0, 3])
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(8, 60), seed=st.integers(0, 10**6), depth=st.integers(3, 6))
+def test_try_kopt_gain_is_the_length_drop_and_a_miss_leaves_the_tour(chain, n, seed, depth):
+    rng = np.random.default_rng(seed)
+    c = rng.random((n, 2))
+    tour = rng.permutation(n).astype(np.int32)
+    pos = np.empty(n, dtype=np.int64)
+    pos[tour] = np.arange(n)
+    neigh = knn_lists(c, 5)
+    queue = np.zeros(n, dtype=np.int64)
+    inq = np.zeros(n, dtype=bool)
+    jour = np.empty((64, 2), dtype=np.int64)
+    ubuf = np.zeros(8 * n + 1, dtype=np.int32)
+    scratch = np.zeros((10, 2 * depth + 2), dtype=np.int64)
+    gbuf = np.zeros((2, depth + 1))
+    tabu = np.zeros((chain * depth + 1, 2), dtype=np.int64)
+    touch = np.zeros((chain + 1) * 2 * depth, dtype=np.int64)
+    for t1 in rng.permutation(n)[:10]:
+        before = tour.copy()
+        length = naive_length(c, tour)
+        gain, _, jl = _kernels._try_kopt(c, tour, pos, neigh, n, int(t1), depth, queue, inq,
+                                         0, 0, jour, 0, ubuf, scratch, gbuf, tabu, touch,
+                                         chain)
+        inq[:] = False
+        assert is_permutation(tour, n)
+        assert np.array_equal(pos[tour], np.arange(n))
+        if gain > 0:
+            assert naive_length(c, tour) == pytest.approx(length - gain, abs=1e-9)
+        else:
+            assert np.array_equal(tour, before) and jl == 0
+        ubuf[0] = 0
