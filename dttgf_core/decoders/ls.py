@@ -1,13 +1,15 @@
 """`ls`: iterated local search, the strong decoder.
 
 1. A greedy tour on the heatmap (edges by decreasing P), improved to a local
-   optimum of 2-opt + Or-opt over candidate lists.
+   optimum of 2-opt + Or-opt + k-opt over candidate lists.
 2. Iterated local search until the time limit: a double-bridge kick (a
    non-sequential 4-opt move) confined to ``window`` consecutive tour
    positions, re-optimised only around the eight nodes it touched (don't-look
    bits) by 2-opt, Or-opt and LKH-style sequential k-opt moves (``kopt``, up
    to 6 exchanged edges, searched depth-first under the positive-gain rule and
-   checked for feasibility only when they close), kept when it is not longer
+   checked for feasibility only when they close; when none gains, the best
+   non-gainful 5-opt move is applied and the search goes on from its end for
+   up to ``kopt_chain`` more steps, as LKH's LK loop), kept when it is not longer
    than the current tour plus ``accept`` mean edges, undone from a journal
    otherwise. Optionally each node also tries a Lin-Kernighan chain of 2-opt
    flips (``lk_depth`` >= 3).
@@ -72,8 +74,9 @@ class LSParams:
     lk_depth: Lin-Kernighan chain depth (0: off, else >= 3); lk_breadth: first-level
     alternatives. threads: 1 or 2 parallel walks.
     max_kicks: kicks in all (None: unlimited with a deadline, else
-    min(50 n, 500000)). stall_kicks: without a deadline, also stop after this many
-    kicks without a new best (None: 20 n). time_budget: seconds to search when the
+    min(10 n, 100000)). stall_kicks: without a deadline, also stop after this many
+    kicks without a new best (None: 2 n). A k-opt kick costs about 0.1-1 ms, so
+    these keep a call without a time limit to seconds at n = 1000. time_budget: seconds to search when the
     call has no deadline (None: none beyond the kick counts).
     """
 
@@ -213,9 +216,9 @@ class LS:
         if ctx.deadline is None:
             if p.time_budget is not None:
                 t_end = time.monotonic() + p.time_budget
-            stall_limit = p.stall_kicks if p.stall_kicks is not None else 20 * n
+            stall_limit = p.stall_kicks if p.stall_kicks is not None else 2 * n
             if max_kicks is None:
-                max_kicks = min(50 * n, 500_000)
+                max_kicks = min(10 * n, 100_000)
         window = p.window if p.window is not None else min(n, 400)
         accept = p.accept * length / n
         walks = [_Walk(tour, length, ctx.seed * 7919 + w) for w in range(p.threads)]
