@@ -76,8 +76,9 @@ class LSParams:
     max_kicks: kicks in all (None: unlimited with a deadline, else
     min(10 n, 100000)). stall_kicks: without a deadline, also stop after this many
     kicks without a new best (None: 2 n). A k-opt kick costs about 0.1-1 ms, so
-    these keep a call without a time limit to seconds at n = 1000. time_budget: seconds to search when the
-    call has no deadline (None: none beyond the kick counts).
+    these keep a call without a time limit to seconds at n = 1000.
+    time_budget: seconds to search when the call has no deadline (None: none
+    beyond the kick counts).
     """
 
     k: int = 5
