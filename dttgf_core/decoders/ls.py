@@ -125,8 +125,14 @@ class LSParams:
                 raise ValueError(f"{name} must be >= 0, got {val}")
 
 
+# Seconds per pool edge per ascent round (Kruskal with a sort), measured here:
+# 1.8e-7 at n = 10k and 2.3e-7 at 100k; used to fit the ascent into a deadline.
+_ASCENT_S_PER_EDGE = 2.5e-7
+
+
 def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
-                    source: str = "heatmap", ascent_iters: int = 300) -> np.ndarray:
+                    source: str = "heatmap", ascent_iters: int = 300,
+                    time_left: float = float("inf")) -> np.ndarray:
     """int32 (n, min(k, n-1)) candidate neighbours, nearest first."""
     knn = knn_lists(coords, k)
     if source == "knn":
@@ -134,16 +140,20 @@ def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
     e = heatmap.edges
     if source == "heatmap":
         return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
-    return alpha_candidates(coords, e, k, ascent_iters)
+    return alpha_candidates(coords, e, k, ascent_iters, time_left)
 
 
 def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
-                     ascent_iters: int = 300) -> np.ndarray:
+                     ascent_iters: int = 300,
+                     time_left: float = float("inf")) -> np.ndarray:
     """int32 (n, min(k, n-1)): the k least alpha-near neighbours, nearest first.
 
     The pool is ``graph`` (the Delaunay edges) plus the 10 nearest neighbours,
     so every node has at least k pool edges. Falls back to the k nearest when
-    the pool is not connected (alpha needs a spanning tree).
+    the pool is not connected (alpha needs a spanning tree). The ascent gets
+    about 30% of ``time_left`` seconds at most (fewer rounds, down to one: alpha
+    on plain lengths), so a short deadline at large n is still kept; the
+    benchmarked budgets (1 s at n = 500 up to 600 s at 100k) all get 300 rounds.
     """
     n = coords.shape[0]
     kk = min(k, n - 1)
@@ -155,7 +165,11 @@ def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
         np.stack([np.repeat(np.arange(n), knn.shape[1]), knn.ravel()], axis=1)])
     pool = EdgeSet.from_pairs(n, pairs, coords)
     step = 0.2 * float(pool.length.mean()) if pool.m else 0.0
-    pi, bound = _kernels.held_karp_pi(n, pool.u, pool.v, pool.length, ascent_iters, step)
+    iters = ascent_iters
+    if np.isfinite(time_left):
+        fit = int(0.3 * time_left / (_ASCENT_S_PER_EDGE * max(pool.m, 1)))
+        iters = max(1, min(ascent_iters, fit))
+    pi, bound = _kernels.held_karp_pi(n, pool.u, pool.v, pool.length, iters, step)
     if not np.isfinite(bound):
         return knn[:, :kk]
     alpha = _kernels.alpha_values(n, pool.u, pool.v, pool.length, pi)
@@ -202,7 +216,8 @@ class LS:
         tour = _kernels.greedy_tour(coords, e.u, e.v, order, grid_side(n))
         if n < 4:
             return tour
-        neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters)
+        neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters,
+                                ctx.time_left())
         # The whole tour goes to a k-opt local optimum first: kicks only wake the
         # nodes they touch, so a region never kicked would keep its 2-opt flaws.
         tour = two_opt(coords, tour, neigh, ctx, or_opt=True, kopt=p.kopt)
