@@ -134,13 +134,14 @@ def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
                     source: str = "heatmap", ascent_iters: int = 300,
                     time_left: float = float("inf")) -> np.ndarray:
     """int32 (n, min(k, n-1)) candidate neighbours, nearest first."""
+    e = heatmap.edges
+    if source == "alpha":
+        # Builds its own, wider k-nearest pool.
+        return alpha_candidates(coords, e, k, ascent_iters, time_left)
     knn = knn_lists(coords, k)
     if source == "knn":
         return knn
-    e = heatmap.edges
-    if source == "heatmap":
-        return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
-    return alpha_candidates(coords, e, k, ascent_iters, time_left)
+    return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
 
 
 def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
