@@ -26,6 +26,15 @@ cannot starve a node for ever. An action
 drops either tour edge of a₁ (``both_ends``; Fu et al. take succ(a₁) only),
 which lowers the gap at equal work.
 
+H at large n: with the paper's H = 10, a restart at n = 10k ends its MCTS
+phase after about 3 s (a step of 10·n draws finds no gain), and a restart
+from a fresh W-biased tour then never catches up with the best tour, so most
+of a long budget goes to restarts that cannot win. On TSP-10000 instance 0,
+two threads, 100 s (T = 0.01): H = 10 ends at 3.19% gap, H = 100 at 2.78%,
+H = 1000 at 2.66%; one thread with H = 100000 (the whole budget is one
+restart) is at 2.58% after 250 s. So pass a large H for n in the thousands.
+The default stays at the paper's 10; BENCHMARKS.md's rows at n <= 1000 use it.
+
 Stopping: the time budget is T·n seconds (``T=None``: none of its own),
 capped by the context's deadline; a cancel stops too. ``patience`` ends the
 search after that many consecutive restarts that did not improve the best
