@@ -21,6 +21,7 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import subprocess
 import time
 from pathlib import Path
 
@@ -34,6 +35,21 @@ def _worker_env() -> None:
     os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
     os.environ["NUMBA_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _commit() -> str:
+    """HEAD of the checkout the library is imported from, with "+" for local changes."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        # The results file itself changes during a run; it is not code.
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ".", ":!benchmarks/results"],
+                               cwd=root, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+" if dirty.strip() else "")
 
 
 def _solve_one(job: tuple[str, int, str]) -> dict:
@@ -62,6 +78,7 @@ def _solve_one(job: tuple[str, int, str]) -> dict:
         "set": set_name,
         "index": idx,
         "config": config,
+        "commit": _commit(),
         "length": res.length,
         "reference": ref,
         "gap": res.length / ref - 1.0,

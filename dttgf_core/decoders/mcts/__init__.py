@@ -189,6 +189,7 @@ class Search:
         self.W = cands.w0.copy()
         self.Wsum = self.W.sum(axis=1)
         self.Q = np.zeros(cands.cand.shape, dtype=np.int32)
+        self.Qis = np.ones(cands.cand.shape, dtype=np.float64)
         self.M = np.zeros(n, dtype=np.int64)
         self.step = np.zeros(1, dtype=np.int64)
         self.queue = np.empty(n, dtype=np.int64)
@@ -248,8 +249,8 @@ class Search:
                     self.phase = _MCTS
             else:
                 _, local_opt, self.length, used = _kernels.mcts_chunk(
-                    self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.M,
-                    self.tour, self.pos, self.step, self.length, p.alpha, p.beta,
+                    self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.Qis,
+                    self.M, self.tour, self.pos, self.step, self.length, p.alpha, p.beta,
                     p.max_depth, p.H * n, p.first_gain, p.both_ends, left, self._seed())
                 left -= used
                 if local_opt:

@@ -7,7 +7,9 @@ Shared layout (n nodes, ``cap`` candidate slots per node):
 * ``twin`` int32 (n, cap): the slot of i in row ``cand[i, s]``, or -1 when the
   edge is a candidate of i only; lets the hot loop update both directions in O(1).
 * ``W`` float64 (n, cap) edge weights, ``Wsum`` float64 (n,) their row sums,
-  ``Q`` int32 (n, cap) edge visit counts, ``M`` int64 (n,) node visit counts.
+  ``Q`` int32 (n, cap) edge visit counts, ``Qis`` float64 (n, cap) their
+  1/sqrt(Q + 1), kept beside Q so the hot loop draws without a square root per
+  candidate, ``M`` int64 (n,) node visit counts.
 * Tours are int32 (n,) with an int64 (n,) position index (pos[tour[i]] = i).
 
 Every kernel that draws random numbers reseeds numba's generator from an
@@ -256,7 +258,7 @@ def two_opt_queue(tour, queue, inq, qstate):
 
 
 @nb.njit(cache=True, nogil=True)
-def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length,
+def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, length,
                alpha, beta, max_depth, step_samples, first_gain, both_ends, work_budget,
                seed):
     """Sample k-opt actions on ``tour`` for about ``work_budget`` units of work.
@@ -291,7 +293,6 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length
     ends = np.empty(max_depth, dtype=np.int64)
     zbuf = np.empty(cap, dtype=np.float64)
     sbuf = np.empty(cap, dtype=np.int64)
-    qbuf = np.empty(cap, dtype=np.int64)
     work = 0
     improvements = 0
     L = length
@@ -316,60 +317,80 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, M, tour, pos, step, length
             # candidates), as in Fu et al.: W/Ω ~ n·P then dominates the
             # exploration term, so actions follow the heatmap. A mean over the
             # candidate slots only makes W/Ω ~ 1 and the draws near uniform.
-            omega = Wsum[cur] / (n - 1)
+            wsum = Wsum[cur]
+            inv_omega = (n - 1) / wsum if wsum > 0.0 else 0.0
             # M counts every expansion of a node, chosen or not: were it
             # counted only on a choice, a node whose above-average edges are
             # all tour edges (the usual case on a good tour) would never
             # choose, so its exploration term would stay 0 for ever.
             M[cur] += 1
-            lnm = np.log(M[cur] + 1.0)
+            explore = alpha * np.sqrt(np.log(M[cur] + 1.0))
             tot = 0.0
             cnt = 0
             for s in range(nc):
                 a = cand[cur, s]
                 if a == t1:
                     continue
-                # Position of a relative to a₁ after the k virtual reversals.
-                q = (dirn * (pos[a] - p1) - 1) % n
-                for r in range(k):
-                    if q <= ends[r]:
-                        q = ends[r] - q
-                if q == 1:
-                    continue  # a is succ(bᵢ): the move would be empty
-                z = alpha * np.sqrt(lnm / (Q[cur, s] + 1.0))
-                if omega > 0.0:
-                    z += W[cur, s] / omega
+                z = explore * Qis[cur, s] + W[cur, s] * inv_omega
                 if z < 1.0 - Z_SLACK:
                     continue
                 zbuf[cnt] = z
                 sbuf[cnt] = s
-                qbuf[cnt] = q
                 cnt += 1
                 tot += z
-            work += nc * (k + 1) + 1
-            if cnt == 0:
-                break
-            r0 = np.random.random() * tot
-            pick = cnt - 1
-            acc = 0.0
-            for c in range(cnt):
-                acc += zbuf[c]
-                if acc >= r0:
-                    pick = c
+            work += nc + 1
+            # The virtual succ(bᵢ) makes an empty move. At most one candidate
+            # is it, so draw from all and redraw without it if it comes up:
+            # the same distribution as excluding it first, but only the drawn
+            # node pays for the position lookup through the k reversals.
+            qa = -1
+            pick = 0
+            while cnt > 0:
+                r0 = np.random.random() * tot
+                pick = cnt - 1
+                acc = 0.0
+                for c in range(cnt):
+                    acc += zbuf[c]
+                    if acc >= r0:
+                        pick = c
+                        break
+                # Position of the drawn node relative to a₁ after the k
+                # virtual reversals.
+                q = dirn * (pos[cand[cur, sbuf[pick]]] - p1) - 1
+                if q < 0:
+                    q += n
+                for r in range(k):
+                    if q <= ends[r]:
+                        q = ends[r] - q
+                work += k + 1
+                if q != 1:
+                    qa = q
                     break
+                tot -= zbuf[pick]
+                cnt -= 1
+                zbuf[pick] = zbuf[cnt]
+                sbuf[pick] = sbuf[cnt]
+            if qa < 0:
+                break
             s = sbuf[pick]
-            qa = qbuf[pick]
             a = cand[cur, s]
             # bᵢ₊₁ sits just before a; map that position back to the real tour.
             q = qa - 1
             for r in range(k - 1, -1, -1):
                 if q <= ends[r]:
                     q = ends[r] - q
-            bn = tour[(p1 + dirn * (1 + q)) % n]
+            pb = p1 + dirn * (1 + q)
+            if pb >= n:
+                pb -= n
+            elif pb < 0:
+                pb += n
+            bn = tour[pb]
             Q[cur, s] += 1
+            Qis[cur, s] = 1.0 / np.sqrt(Q[cur, s] + 1.0)
             tw = twin[cur, s]
             if tw >= 0:
                 Q[a, tw] += 1
+                Qis[a, tw] = 1.0 / np.sqrt(Q[a, tw] + 1.0)
             gain += _dist(coords, a, bn) - _dist(coords, cur, a)
             close = gain - _dist(coords, bn, t1)
             ends[k] = qa - 1
