@@ -106,8 +106,10 @@ class MCTSParams:
     after this many restarts (None: never). first_gain: close an action at its
     first positive gain, as Fu et al.'s code does (False: extend it while the
     open gain exceeds the best closing gain; worse on TSP-500). both_ends:
-    drop either tour edge of a₁ (False: succ(a₁) only). threads: parallel
-    searches."""
+    drop either tour edge of a₁ (False: succ(a₁) only). gain_prune: stop
+    extending an action once its open gain (removed minus added length) is
+    <= 0, Lin–Kernighan's gain criterion; not in Fu et al., so off by default.
+    threads: parallel searches."""
 
     T: float | None = 0.1
     alpha: float = 1.0
@@ -121,6 +123,7 @@ class MCTSParams:
     max_restarts: int | None = None
     first_gain: bool = True
     both_ends: bool = True
+    gain_prune: bool = False
     threads: int = 2
 
     def __post_init__(self) -> None:
@@ -251,7 +254,8 @@ class Search:
                 _, local_opt, self.length, used = _kernels.mcts_chunk(
                     self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.Qis,
                     self.M, self.tour, self.pos, self.step, self.length, p.alpha, p.beta,
-                    p.max_depth, p.H * n, p.first_gain, p.both_ends, left, self._seed())
+                    p.max_depth, p.H * n, p.first_gain, p.both_ends, p.gain_prune, left,
+                    self._seed())
                 left -= used
                 if local_opt:
                     self.phase = _DONE

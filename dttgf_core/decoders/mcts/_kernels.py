@@ -259,7 +259,8 @@ def two_opt_queue(tour, queue, inq, qstate):
 
 @nb.njit(cache=True, nogil=True)
 def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, length,
-               alpha, beta, max_depth, step_samples, first_gain, both_ends, work_budget,
+               alpha, beta, max_depth, step_samples, first_gain, both_ends, gain_prune,
+               work_budget,
                seed):
     """Sample k-opt actions on ``tour`` for about ``work_budget`` units of work.
 
@@ -279,7 +280,8 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
     step. ``step`` int64 (1,) carries the current step's draw count between calls.
     ``first_gain``: close the action at the first positive gain (Fu et al.'s
     code); otherwise keep extending while the open gain exceeds the best
-    closing gain so far, up to ``max_depth``.
+    closing gain so far, up to ``max_depth``. ``gain_prune``: also stop once
+    the open gain is <= 0 (Lin–Kernighan's gain criterion).
 
     Returns (improvements, local_opt, new length, work done): local_opt is
     True when a whole step drew no improving action.
@@ -402,6 +404,10 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
                 best_k = k
             cur = bn
             if best > EPS and (first_gain or gain <= best):
+                break
+            # No closing can gain once the open gain is spent, though a deeper
+            # step might win it back; LK gives that up, Fu et al. do not.
+            if gain_prune and gain <= EPS:
                 break
         step[0] += 1
         if best > EPS:

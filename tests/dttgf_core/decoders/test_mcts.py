@@ -101,9 +101,10 @@ def test_sparse_heatmap_is_padded_with_neighbours():
     assert is_permutation(tour, 200)
 
 
-def test_search_keeps_a_permutation_and_its_length_in_small_chunks():
+@pytest.mark.parametrize("gain_prune", [False, True])
+def test_search_keeps_a_permutation_and_its_length_in_small_chunks(gain_prune):
     unit = random_unit(300, 9)
-    params = MCTSParams(**FAST)
+    params = MCTSParams(gain_prune=gain_prune, **FAST)
     s = Search(unit, build_candidates(distance_heatmap(unit), unit, params), params,
                search_seed(0, 0))
     for _ in range(3):  # a restart, a re-search of its tour, a fresh restart
@@ -188,13 +189,14 @@ def test_not_worse_than_the_first_sampled_and_2opted_tour(threads):
     assert tour_length(unit, more) < two_opted - 1e-9
 
 
+@pytest.mark.parametrize("gain_prune", [False, True])
 @pytest.mark.parametrize("n", [4, 5, 6, 7, 8])
-def test_small_instances_reach_the_optimum(n):
+def test_small_instances_reach_the_optimum(n, gain_prune):
     for seed in range(4):
         unit = random_unit(n, 100 * n + seed)
         _, opt = brute_force_tour(unit)
-        tour = get_decoder("mcts", threads=1, T=None).decode(distance_heatmap(unit), unit,
-                                                             SearchContext(seed=seed))
+        tour = get_decoder("mcts", threads=1, T=None, gain_prune=gain_prune).decode(
+            distance_heatmap(unit), unit, SearchContext(seed=seed))
         assert naive_length(unit, tour) == pytest.approx(opt, abs=1e-9)
 
 
