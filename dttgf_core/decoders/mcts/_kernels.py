@@ -260,8 +260,7 @@ def two_opt_queue(tour, queue, inq, qstate):
 @nb.njit(cache=True, nogil=True)
 def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, length,
                alpha, beta, max_depth, step_samples, first_gain, both_ends, gain_prune,
-               work_budget,
-               seed):
+               work_budget, seed):
     """Sample k-opt actions on ``tour`` for about ``work_budget`` units of work.
 
     One action (Fu et al. 2021): pick a₁ at random and drop its tour edge
