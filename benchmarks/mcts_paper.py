@@ -1,7 +1,7 @@
 """`mcts` at the paper's budget, resumable: one JSON line per solved instance.
 
     python benchmarks/mcts_paper.py --set tsp10000 --count 16 --procs 2 \
-        --config 'softdist:mcts::{"T": 0.1, "patience": null, "H": 100, "threads": 1}' \
+        --config 'softdist:mcts::{"T": 0.1, "patience": null, "H": 100000, "threads": 1}' \
         --out benchmarks/results/mcts_tsp10000_T0.1.jsonl
 
 The paper (and Fu et al.) give each instance one thread for T·n seconds, and
