@@ -2,7 +2,7 @@
 
     python benchmarks/mcts_paper.py --set tsp10000 --count 16 --procs 2 \
         --config 'softdist:mcts::{"T": 0.1, "patience": null, "H": 100000, "threads": 1}' \
-        --out benchmarks/results/mcts_tsp10000_T0.1.jsonl
+        --out benchmarks/results/mcts_paper.jsonl
 
 The paper (and Fu et al.) give each instance one thread for T·n seconds, and
 run instances side by side; ``--procs`` worker processes do the same here, one
