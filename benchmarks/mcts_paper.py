@@ -132,8 +132,9 @@ def main() -> None:
         done = {(r["set"], r["index"], r["config"]) for r in _load(args.out)}
         jobs = [
             (args.set, i, c)
-            for c in args.config
+            # Instance-major, so configs compared on the same instances finish together.
             for i in range(args.start, args.start + args.count)
+            for c in args.config
             if (args.set, i, c) not in done
         ]
         print(
