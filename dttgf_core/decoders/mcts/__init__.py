@@ -38,7 +38,7 @@ The default stays at the paper's 10; BENCHMARKS.md's rows at n <= 1000 use it.
 Heatmap at large n: on TSP-10000 at the paper's budget (T = 0.1, one thread,
 H = 100000) the trained ``gcn`` heatmap with warm-up gives a lower gap than
 the ``softdist`` prior (BENCHMARKS.md, session 5), although on TSP-500/1000
-``softdist`` is as good or better. One plausible reason: the GCN's P is less
+at T = 0.01 (Table I rows) ``softdist`` is better. One plausible reason: the GCN's P is less
 peaked, so W/Ω leaves the exploration term more room.
 
 Stopping: the time budget is T·n seconds (``T=None``: none of its own),
