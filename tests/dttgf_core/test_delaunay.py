@@ -52,5 +52,5 @@ def test_degenerate_inputs_give_a_connected_graph(points, on_line):
     g = delaunay_graph(inst.unit)
     assert g.n == inst.n_unique
     assert _connected(g)
-    if g.n > 1:
-        assert g.degree().min() >= 1
+    # One distinct point has no edge; any more must each have one.
+    assert g.degree().min() >= 1 if g.n > 1 else g.m == 0

@@ -46,16 +46,32 @@ def test_duplicates_collapse_and_expand_without_cost():
 
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+# A few repeated values, so that duplicate rows (and single-point instances) are common.
+repeated = st.sampled_from([-2.5, 0.0, 1.0, 7.0])
 
 
-@settings(max_examples=50, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(1, 30), st.just(2)), elements=finite))
-def test_unit_coordinates_stay_in_unit_square(coords):
+@settings(max_examples=100, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 30), st.just(2)),
+              elements=st.one_of(finite, repeated)))
+def test_unit_coordinates_match_an_independent_normalisation(coords):
     inst = make_instance(coords)
-    assert inst.unit.min() >= 0.0 and inst.unit.max() <= 1.0 + 1e-12
-    assert np.array_equal(np.unique(inst.unique_index), np.arange(inst.n_unique))
-    assert np.allclose(inst.unit[inst.unique_index] * inst.scale + coords.min(axis=0)
-                       if inst.n_unique > 1 else coords, coords, atol=1e-6 * max(1.0, inst.scale))
+    rows = [tuple(r) for r in coords.tolist()]
+    assert inst.n_unique == len(set(rows))
+    ui = inst.unique_index
+    assert np.array_equal(np.unique(ui), np.arange(inst.n_unique))
+    for i in range(len(rows)):
+        for j in range(i):
+            assert (ui[i] == ui[j]) == (rows[i] == rows[j])
+    # The longer side of the bounding box spans [0, 1]; one distinct point sits at 0.
+    lo = [min(r[k] for r in rows) for k in range(2)]
+    span = max(max(r[k] for r in rows) - lo[k] for k in range(2))
+    expected = np.array([[(r[k] - lo[k]) / span if span > 0 else 0.0 for k in range(2)]
+                         for r in rows])
+    assert np.allclose(inst.unit[ui], expected, rtol=0.0, atol=1e-12)
+    assert inst.unit.min() >= 0.0 and inst.unit.max() <= 1.0
+    if span > 0:
+        assert inst.scale == pytest.approx(span)
+        assert inst.unit.max() == pytest.approx(1.0)
 
 
 def test_tour_length_matches_naive():

@@ -70,6 +70,10 @@ def test_small_instance_is_one_subgraph():
 @given(st.integers(5, 120), st.integers(4, 30), st.integers(0, 10_000))
 def test_random_sizes_cover_everything(n, size, seed):
     c = np.random.default_rng(seed).random((n, 2))
-    b = sample_subgraphs(delaunay_graph(c), c, size)
+    g = delaunay_graph(c)
+    b = sample_subgraphs(g, c, size)
     assert np.bincount(b.nodes.ravel(), minlength=n).min() >= 1
     assert b.nodes.shape[1] == min(size, n)
+    for row in b.nodes:
+        assert len(set(row.tolist())) == b.nodes.shape[1]
+        assert _sub_connected(g, row)
