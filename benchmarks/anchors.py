@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from dttgf_core.bench import default_data_dir, load_reference, load_set
+from dttgf_core.bench import DATA_HELP, load_reference, load_set, resolve_data_dir
+from dttgf_core.errors import InvalidInputError
 from dttgf_core.instance import tour_length
 from dttgf_core.pipeline import solve
 
@@ -57,6 +58,7 @@ def run_fast_tsp(coords: np.ndarray, budget: float) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--set", required=True)
+    ap.add_argument("--data", metavar="DIR", help=DATA_HELP)
     ap.add_argument("--budget", type=float, required=True)
     ap.add_argument("--count", type=int, default=16)
     ap.add_argument("--decoder", default="ls")
@@ -66,7 +68,10 @@ def main() -> None:
     ap.add_argument("--no-fast-tsp", action="store_true")
     ap.add_argument("--no-ours", action="store_true", help="only the anchors")
     args = ap.parse_args()
-    data = default_data_dir()
+    try:
+        data = resolve_data_dir(args.data)
+    except InvalidInputError as exc:
+        ap.error(str(exc))
     insts = load_set(data, args.set, args.count)
     ref = load_reference(data, args.set)
     dparams = json.loads(args.decoder_params) if args.decoder_params else None

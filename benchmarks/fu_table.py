@@ -15,7 +15,8 @@ import datetime
 import json
 import platform
 
-from dttgf_core.bench import run_bench
+from dttgf_core.bench import DATA_HELP, resolve_data_dir, run_bench
+from dttgf_core.errors import InvalidInputError
 
 
 def parse_config(text: str) -> dict:
@@ -31,10 +32,15 @@ def parse_config(text: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", default="tsp500,tsp1000,tsp10000")
+    ap.add_argument("--data", metavar="DIR", help=DATA_HELP)
     ap.add_argument("--count", type=int, default=16)
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--config", action="append", required=True)
     args = ap.parse_args()
+    try:
+        data = resolve_data_dir(args.data)
+    except InvalidInputError as exc:
+        ap.error(str(exc))
     print(f"# {datetime.date.today()} {platform.node()} {platform.processor() or ''} "
           f"count={args.count} time_limit={args.time_limit}")
     print("| set | solver | decoder | warm-up | decoder params | mean length | gap vs LKH-3 "
@@ -43,7 +49,8 @@ def main() -> None:
     for set_name in args.sets.split(","):
         for text in args.config:
             cfg = parse_config(text)
-            row = run_bench(set_name, count=args.count, time_limit=args.time_limit, **cfg)
+            row = run_bench(set_name, data_dir=data, count=args.count,
+                            time_limit=args.time_limit, **cfg)
             stages = ", ".join(f"{k} {v:.3f}" for k, v in row.stage_seconds.items())
             print(f"| {set_name} | {row.solver} | {row.decoder} | {row.warmup} | "
                   f"{json.dumps(cfg['decoder_params']) if cfg['decoder_params'] else '-'} | "

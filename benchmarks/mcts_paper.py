@@ -28,6 +28,9 @@ from pathlib import Path
 # Run as a script, so its folder is on sys.path.
 from fu_table import parse_config
 
+from dttgf_core.bench import DATA_HELP, resolve_data_dir
+from dttgf_core.errors import InvalidInputError
+
 
 def _worker_env() -> None:
     # Two searches on two cores must not spin on each other's thread pools.
@@ -52,17 +55,17 @@ def _commit() -> str:
     return head + ("+" if dirty.strip() else "")
 
 
-def _solve_one(job: tuple[str, int, str]) -> dict:
+def _solve_one(job: tuple[str, int, str, str]) -> dict:
     _worker_env()
     import torch
 
-    from dttgf_core.bench import default_data_dir, load_reference, load_set
+    from dttgf_core.bench import load_reference, load_set
     from dttgf_core.pipeline import solve
 
     torch.set_num_threads(1)
-    set_name, idx, config = job
+    set_name, idx, config, data_dir = job
     cfg = parse_config(config)
-    data = default_data_dir()
+    data = Path(data_dir)
     coords = load_set(data, set_name, idx + 1)[idx]
     ref = load_reference(data, set_name)[idx]
     t = time.perf_counter()
@@ -121,6 +124,7 @@ def summary(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--set", default="tsp10000")
+    ap.add_argument("--data", metavar="DIR", help=DATA_HELP)
     ap.add_argument("--start", type=int, default=0)
     ap.add_argument("--count", type=int, default=16)
     ap.add_argument("--procs", type=int, default=2)
@@ -129,9 +133,13 @@ def main() -> None:
     ap.add_argument("--summary", action="store_true")
     args = ap.parse_args()
     if not args.summary:
+        try:
+            data = resolve_data_dir(args.data)
+        except InvalidInputError as exc:
+            ap.error(str(exc))
         done = {(r["set"], r["index"], r["config"]) for r in _load(args.out)}
         jobs = [
-            (args.set, i, c)
+            (args.set, i, c, str(data))
             # Instance-major, so configs compared on the same instances finish together.
             for i in range(args.start, args.start + args.count)
             for c in args.config

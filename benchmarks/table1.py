@@ -24,7 +24,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from dttgf_core.bench import default_data_dir, load_reference, load_set
+from dttgf_core.bench import DATA_HELP, load_reference, load_set, resolve_data_dir
+from dttgf_core.errors import InvalidInputError
 from dttgf_core.pipeline import solve
 
 # Paper gaps (%): DTTGF+POMO (Table I) and DTTGF+GCN (Table II), by set.
@@ -41,6 +42,7 @@ ROWS = ("S+2-OPT", "WU+S+2-OPT", "MCTS", "WU+MCTS")
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", default="tsp500,tsp1000")
+    ap.add_argument("--data", metavar="DIR", help=DATA_HELP)
     ap.add_argument("--count", type=int, default=16)
     ap.add_argument("--solvers", default="pomo,gcn,softdist")
     ap.add_argument("--T", default="tsp500=0.01,tsp1000=0.01,tsp10000=0.002",
@@ -49,7 +51,10 @@ def main() -> None:
     ap.add_argument("--mcts-threads", type=int, default=2)
     args = ap.parse_args()
     t_of = {k: float(v) for k, v in (kv.split("=") for kv in args.T.split(","))}
-    data = default_data_dir()
+    try:
+        data = resolve_data_dir(args.data)
+    except InvalidInputError as exc:
+        ap.error(str(exc))
     print(f"# {datetime.date.today()} {platform.node()} count={args.count} T={t_of} "
           f"reference=lkh3_reference.tsv")
     print("| set | sub-solver | decoding | gap vs LKH-3 | paper | s/inst | heatmap s/inst |")

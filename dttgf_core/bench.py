@@ -1,8 +1,12 @@
 """``dttgf bench``: mean length and gap on Fu et al.'s test sets.
 
-Gaps are per-instance against ``lkh3_reference.tsv`` (LKH-3, optimal or within
-~0.003% of it at n <= 1000), averaged over instances; the gap against the
-paper's reference means (16.55, 23.12, 71.77) is printed beside it.
+Gaps are per-instance against ``lkh3_reference.tsv`` (one LKH-3 run per
+instance; its README in the data directory says how close to optimal they are),
+averaged over instances; the gap against the paper's reference means (16.55,
+23.12, 71.77) is printed beside it.
+
+The data is not in the repository: the directory is passed explicitly
+(``--data DIR`` or ``$DTTGF_DATA_DIR``, see :func:`resolve_data_dir`).
 """
 
 from __future__ import annotations
@@ -26,22 +30,44 @@ SETS = {
 }
 
 
-def default_data_dir() -> Path:
-    """$DTTGF_DATA_DIR, else ../shared/data/fu2021 from the working directory or the repo."""
-    env = os.environ.get("DTTGF_DATA_DIR")
-    if env:
-        return Path(env)
-    for base in (Path.cwd(), Path(__file__).resolve().parents[1]):
-        cand = base.parent / "shared" / "data" / "fu2021"
-        if cand.is_dir():
-            return cand
-    return Path.cwd().parent / "shared" / "data" / "fu2021"
+DATA_ENV = "DTTGF_DATA_DIR"
+DATA_CONTENTS = ("Fu et al.'s test sets (" + ", ".join(f for f, _ in SETS.values())
+                 + ") and lkh3_reference.tsv")
+DATA_HELP = (f"directory holding {DATA_CONTENTS} (default ${DATA_ENV}; one of the two is "
+             "required)")
+
+
+def resolve_data_dir(data_dir: str | Path | None = None) -> Path:
+    """The benchmark data directory: ``data_dir`` if given, else ``$DTTGF_DATA_DIR``.
+
+    The data is not part of the repository, so there is no default: guessing a
+    path outside the checkout would work on one machine and fail obscurely on
+    every other.
+
+    Raises:
+        InvalidInputError: neither is set, or the directory does not exist; the
+            message says what the directory must hold and how to pass it.
+    """
+    if data_dir is None or str(data_dir) == "":
+        data_dir = os.environ.get(DATA_ENV) or None
+    if data_dir is None:
+        raise InvalidInputError(
+            "data", f"no benchmark data directory: pass --data DIR or set ${DATA_ENV} to a "
+            f"directory holding {DATA_CONTENTS}")
+    path = Path(data_dir)
+    if not path.is_dir():
+        raise InvalidInputError(
+            "data", f"{path} is not a directory; it must hold {DATA_CONTENTS}")
+    return path
 
 
 def load_reference(data_dir: Path, set_name: str) -> dict[int, float]:
     """index -> LKH-3 length for one set, from lkh3_reference.tsv."""
     ref: dict[int, float] = {}
     path = data_dir / "lkh3_reference.tsv"
+    if not path.is_file():
+        raise InvalidInputError("data", f"{path} not found; the data directory must hold "
+                                f"{DATA_CONTENTS}")
     with open(path, encoding="utf-8") as fh:
         for line in fh:
             if line.startswith("#") or not line.strip():
@@ -53,11 +79,13 @@ def load_reference(data_dir: Path, set_name: str) -> dict[int, float]:
 
 
 def load_set(data_dir: Path, set_name: str, count: int | None) -> list[np.ndarray]:
+    """The first ``count`` instances (all when None) of a set, in file order."""
     if set_name not in SETS:
         raise InvalidInputError("set", f"unknown set {set_name!r}; valid: {', '.join(SETS)}")
     path = data_dir / SETS[set_name][0]
     if not path.is_file():
-        raise InvalidInputError("data", f"{path} not found; pass --data DIR")
+        raise InvalidInputError("data", f"{path} not found; the data directory must hold "
+                                f"{DATA_CONTENTS}")
     insts = read_fu(path)
     return insts[:count] if count else insts
 
@@ -86,14 +114,17 @@ class BenchRow:
                 f"s/inst={self.mean_seconds:.3f}  [{stages}]")
 
 
-def run_bench(set_name: str, *, data_dir: Path | None = None, count: int | None = 16,
+def run_bench(set_name: str, *, data_dir: str | Path | None = None, count: int | None = 16,
               solver: str = "softdist", decoder: str = "sample2opt",
               warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
               solver_params: dict[str, Any] | None = None,
               decoder_params: dict[str, Any] | None = None,
               progress: bool = False) -> BenchRow:
-    """Solve the first ``count`` instances of a set and summarise."""
-    data = data_dir or default_data_dir()
+    """Solve the first ``count`` instances of a set and summarise.
+
+    ``data_dir`` (else ``$DTTGF_DATA_DIR``) is resolved by :func:`resolve_data_dir`.
+    """
+    data = resolve_data_dir(data_dir)
     insts = load_set(data, set_name, count)
     ref = load_reference(data, set_name)
     lengths, gaps, secs = [], [], []

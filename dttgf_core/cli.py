@@ -183,7 +183,11 @@ def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-unt
 
     b = sub.add_parser("bench", help="gaps on Fu et al.'s test sets vs LKH-3 references")
     b.add_argument("--set", choices=["tsp500", "tsp1000", "tsp10000"], required=True)
-    b.add_argument("--data", metavar="DIR", help="default ../shared/data/fu2021")
+    # The text of bench.DATA_HELP, kept here so `dttgf --help` imports no kernels.
+    b.add_argument("--data", metavar="DIR",
+                   help="directory holding Fu et al.'s test sets (tsp500/tsp1000/tsp10000"
+                        "_test_concorde.txt.gz) and lkh3_reference.tsv (default "
+                        "$DTTGF_DATA_DIR; one of the two is required)")
     b.add_argument("--count", type=int, default=16)
     common(b)
     b.set_defaults(func=_cmd_bench)
