@@ -1,9 +1,9 @@
 """Stage 5: merge sub-graph results into one global heatmap (eqs. 1-3).
 
 S_ij is the number of sub-graphs that contain both i and j, i.e. in which the
-edge was *available* (NOTES.md item 5); only then is P_ij a frequency in [0, 1].
-Accumulation runs only over Delaunay edges, which is the filter of eq. (3):
-every other pair keeps P = 0 without ever being stored.
+edge was *available*; only then is P_ij a frequency in [0, 1]. Accumulation
+runs only over Delaunay edges, which is the filter of eq. (3): every other pair
+keeps P = 0 without ever being stored. (docs/decisions.md §6 and §7.)
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Stage 3: sample sub-graphs along Delaunay edges (paper, "Graph Sampling").
 
-Reading of the paper (NOTES.md item 4): the walk is a depth-first search from
-the least-covered node; at every node its Delaunay neighbours are visited
+Reading of the paper (docs/decisions.md §4 and §5): the walk is a depth-first
+search from the least-covered node; at every node its Delaunay neighbours are visited
 nearest first, and the walk backtracks when a node has no unvisited
 neighbour. Sub-graphs are therefore connected in the Delaunay graph and have
 exactly |Vsub| nodes. After the paper's ceil(n / |Vsub| * omega) walks, more
@@ -97,7 +97,7 @@ def sample_subgraphs(graph: EdgeSet, unit: np.ndarray, size: int,
         graph: the Delaunay graph (rows nearest-first).
         unit: float64 (n, 2), the instance on the unit square.
         size: |Vsub|. When n <= size the whole instance is one sub-graph
-            (NOTES.md item 6).
+            (docs/decisions.md §8).
     Returns:
         A batch whose sub-graphs together cover every node.
     """

@@ -3,7 +3,8 @@
 P_ij = softmax_j(-d_ij / tau) over the k nearest neighbours j of i, with no
 training. tau is a length on the *parent* instance's unit square (the SoftDist
 paper tuned it on whole instances), so distances inside a re-normalised
-sub-graph are scaled back by the sub-graph's scale before the softmax.
+sub-graph are scaled back by the sub-graph's scale before the softmax
+(docs/decisions.md §10).
 """
 
 from __future__ import annotations
