@@ -10,6 +10,8 @@ EUC_2D; Delaunay candidates with INITIAL_PERIOD=100 for n > 5000, as the referen
 runs), and fast-tsp with ``duration_seconds=budget`` on a distance matrix scaled to
 its 16-bit range. elkai and fast-tsp are benchmark-only (`pip install -e .[bench]`).
 Gaps are against lkh3_reference.tsv.
+Fu et al.'s sets and lkh3_reference.tsv are read from ``--data DIR`` or
+``$DTTGF_DATA_DIR`` (the commands above assume the variable is set).
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@
 
 A config is ``solver:decoder[:wu|nowu][:decoder-params JSON]``. Gaps are mean
 per-instance gaps against lkh3_reference.tsv; one markdown row per set x config.
+Fu et al.'s sets and lkh3_reference.tsv are read from ``--data DIR`` or
+``$DTTGF_DATA_DIR`` (the commands above assume the variable is set).
 """
 
 from __future__ import annotations

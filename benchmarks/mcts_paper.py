@@ -11,6 +11,8 @@ run of TSP-10000 is 16 x 1000 s, more than a session, so every finished
 instance is appended to ``--out`` at once and a rerun with the same
 ``--config`` skips the instances already there. ``--summary`` only prints the
 table of what the file holds. Gaps are per instance against lkh3_reference.tsv.
+Fu et al.'s sets and lkh3_reference.tsv are read from ``--data DIR`` or
+``$DTTGF_DATA_DIR`` (the commands above assume the variable is set).
 """
 
 from __future__ import annotations

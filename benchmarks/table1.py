@@ -12,6 +12,8 @@ the warm-up left (its seconds include the warm-up's). MCTS budgets are T·n
 seconds with T from ``--T`` per set, far below the paper's T = 0.1 where CPU
 time does not allow it; the row says which T ran. Gaps are mean per-instance
 gaps against lkh3_reference.tsv.
+Fu et al.'s sets and lkh3_reference.tsv are read from ``--data DIR`` or
+``$DTTGF_DATA_DIR`` (the commands above assume the variable is set).
 """
 
 from __future__ import annotations
