@@ -1,5 +1,5 @@
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
@@ -9,8 +9,6 @@ from dttgf_core.instance import make_instance
 
 
 def _connected(g) -> bool:
-    if g.n <= 1:
-        return True
     a = csr_matrix((np.ones(g.indices.shape[0]), g.indices, g.indptr), shape=(g.n, g.n))
     return connected_components(a, directed=False)[0] == 1
 
@@ -43,14 +41,21 @@ def test_rows_are_sorted_nearest_first_and_symmetric():
     assert g.m <= 3 * g.n - 6
 
 
+def test_one_distinct_point_has_no_edge():
+    inst = make_instance(np.array([[3.0, 1.0], [3.0, 1.0]]))
+    g = delaunay_graph(inst.unit)
+    assert g.n == 1 and g.m == 0
+
+
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=1, max_size=25),
+@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=2, max_size=25),
        st.booleans())
 def test_degenerate_inputs_give_a_connected_graph(points, on_line):
     pts = np.array([(x, x if on_line else y) for x, y in points], float)
     inst = make_instance(pts)
+    # A single distinct point has its own test; here every node must get an edge.
+    assume(inst.n_unique > 1)
     g = delaunay_graph(inst.unit)
     assert g.n == inst.n_unique
     assert _connected(g)
-    # One distinct point has no edge; any more must each have one.
-    assert g.degree().min() >= 1 if g.n > 1 else g.m == 0
+    assert g.degree().min() >= 1

@@ -2,11 +2,12 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import dttgf_core
 from dttgf_core import DECODERS, SUBSOLVERS, InvalidInputError, UnknownNameError, solve
+from dttgf_core.instance import make_instance
 from dttgf_core.subsolvers import OneStageSolver
 from tests.naive import brute_force_tour, is_permutation, tour_length
 
@@ -51,13 +52,29 @@ def test_trivial_instances(n):
 
 
 @settings(max_examples=25, deadline=None)
-@given(pts=st.lists(st.tuples(st.integers(-3, 3), st.integers(-3, 3)), min_size=1, max_size=60),
+@given(pts=st.lists(st.tuples(st.integers(-3, 3), st.integers(-3, 3)), min_size=4, max_size=60),
        collinear=st.booleans(), seed=st.integers(0, 50))
 def test_random_and_degenerate_inputs(pts, collinear, seed):
     c = np.array([(x, -x if collinear else y) for x, y in pts], float) * 123.4
+    # At most three distinct points skip every stage (test_trivial_instances and
+    # test_duplicates_of_at_most_three_points); here the pipeline must run.
+    assume(make_instance(c).n_unique > 3)
     res = solve(c, seed=seed)
     assert is_permutation(res.tour, len(pts))
     assert res.length == pytest.approx(tour_length(c, res.tour), abs=1e-9)
+
+
+@pytest.mark.parametrize("pts", [[[2.0, 2.0]] * 5,
+                                 [[0.0, 0.0], [1.0, 3.0], [0.0, 0.0], [1.0, 3.0]],
+                                 [[0.0, 0.0], [4.0, 0.0], [0.0, 1.0], [4.0, 0.0], [0.0, 0.0]]])
+def test_duplicates_of_at_most_three_points(pts):
+    c = np.array(pts)
+    res = solve(c)
+    assert is_permutation(res.tour, len(pts))
+    assert res.length == pytest.approx(tour_length(c, res.tour))
+    # Duplicates are visited next to each other, so the tour is the distinct points' tour.
+    distinct = np.unique(c, axis=0)
+    assert res.length == pytest.approx(tour_length(distinct, np.arange(len(distinct))))
 
 
 @settings(max_examples=15, deadline=None)

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
@@ -69,11 +69,13 @@ def test_small_instance_is_one_subgraph():
 @settings(max_examples=30, deadline=None)
 @given(st.integers(5, 120), st.integers(4, 30), st.integers(0, 10_000))
 def test_random_sizes_cover_everything(n, size, seed):
+    # n <= size is one sub-graph of the whole instance (test_small_instance_is_one_subgraph).
+    assume(n > size)
     c = np.random.default_rng(seed).random((n, 2))
     g = delaunay_graph(c)
     b = sample_subgraphs(g, c, size)
     assert np.bincount(b.nodes.ravel(), minlength=n).min() >= 1
-    assert b.nodes.shape[1] == min(size, n)
+    assert b.nodes.shape[1] == size
     for row in b.nodes:
         assert len(set(row.tolist())) == b.nodes.shape[1]
         assert _sub_connected(g, row)
