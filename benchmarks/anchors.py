@@ -10,6 +10,8 @@ EUC_2D; Delaunay candidates with INITIAL_PERIOD=100 for n > 5000, as the referen
 runs), and fast-tsp with ``duration_seconds=budget`` on a distance matrix scaled to
 its 16-bit range. elkai and fast-tsp are benchmark-only (`pip install -e .[bench]`).
 Gaps are against lkh3_reference.tsv.
+Fu et al.'s sets and lkh3_reference.tsv are read from ``--data DIR`` or
+``$DTTGF_DATA_DIR`` (the commands above assume the variable is set).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import time
 
 import numpy as np
 
-from dttgf_core.bench import default_data_dir, load_reference, load_set
+from dttgf_core.bench import DATA_HELP, load_reference, load_set, resolve_data_dir
+from dttgf_core.errors import InvalidInputError
 from dttgf_core.instance import tour_length
 from dttgf_core.pipeline import solve
 
@@ -57,6 +60,7 @@ def run_fast_tsp(coords: np.ndarray, budget: float) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--set", required=True)
+    ap.add_argument("--data", metavar="DIR", help=DATA_HELP)
     ap.add_argument("--budget", type=float, required=True)
     ap.add_argument("--count", type=int, default=16)
     ap.add_argument("--decoder", default="ls")
@@ -66,7 +70,10 @@ def main() -> None:
     ap.add_argument("--no-fast-tsp", action="store_true")
     ap.add_argument("--no-ours", action="store_true", help="only the anchors")
     args = ap.parse_args()
-    data = default_data_dir()
+    try:
+        data = resolve_data_dir(args.data)
+    except InvalidInputError as exc:
+        ap.error(str(exc))
     insts = load_set(data, args.set, args.count)
     ref = load_reference(data, args.set)
     dparams = json.loads(args.decoder_params) if args.decoder_params else None
