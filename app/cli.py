@@ -1,28 +1,85 @@
-"""The ``dttgf`` command: the library's ``solve``/``bench`` plus ``serve`` and ``worker``."""
+"""The ``dttgf`` command: the library's ``solve``/``bench``/``train`` plus ``serve`` and ``worker``.
+
+This is the console script of every install, so it must work where only the
+core library is installed: the service commands' packages (the ``service``
+extra) are looked up, not imported, when the parser is built. Where some are
+missing, ``serve`` and ``worker`` still appear in ``--help`` and fail with the
+``pip install`` line that adds them.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
+from importlib.util import find_spec
 
 from dttgf_core import cli as core_cli
+from dttgf_core.errors import DTTGFError
+
+SERVICE_EXTRA = "pip install 'dttgf[service]'"
+
+# Import names of the ``service`` extra's packages that the commands need.
+SERVICE_MODULES = ("fastapi", "uvicorn", "pydantic_settings", "redis", "rq", "pyproj", "grpc")
+
+_COMMANDS = {"serve": "run Redis (embedded if unset), the API and workers",
+             "worker": "run one queue worker (same as python -m workers)"}
+
+
+def missing_service_modules() -> list[str]:
+    """The import names of :data:`SERVICE_MODULES` that are not installed."""
+    return [name for name in SERVICE_MODULES if find_spec(name) is None]
+
+
+def _unavailable(command: str, missing: list[str]) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        raise DTTGFError(f"dttgf {command} needs the service packages "
+                         f"({', '.join(missing)} not installed): {SERVICE_EXTRA}")
+
+    return run
+
+
+def _serve(a: argparse.Namespace) -> int:
+    from app.serve import serve
+
+    return serve(a.host, a.port, a.workers, a.grpc_port)
+
+
+def _worker(a: argparse.Namespace) -> int:
+    from workers.worker import main as worker_main
+
+    return int(worker_main(a.rest))
+
+
+def _passthrough(sub: argparse._SubParsersAction, name: str, help_: str) -> argparse.ArgumentParser:
+    """A command whose arguments, ``--help`` included, all land in ``rest``.
+
+    With no option prefix, argparse reads ``--burst`` as a plain word that
+    REMAINDER keeps, instead of an unknown option of the top-level parser.
+    """
+    p = sub.add_parser(name, help=help_, add_help=False, prefix_chars="\0")
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    return p
 
 
 def _extend(sub: argparse._SubParsersAction) -> None:
+    missing = missing_service_modules()
+    if missing:
+        for name, help_ in _COMMANDS.items():
+            p = _passthrough(sub, name, f"{help_} (needs {SERVICE_EXTRA})")
+            p.set_defaults(func=_unavailable(name, missing))
+        return
+
     from app.core.config import get_settings
 
     s = get_settings()
-    p = sub.add_parser("serve", help="run Redis (embedded if unset), the API and workers")
+    p = sub.add_parser("serve", help=_COMMANDS["serve"])
     p.add_argument("--host", default=s.api_host)
     p.add_argument("--port", type=int, default=s.api_port)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--grpc-port", type=int, default=s.grpc_port)
-    p.set_defaults(func=lambda a: __import__("app.serve", fromlist=["serve"]).serve(
-        a.host, a.port, a.workers, a.grpc_port))
-    w = sub.add_parser("worker", help="run one queue worker (same as python -m workers)",
-                       add_help=False)
-    w.add_argument("rest", nargs=argparse.REMAINDER)
-    w.set_defaults(func=lambda a: __import__("workers.worker", fromlist=["main"]).main(a.rest))
+    p.set_defaults(func=_serve)
+    _passthrough(sub, "worker", _COMMANDS["worker"]).set_defaults(func=_worker)
 
 
 def main(argv: list[str] | None = None) -> int:

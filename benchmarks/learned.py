@@ -29,7 +29,7 @@ def reference(coords: np.ndarray) -> tuple[np.ndarray, str]:
     try:
         import elkai
     except ImportError:
-        from dttgf_core.nn.train import reference_tours
+        from dttgf_core.subsolvers.learned import reference_tours
 
         return reference_tours(coords, 2000, 0), "heuristic ILS 2000 kicks"
     out = []
@@ -96,7 +96,7 @@ def main() -> None:
         print(f"| insertion | {n} | - | {ins.mean():.4f} | {ref_name} {ref.mean():.4f} | "
               f"{100 * (ins / ref - 1).mean():.3f}% | - |")
         if n == 50:
-            from dttgf_core.nn.train import reference_tours
+            from dttgf_core.subsolvers.learned import reference_tours
 
             # How good the GCN's training labels are (GcnTrainConfig.label_iterations).
             lab = lengths(coords, reference_tours(coords, 1000, 1))

@@ -27,7 +27,8 @@ COPY dttgf_core ./dttgf_core
 COPY app ./app
 COPY workers ./workers
 COPY proto ./proto
-RUN pip install .
+# The API, gRPC server and workers share the image; workers run the learned solvers.
+RUN pip install ".[service,learned]"
 # Compile every numba kernel now, so a worker's first start loads them from
 # the cache instead of compiling for tens of seconds.
 RUN mkdir -p "$NUMBA_CACHE_DIR" && python -m workers.warm_cache

@@ -101,28 +101,24 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-_TRAIN_CONFIGS = {"pomo": "PomoTrainConfig", "gcn": "GcnTrainConfig"}
-
-
 def _train_fields(model: str) -> list[tuple[str, type, object]]:
-    """(name, type, default) of a training config, read without importing torch."""
-    import ast
-    from importlib import util
+    """(name, type, default) of a training config; ``int | None`` reads as ``int``.
 
-    # The configs live beside torch code; parsing the source keeps `dttgf --help`
-    # and argument errors free of a torch import.
-    spec = util.find_spec("dttgf_core.nn.train")
-    assert spec is not None and spec.origin is not None
-    tree = ast.parse(Path(spec.origin).read_text())
-    cls = next(n for n in tree.body
-               if isinstance(n, ast.ClassDef) and n.name == _TRAIN_CONFIGS[model])
-    out = []
-    for node in cls.body:
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            ann = ast.unparse(node.annotation)
-            default = ast.literal_eval(node.value) if node.value is not None else None
-            typ = float if "float" in ann else int if "int" in ann else str
-            out.append((node.target.id, typ, default))
+    The configs live in the torch-free ``dttgf_core.nn.config``, so building
+    the parser (``dttgf --help``, argument errors) never imports torch.
+    """
+    import dataclasses
+    import typing
+
+    from dttgf_core.nn.config import TRAIN_CONFIGS
+
+    cls = TRAIN_CONFIGS[model]
+    hints = typing.get_type_hints(cls)
+    out: list[tuple[str, type, object]] = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        types = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
+        out.append((f.name, types[0], f.default))
     return out
 
 
@@ -139,15 +135,28 @@ def _cmd_train(args: argparse.Namespace) -> int:
         for var in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS"):
             os.environ.setdefault(var, str(args.threads))
 
-    from dttgf_core.nn import train
+    from importlib.util import find_spec
 
-    cfg_cls = getattr(train, _TRAIN_CONFIGS[args.model])
+    from dttgf_core.nn.config import LEARNED_EXTRA, TRAIN_CONFIGS, GcnTrainConfig
+
     given = {name: getattr(args, name) for name, _, _ in _train_fields(args.model)
              if getattr(args, name) is not None}
-    cfg = replace(cfg_cls(), **given)
+    # Config errors first: they need no torch and name the option.
+    cfg = replace(TRAIN_CONFIGS[args.model](), **given)
+    if find_spec("torch") is None:
+        raise DTTGFError(f"dttgf train {args.model} needs PyTorch: {LEARNED_EXTRA}")
+
+    from dttgf_core.nn import train
+    from dttgf_core.subsolvers.learned import reference_tours
+
     out = Path(args.out or f"runs/{args.model}-n{cfg.n}-seed{cfg.seed}")
-    fn = train.train_pomo if args.model == "pomo" else train.train_gcn
-    res = fn(cfg, out, log=lambda line: print(line, file=sys.stderr, flush=True))
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    res = (train.train_gcn(cfg, out, log, labeller=reference_tours)
+           if isinstance(cfg, GcnTrainConfig)
+           else train.train_pomo(cfg, out, log, labeller=reference_tours))
     print(json.dumps({"checkpoint": str(res.checkpoint), "seconds": round(res.seconds, 1),
                       "last": res.rows[-1] if res.rows else None}))
     return 0
@@ -156,6 +165,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-untyped-def]
     """The ``dttgf`` parser; ``extend(subparsers)`` may add commands (the service's)."""
     from dttgf_core.decoders import DECODERS
+    from dttgf_core.nn.config import TRAIN_CONFIGS
     from dttgf_core.subsolvers import SUBSOLVERS
 
     ap = argparse.ArgumentParser(prog="dttgf", description="DTTGF large-scale TSP planner")
@@ -190,7 +200,7 @@ def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-unt
 
     t = sub.add_parser("train", help="train a learned sub-solver (pomo, gcn)")
     tsub = t.add_subparsers(dest="model", required=True)
-    for model in _TRAIN_CONFIGS:
+    for model in TRAIN_CONFIGS:
         tp = tsub.add_parser(model, help=f"train {model}; writes {model}.pt, config.json, "
                                          "curve.csv and curve.png into --out")
         tp.add_argument("--out", metavar="DIR", help="default runs/<model>-n<n>-seed<seed>")

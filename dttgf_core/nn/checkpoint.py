@@ -23,9 +23,11 @@ from typing import Any
 import torch
 
 from dttgf_core.errors import ModelError
+from dttgf_core.nn.config import CHECKPOINT_FORMAT as FORMAT
+from dttgf_core.nn.config import CHECKPOINT_FORMAT_VERSION as FORMAT_VERSION
 
-FORMAT = "dttgf-checkpoint"
-FORMAT_VERSION = 1
+__all__ = ["FORMAT", "FORMAT_VERSION", "Checkpoint", "build_module", "load_checkpoint",
+           "save_checkpoint"]
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,9 @@ import os
 import torch
 
 from dttgf_core.errors import InvalidInputError
+from dttgf_core.nn.config import DEVICES
 
-DEVICES = ("cpu", "cuda", "auto")
+__all__ = ["DEVICES", "cap_threads", "default_device", "resolve_device", "set_default_device"]
 
 _default = "auto"
 

@@ -9,7 +9,8 @@ LayerNorm in place of BatchNorm so training and inference behave alike::
     h, e  = h + ReLU(LN(h')), e + ReLU(LN(e'))
 
 The head maps each edge embedding to the logit of "edge (i, j) is in the
-optimal tour".
+optimal tour". Inference (:func:`edge_heatmaps`, the symmetrised sigmoid of
+those logits) lives here beside the network; training is in ``train.py``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-VERSION = "1"
+from dttgf_core.nn.config import GCN_VERSION as VERSION
+
+__all__ = ["VERSION", "GatedGCN", "dense_heatmap", "edge_heatmaps", "knn", "tour_edge_labels"]
 
 
 def knn(coords: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -102,3 +105,14 @@ def dense_heatmap(prob: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
     h = prob.new_zeros(b, s, s).scatter_(2, nbr, prob)
     m = prob.new_zeros(b, s, s).scatter_(2, nbr, torch.ones_like(prob))
     return (h + h.transpose(1, 2)) / (m + m.transpose(1, 2)).clamp(min=1.0)
+
+
+@torch.no_grad()
+def edge_heatmaps(model: GatedGCN, coords: torch.Tensor) -> torch.Tensor:
+    """coords float32 (B, s, 2) -> symmetric edge probabilities float32 (B, s, s).
+
+    Zero off the k-nearest-neighbour graph and on the diagonal.
+    """
+    model.eval()
+    logits, nbr = model(coords)
+    return dense_heatmap(torch.sigmoid(logits), nbr)

@@ -4,6 +4,9 @@ The architecture follows the POMO TSP model (attention encoder with instance
 norm, a decoder whose query is the first plus the last node, single-head
 pointer scores clipped by C·tanh). Only the size is ours: the defaults are
 3 layers instead of 6 so that training on two CPU cores is practical.
+
+Inference (:func:`pomo_tours`, POMO's x8 augmentation and one greedy rollout
+per start node) lives here beside the network; training is in ``train.py``.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F  # noqa: N812 (torch's own idiom)
 
-VERSION = "1"
+from dttgf_core.nn.config import POMO_VERSION as VERSION
+
+__all__ = ["POMO", "VERSION", "augment8", "pomo_tours", "tour_lengths"]
 
 
 class _InstanceNorm(nn.Module):
@@ -137,3 +142,25 @@ def augment8(coords: torch.Tensor, folds: int = 8) -> torch.Tensor:
     variants = [(x, y), (y, x), (1 - x, y), (y, 1 - x), (x, 1 - y), (1 - y, x),
                 (1 - x, 1 - y), (1 - y, 1 - x)]
     return torch.cat([torch.cat(v, dim=2) for v in variants[:folds]], dim=0)
+
+
+@torch.no_grad()
+def pomo_tours(model: POMO, coords: torch.Tensor, folds: int = 8,
+               starts: int | None = None) -> torch.Tensor:
+    """Best tour over ``folds`` augmentations x ``starts`` greedy rollouts.
+
+    coords float32 (B, n, 2) -> int64 (B, n).
+    """
+    model.eval()
+    b, n, _ = coords.shape
+    p = n if starts is None else min(starts, n)
+    # Evenly spread start nodes when fewer than n are asked for.
+    start_ids = torch.linspace(0, n - 1, p, device=coords.device).round().long()
+    aug = augment8(coords, folds)
+    tours, _ = model.rollout(aug, start_ids, greedy=True)
+    # Lengths on the original coordinates (the symmetries preserve them).
+    lengths = tour_lengths(coords.repeat(folds, 1, 1), tours)
+    lengths = lengths.view(folds, b, p).permute(1, 0, 2).reshape(b, folds * p)
+    tours = tours.view(folds, b, p, n).permute(1, 0, 2, 3).reshape(b, folds * p, n)
+    best = lengths.argmin(dim=1)
+    return tours[torch.arange(b, device=coords.device), best]

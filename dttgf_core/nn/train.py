@@ -7,9 +7,11 @@ Each run writes into its output folder::
     curve.csv      one row per validation point
     curve.png      loss and validation gap against training time
 
-Runs are reproducible on one device and thread count: every random draw
-comes from generators seeded by ``seed`` (torch ops on GPU are not bitwise
-deterministic; the curve still is, statistically).
+Reference tours (POMO's validation, the GCN's labels) come from a
+:data:`Labeller` the caller passes in; ``dttgf train`` passes the ``heuristic``
+sub-solver's. Runs are reproducible on one device and thread count: every
+random draw comes from generators seeded by ``seed`` (torch ops on GPU are not
+bitwise deterministic; the curve still is, statistically).
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -30,81 +31,23 @@ from dttgf_core.errors import InvalidInputError
 from dttgf_core.nn import gcn as gcn_net
 from dttgf_core.nn import pomo as pomo_net
 from dttgf_core.nn.checkpoint import load_checkpoint, save_checkpoint
+from dttgf_core.nn.config import GCN_VERSION, POMO_VERSION, GcnTrainConfig, PomoTrainConfig
 from dttgf_core.nn.device import cap_threads, resolve_device
+from dttgf_core.nn.pomo import pomo_tours
 
 Log = Callable[[str], None]
 
+Labeller = Callable[[np.ndarray, int, int], np.ndarray]
+"""(coords float64 (m, n, 2), iterations, seed) -> near-optimal tours int32 (m, n).
 
-def _check_positive(obj: object, *names: str) -> None:
-    for name in names:
-        val = getattr(obj, name)
-        if val is not None and not val > 0:
-            raise InvalidInputError(name, f"must be > 0, got {val}")
+Training takes its reference tours from the caller, because the solver that
+makes them (the ``heuristic`` sub-solver, see
+``dttgf_core.subsolvers.learned.reference_tours``) sits above this package:
+the sub-solvers depend on the networks, never the reverse.
+"""
 
-
-@dataclass(frozen=True)
-class PomoTrainConfig:
-    """POMO's shared-baseline REINFORCE on uniform random TSP-n.
-
-    init: a POMO checkpoint to start from (e.g. TSP-50 weights fine-tuned at n = 100).
-    time_limit_min: stop early (after the step that crosses it) and keep the best.
-    """
-
-    n: int = 50
-    epochs: int = 20
-    epoch_size: int = 10_000
-    batch_size: int = 64
-    lr: float = 2e-4
-    weight_decay: float = 1e-6
-    embed_dim: int = 128
-    heads: int = 8
-    layers: int = 3
-    ff_dim: int = 512
-    val_size: int = 256
-    seed: int = 1
-    device: str = "auto"
-    threads: int | None = None
-    time_limit_min: float | None = None
-    init: str | None = None
-
-    def __post_init__(self) -> None:
-        _check_positive(self, "epochs", "epoch_size", "batch_size", "lr", "val_size",
-                        "time_limit_min", "threads")
-        if self.n < 5:
-            raise InvalidInputError("n", f"must be >= 5, got {self.n}")
-
-
-@dataclass(frozen=True)
-class GcnTrainConfig:
-    """Supervised edge classification on uniform random TSP-n.
-
-    Labels are tours of our own ``heuristic`` sub-solver (2-opt + Or-opt ILS,
-    ``label_iterations`` kicks per instance), which at n = 50 is within a few
-    hundredths of a percent of optimal (measured in BENCHMARKS.md).
-    """
-
-    n: int = 50
-    train_size: int = 50_000
-    epochs: int = 20
-    batch_size: int = 64
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    hidden: int = 64
-    layers: int = 8
-    k: int = 12
-    label_iterations: int = 1000
-    val_size: int = 512
-    seed: int = 1
-    device: str = "auto"
-    threads: int | None = None
-    time_limit_min: float | None = None
-
-    def __post_init__(self) -> None:
-        _check_positive(self, "train_size", "epochs", "batch_size", "lr", "val_size",
-                        "time_limit_min", "threads", "label_iterations", "hidden",
-                        "layers", "k")
-        if self.n < 5:
-            raise InvalidInputError("n", f"must be >= 5, got {self.n}")
+__all__ = ["GcnTrainConfig", "Labeller", "PomoTrainConfig", "TrainResult", "plot_curve",
+           "pomo_validation_gap", "train_gcn", "train_pomo"]
 
 
 @dataclass
@@ -118,14 +61,6 @@ def _uniform(gen: torch.Generator, count: int, n: int) -> torch.Tensor:
     return torch.rand(count, n, 2, generator=gen)
 
 
-def reference_tours(coords: np.ndarray, iterations: int, seed: int) -> np.ndarray:
-    """Near-optimal tours of float64 (m, n, 2) instances by the ``heuristic`` kernel."""
-    from dttgf_core.subsolvers import _kernels
-
-    return _kernels.heuristic_batch(np.ascontiguousarray(coords, dtype=np.float64),
-                                    np.int64(iterations), np.int64(seed))
-
-
 def _np_lengths(coords: np.ndarray, tours: np.ndarray) -> np.ndarray:
     pts = np.take_along_axis(coords, tours[..., None].astype(np.int64), axis=1)
     return np.linalg.norm(pts - np.roll(pts, -1, axis=1), axis=2).sum(axis=1)
@@ -134,7 +69,8 @@ def _np_lengths(coords: np.ndarray, tours: np.ndarray) -> np.ndarray:
 class _Run:
     """Shared bookkeeping: config file, curve rows, plots, the time limit."""
 
-    def __init__(self, model: str, config: Any, out: Path, log: Log) -> None:
+    def __init__(self, model: str, config: PomoTrainConfig | GcnTrainConfig, out: Path,
+                 log: Log) -> None:
         self.model, self.config, self.out, self.log = model, config, out, log
         try:  # fail before hours of training, not at the first plot
             import matplotlib  # noqa: F401
@@ -212,8 +148,12 @@ def plot_curve(out: Path, model: str) -> Path:
     return out / "curve.png"
 
 
-def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> TrainResult:
-    """Trains POMO and writes ``pomo.pt`` (the best validation gap) into ``out``."""
+def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print, *,
+               labeller: Labeller) -> TrainResult:
+    """Trains POMO and writes ``pomo.pt`` (the best validation gap) into ``out``.
+
+    The validation gap is measured against ``labeller``'s tours (1000 iterations).
+    """
     out = Path(out)
     run = _Run("pomo", config, out, log)
     dev = run.device
@@ -222,7 +162,7 @@ def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> Tr
                "ff_dim": config.ff_dim}
     model = pomo_net.POMO(**hparams).to(dev)
     if config.init:
-        ck = load_checkpoint(config.init, "pomo", pomo_net.VERSION)
+        ck = load_checkpoint(config.init, "pomo", POMO_VERSION)
         if ck.hparams != hparams:
             raise InvalidInputError("init", f"{config.init} has size {ck.hparams}, "
                                             f"the config asks for {hparams}")
@@ -233,7 +173,7 @@ def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> Tr
     val_gen = torch.Generator().manual_seed(10_000 + config.seed)
     val = _uniform(val_gen, config.val_size, config.n)
     ref = _np_lengths(val.double().numpy(),
-                      reference_tours(val.double().numpy(), 1000, config.seed))
+                      labeller(val.double().numpy(), 1000, config.seed))
     starts = torch.arange(config.n, device=dev)
     best = math.inf
     ckpt = out / "pomo.pt"
@@ -265,7 +205,7 @@ def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> Tr
                     "train_len": float(np.mean(lengths)), "val_gap_pct": gap})
         if gap < best:
             best = gap
-            save_checkpoint(ckpt, "pomo", pomo_net.VERSION, hparams, model.state_dict(),
+            save_checkpoint(ckpt, "pomo", POMO_VERSION, hparams, model.state_dict(),
                             {"n": config.n, "seed": config.seed, "step": step, "epoch": epoch + 1,
                              "val_gap_pct": gap, "init": config.init or ""})
         run.plot()
@@ -275,28 +215,6 @@ def train_pomo(config: PomoTrainConfig, out: str | Path, log: Log = print) -> Tr
     return TrainResult(ckpt, run.rows, run.elapsed)
 
 
-@torch.no_grad()
-def pomo_tours(model: pomo_net.POMO, coords: torch.Tensor, folds: int = 8,
-               starts: int | None = None) -> torch.Tensor:
-    """Best tour over ``folds`` augmentations x ``starts`` greedy rollouts.
-
-    coords float32 (B, n, 2) -> int64 (B, n).
-    """
-    model.eval()
-    b, n, _ = coords.shape
-    p = n if starts is None else min(starts, n)
-    # Evenly spread start nodes when fewer than n are asked for.
-    start_ids = torch.linspace(0, n - 1, p, device=coords.device).round().long()
-    aug = pomo_net.augment8(coords, folds)
-    tours, _ = model.rollout(aug, start_ids, greedy=True)
-    # Lengths on the original coordinates (the symmetries preserve them).
-    lengths = pomo_net.tour_lengths(coords.repeat(folds, 1, 1), tours)
-    lengths = lengths.view(folds, b, p).permute(1, 0, 2).reshape(b, folds * p)
-    tours = tours.view(folds, b, p, n).permute(1, 0, 2, 3).reshape(b, folds * p, n)
-    best = lengths.argmin(dim=1)
-    return tours[torch.arange(b, device=coords.device), best]
-
-
 def pomo_validation_gap(model: pomo_net.POMO, val: torch.Tensor, ref: np.ndarray,
                         folds: int = 1) -> float:
     tours = pomo_tours(model, val, folds).cpu().numpy()
@@ -304,8 +222,12 @@ def pomo_validation_gap(model: pomo_net.POMO, val: torch.Tensor, ref: np.ndarray
     return float(100.0 * np.mean(lengths / ref - 1.0))
 
 
-def train_gcn(config: GcnTrainConfig, out: str | Path, log: Log = print) -> TrainResult:
-    """Trains the gated GCN and writes ``gcn.pt`` (the best validation loss) into ``out``."""
+def train_gcn(config: GcnTrainConfig, out: str | Path, log: Log = print, *,
+              labeller: Labeller) -> TrainResult:
+    """Trains the gated GCN and writes ``gcn.pt`` (the best validation loss) into ``out``.
+
+    The edge labels are ``labeller``'s tours (``config.label_iterations`` iterations).
+    """
     out = Path(out)
     run = _Run("gcn", config, out, log)
     dev = run.device
@@ -313,9 +235,9 @@ def train_gcn(config: GcnTrainConfig, out: str | Path, log: Log = print) -> Trai
     gen = torch.Generator().manual_seed(config.seed)
     coords = _uniform(gen, config.train_size + config.val_size, config.n)
     t = time.perf_counter()
-    tours = reference_tours(coords.double().numpy(), config.label_iterations, config.seed)
+    tours = labeller(coords.double().numpy(), config.label_iterations, config.seed)
     log(f"labelled {coords.shape[0]} TSP-{config.n} instances in "
-        f"{time.perf_counter() - t:.1f} s (heuristic, {config.label_iterations} kicks)")
+        f"{time.perf_counter() - t:.1f} s ({config.label_iterations} iterations)")
     tours_t = torch.from_numpy(tours.astype(np.int64))
     train_x, val_x = coords[: config.train_size], coords[config.train_size :].to(dev)
     train_y, val_y = tours_t[: config.train_size], tours_t[config.train_size :].to(dev)
@@ -361,11 +283,12 @@ def train_gcn(config: GcnTrainConfig, out: str | Path, log: Log = print) -> Trai
                     "val_loss": val_loss, "val_top2_recall": recall})
         if val_loss < best:
             best = val_loss
-            save_checkpoint(ckpt, "gcn", gcn_net.VERSION, hparams, model.state_dict(),
+            save_checkpoint(ckpt, "gcn", GCN_VERSION, hparams, model.state_dict(),
                             {"n": config.n, "seed": config.seed, "step": step,
                              "epoch": epoch + 1, "val_loss": val_loss,
                              "val_top2_recall": recall,
-                             "labels": f"heuristic ILS, {config.label_iterations} kicks"})
+                             "labels": f"{getattr(labeller, '__qualname__', 'labeller')}, "
+                                       f"{config.label_iterations} iterations"})
         run.plot()
         if run.out_of_time():
             log(f"time limit reached after {step} steps")

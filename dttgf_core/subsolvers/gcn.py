@@ -16,12 +16,14 @@ import numpy as np
 if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
+from dttgf_core.nn.config import GCN_VERSION as VERSION
 from dttgf_core.params import build_params
 from dttgf_core.subsolvers.base import SUBSOLVERS
 from dttgf_core.subsolvers.learned import (
     LearnedParamsMixin,
     checkpoint_version,
     load_model,
+    require_torch,
 )
 
 CHECKPOINT = "gcn/gcn.pt"
@@ -49,13 +51,14 @@ class Gcn:
     def __init__(self, params: GcnParams) -> None:
         self.params = params
         self.subgraph_size = params.subgraph_size
-        self.version = checkpoint_version("1", params.checkpoint, CHECKPOINT)
+        require_torch(self.name)
+        self.version = checkpoint_version(VERSION, params.checkpoint, CHECKPOINT)
 
     def solve_heatmaps(self, batch: SubgraphBatch, seed: int) -> np.ndarray:
         """float64 (k, s, s) symmetric sub-heatmaps in [0, 1]; ``seed`` is unused."""
         import torch
 
-        from dttgf_core.nn import gcn as net
+        from dttgf_core.nn.gcn import GatedGCN, edge_heatmaps
 
         s = batch.size
         out = np.zeros((batch.count, s, s), dtype=np.float64)
@@ -66,14 +69,12 @@ class Gcn:
             out[:] = 1.0
             out[:, np.arange(s), np.arange(s)] = 0.0
             return out
-        model, dev = load_model(self.params, CHECKPOINT, "gcn", net.VERSION, net.GatedGCN)
+        model, dev = load_model(self.params, CHECKPOINT, "gcn", VERSION, GatedGCN)
         step = self.params.batch_size
         with torch.inference_mode():
             for i in range(0, batch.count, step):
                 x = torch.from_numpy(batch.coords[i : i + step]).float().to(dev)
-                logits, nbr = model(x)
-                heat = net.dense_heatmap(torch.sigmoid(logits), nbr)
-                out[i : i + step] = heat.double().cpu().numpy()
+                out[i : i + step] = edge_heatmaps(model, x).double().cpu().numpy()
         return out
 
 

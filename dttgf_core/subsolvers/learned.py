@@ -1,13 +1,18 @@
-"""What the torch sub-solvers share: params checks and the per-process model cache.
+"""What the torch sub-solvers share: params checks, the per-process model cache
+and the reference tours their training learns from.
 
 Torch is imported inside functions only, so registering ``pomo``/``gcn``
-costs nothing in processes that never run them.
+costs nothing in processes that never run them, and PyTorch is an optional
+extra (``dttgf[learned]``): without it the two solvers are still listed and
+their params validated, and building one raises :class:`ModelError` naming
+the extra.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 import threading
 from importlib import resources
 from pathlib import Path
@@ -15,9 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from dttgf_core._lazy import lazy_module
 from dttgf_core.errors import ModelError
+from dttgf_core.nn.config import DEVICES, LEARNED_EXTRA
 
-_DEVICES = ("cpu", "cuda", "auto")
+_kernels = lazy_module("dttgf_core.subsolvers._kernels")
+
 _cache: dict[tuple[str, int, int, str], Any] = {}
 _lock = threading.Lock()
 
@@ -33,12 +41,36 @@ class LearnedParamsMixin:
     def check_common(self) -> None:
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
-        if self.device is not None and self.device not in _DEVICES:
-            raise ValueError(f"device must be one of {', '.join(_DEVICES)}, got {self.device!r}")
+        if self.device is not None and self.device not in DEVICES:
+            raise ValueError(f"device must be one of {', '.join(DEVICES)}, got {self.device!r}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
         if not 4 <= self.subgraph_size <= 1000:
             raise ValueError(f"subgraph_size must be in 4..1000, got {self.subgraph_size}")
+
+
+def require_torch(solver: str) -> None:
+    """Raises :class:`ModelError` naming the ``learned`` extra when PyTorch is absent.
+
+    Called when a learned solver is built, so a request fails before any
+    triangulation or sampling work, with the fix in the message.
+    """
+    try:
+        found = importlib.util.find_spec("torch") is not None
+    except ValueError:  # a torch module without a spec: present, if unusual
+        found = True
+    if not found:
+        raise ModelError(f"solver {solver!r} needs PyTorch: {LEARNED_EXTRA}")
+
+
+def reference_tours(coords: np.ndarray, iterations: int, seed: int) -> np.ndarray:
+    """Near-optimal tours of float64 (m, n, 2) instances by the ``heuristic`` kernel.
+
+    The :data:`dttgf_core.nn.train.Labeller` that ``dttgf train`` passes:
+    POMO's validation reference and the GCN's edge labels.
+    """
+    return _kernels.heuristic_batch(np.ascontiguousarray(coords, dtype=np.float64),
+                                    np.int64(iterations), np.int64(seed))
 
 
 def bundled_path(filename: str) -> Path:

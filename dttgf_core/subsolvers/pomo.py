@@ -16,12 +16,14 @@ import numpy as np
 if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
+from dttgf_core.nn.config import POMO_VERSION as VERSION
 from dttgf_core.params import build_params
 from dttgf_core.subsolvers.base import SUBSOLVERS
 from dttgf_core.subsolvers.learned import (
     LearnedParamsMixin,
     checkpoint_version,
     load_model,
+    require_torch,
     trivial_tours,
 )
 
@@ -58,18 +60,18 @@ class Pomo:
     def __init__(self, params: PomoParams) -> None:
         self.params = params
         self.subgraph_size = params.subgraph_size
-        self.version = checkpoint_version("1", params.checkpoint, CHECKPOINT)
+        require_torch(self.name)
+        self.version = checkpoint_version(VERSION, params.checkpoint, CHECKPOINT)
 
     def solve_tours(self, batch: SubgraphBatch, seed: int) -> np.ndarray:
         """int32 (k, s) sub-tours; greedy decoding, so ``seed`` is unused."""
         import torch
 
-        from dttgf_core.nn import pomo as net
-        from dttgf_core.nn.train import pomo_tours
+        from dttgf_core.nn.pomo import POMO, pomo_tours
 
         if batch.size <= 3:
             return trivial_tours(batch)
-        model, dev = load_model(self.params, CHECKPOINT, "pomo", net.VERSION, net.POMO)
+        model, dev = load_model(self.params, CHECKPOINT, "pomo", VERSION, POMO)
         out = np.empty(batch.nodes.shape, dtype=np.int32)
         step = self.params.batch_size
         with torch.inference_mode():

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dttgf_core.nn import gcn, pomo
-from dttgf_core.nn.train import pomo_tours
+from dttgf_core.nn.pomo import pomo_tours
 from tests.naive import is_permutation, tour_length
 
 SMALL = {"embed_dim": 16, "heads": 2, "layers": 1, "ff_dim": 32}

@@ -3,9 +3,11 @@ import json
 import numpy as np
 import pytest
 
-from dttgf_core.nn.train import GcnTrainConfig, PomoTrainConfig, train_gcn, train_pomo
+from dttgf_core.nn.config import GcnTrainConfig, PomoTrainConfig
+from dttgf_core.nn.train import train_gcn, train_pomo
 from dttgf_core.sampling import SubgraphBatch
 from dttgf_core.subsolvers import get_subsolver
+from dttgf_core.subsolvers.learned import reference_tours
 from tests.naive import is_permutation
 
 TINY_POMO = PomoTrainConfig(n=8, epochs=3, epoch_size=256, batch_size=32, lr=1e-3,
@@ -19,13 +21,13 @@ TINY_GCN = GcnTrainConfig(n=12, train_size=256, epochs=3, batch_size=32, lr=3e-3
 @pytest.fixture(scope="module")
 def pomo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("pomo")
-    return out, train_pomo(TINY_POMO, out, log=lambda _: None)
+    return out, train_pomo(TINY_POMO, out, log=lambda _: None, labeller=reference_tours)
 
 
 @pytest.fixture(scope="module")
 def gcn_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("gcn")
-    return out, train_gcn(TINY_GCN, out, log=lambda _: None)
+    return out, train_gcn(TINY_GCN, out, log=lambda _: None, labeller=reference_tours)
 
 
 def test_a_few_pomo_steps_lower_the_validation_gap(pomo_run):
@@ -57,7 +59,7 @@ def test_run_writes_config_curve_and_plot(run, request):
 def test_same_seed_same_curve(pomo_run, tmp_path):
     _, first = pomo_run
     small = PomoTrainConfig(**{**TINY_POMO.__dict__, "epochs": 1})
-    again = train_pomo(small, tmp_path, log=lambda _: None)
+    again = train_pomo(small, tmp_path, log=lambda _: None, labeller=reference_tours)
     assert again.rows[1]["loss"] == pytest.approx(first.rows[1]["loss"], rel=1e-6)
     assert again.rows[1]["val_gap_pct"] == pytest.approx(first.rows[1]["val_gap_pct"])
 
@@ -78,7 +80,7 @@ def test_init_must_match_the_size(pomo_run, tmp_path):
     bigger = PomoTrainConfig(**{**TINY_POMO.__dict__, "embed_dim": 64, "epochs": 1,
                                 "init": str(pomo_run[1].checkpoint)})
     with pytest.raises(InvalidInputError, match="init"):
-        train_pomo(bigger, tmp_path, log=lambda _: None)
+        train_pomo(bigger, tmp_path, log=lambda _: None, labeller=reference_tours)
 
 
 def test_bad_config_names_the_field():

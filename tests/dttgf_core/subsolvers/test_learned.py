@@ -1,4 +1,7 @@
-"""The learned sub-solvers with their bundled checkpoints."""
+"""The learned sub-solvers with their bundled checkpoints, and without PyTorch."""
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -9,7 +12,7 @@ from hypothesis import strategies as st
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders import get_decoder
 from dttgf_core.decoders.localsearch import two_opt
-from dttgf_core.errors import InvalidInputError
+from dttgf_core.errors import InvalidInputError, ModelError
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.pipeline import solve
 from dttgf_core.sampling import SubgraphBatch
@@ -51,7 +54,8 @@ def insertion_length(tsp50):
 def test_pomo_beats_insertion_on_tsp50(tsp50, insertion_length):
     tours = get_subsolver("pomo", subgraph_size=50).solve_tours(tsp50, 0)
     assert all(is_permutation(t, 50) for t in tours)
-    # Insertion is ~6% above optimal here; the checkpoint must be clearly better.
+    # Insertion is about 5.5% above optimal at TSP-50 (BENCHMARKS.md, issue 4); the
+    # checkpoint must be clearly better.
     assert mean_length(tsp50, tours) <= 0.97 * insertion_length
 
 
@@ -62,7 +66,9 @@ def test_gcn_heatmap_beats_insertion_on_tsp50(tsp50):
     polished = [two_opt(c, t, knn_lists(c, 10), SearchContext(), False)
                 for c, t in zip(tsp50.coords, insertion, strict=True)]
     heat = get_subsolver("gcn").solve_heatmaps(tsp50, 0)
-    # Measured at training time: 0.980 (BENCHMARKS.md); 0.995 leaves room for BLAS noise.
+    # The bound is the design's claim, not a measurement: greedy edge insertion on the
+    # heatmap must start 2-opt from a better place than farthest insertion does, by a
+    # margin (0.5%) that BLAS rounding across machines cannot close.
     assert mean_length(tsp50, greedy_tours(tsp50, heat)) <= 0.995 * mean_length(tsp50, polished)
 
 
@@ -130,3 +136,33 @@ def test_learned_solvers_on_random_and_degenerate_inputs(pts, collinear, solver)
                 solver_params={"subgraph_size": 12})
     assert is_permutation(res.tour, len(pts))
     assert res.length == pytest.approx(tour_length(c, res.tour), abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ["pomo", "gcn"])
+def test_without_torch_the_solver_is_listed_but_building_it_names_the_extra(name,
+                                                                            monkeypatch):
+    from dttgf_core.subsolvers import SUBSOLVERS
+
+    # A None entry makes both `import torch` and find_spec("torch") report it missing.
+    monkeypatch.setitem(sys.modules, "torch", None)
+    assert name in SUBSOLVERS.names()
+    with pytest.raises(ModelError, match=rf"solver '{name}' needs PyTorch: "
+                                         r"pip install 'dttgf\[learned\]'"):
+        get_subsolver(name)
+    with pytest.raises(ModelError, match="needs PyTorch"):
+        solve(np.random.default_rng(0).random((40, 2)), solver=name, decoder="greedy")
+    # Bad params are still reported as such, before the missing extra.
+    with pytest.raises(InvalidInputError, match="batch_size"):
+        get_subsolver(name, batch_size=0)
+
+
+def test_numba_solvers_never_import_torch():
+    code = ("import sys\n"
+            "import numpy as np\n"
+            "import dttgf_core\n"
+            "pts = np.random.default_rng(0).random((300, 2))\n"
+            "for s in ('softdist', 'heuristic', 'insertion'):\n"
+            "    dttgf_core.solve(pts, solver=s, seed=1, time_limit=1.0,\n"
+            "                     solver_params={'subgraph_size': 20})\n"
+            "assert 'torch' not in sys.modules\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
