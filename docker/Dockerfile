@@ -27,8 +27,9 @@ COPY dttgf_core ./dttgf_core
 COPY app ./app
 COPY workers ./workers
 COPY proto ./proto
-# The API, gRPC server and workers share the image; workers run the learned solvers.
-RUN pip install ".[service,learned]"
+# The API, gRPC server and workers share the image, and workers run the learned
+# solvers. "./" rather than "." so hadolint reads a path, not an unpinned package.
+RUN pip install "./[service,learned]"
 # Compile every numba kernel now, so a worker's first start loads them from
 # the cache instead of compiling for tens of seconds.
 RUN mkdir -p "$NUMBA_CACHE_DIR" && python -m workers.warm_cache
