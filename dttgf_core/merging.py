@@ -13,7 +13,7 @@ import numpy as np
 from dttgf_core._lazy import lazy_module
 from dttgf_core.graph import EdgeSet, Heatmap
 
-_kernels = lazy_module("dttgf_core._kernels")
+_kernels = lazy_module("dttgf_core._kernels.merging")
 
 
 class HeatmapMerger:

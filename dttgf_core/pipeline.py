@@ -10,7 +10,7 @@ import numpy as np
 
 from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
 from dttgf_core.decoders import get_decoder
-from dttgf_core.decoders.localsearch import tour_length as unit_tour_length
+from dttgf_core.decoders.tours import tour_length as unit_tour_length
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import EdgeSet, Heatmap

@@ -18,7 +18,7 @@ import numpy as np
 from dttgf_core._lazy import lazy_module
 from dttgf_core.graph import EdgeSet
 
-_kernels = lazy_module("dttgf_core._kernels")
+_kernels = lazy_module("dttgf_core._kernels.sampling")
 
 
 @dataclass(frozen=True)

@@ -133,3 +133,70 @@ def alpha_naive(n: int, u, v, w) -> np.ndarray:
                 break
             stack.extend((y, x, max(mx, wy)) for y, wy in tree[x] if y != par)
     return out
+
+
+def taus88_next(state: list[int]) -> int:
+    """One step of L'Ecuyer's Tausworthe-88 on a list of three 32-bit ints (changed in
+    place), written from the paper's recurrences with Python's unbounded ints."""
+    m = 0xFFFFFFFF
+    s1, s2, s3 = state
+    b = (((s1 << 13) & m) ^ s1) >> 19
+    s1 = (((s1 & 0xFFFFFFFE) << 12) & m) ^ b
+    b = (((s2 << 2) & m) ^ s2) >> 25
+    s2 = (((s2 & 0xFFFFFFF8) << 4) & m) ^ b
+    b = (((s3 << 3) & m) ^ s3) >> 11
+    s3 = (((s3 & 0xFFFFFFF0) << 17) & m) ^ b
+    state[:] = [s1, s2, s3]
+    return s1 ^ s2 ^ s3
+
+
+def sample_tour_naive(coords, rows, start: int, state: list[int]) -> list[int]:
+    """The sampling decoder, literally: ``rows[i]`` is a list of (neighbour, weight); from
+    the current node draw an unvisited neighbour with weight > 0 with probability
+    proportional to its weight (one Taus88 draw, u = x / 2^32, taken as the first whose
+    running sum reaches u times the total), else go to the nearest unvisited node."""
+    n = len(coords)
+    visited = [False] * n
+    tour = []
+    cur = start
+    for k in range(n):
+        tour.append(cur)
+        visited[cur] = True
+        if k == n - 1:
+            break
+        total = 0.0
+        for j, w in rows[cur]:
+            if not visited[j]:
+                total += w
+        nxt = -1
+        if total > 0.0:
+            r = taus88_next(state) / 2**32 * total
+            acc = 0.0
+            for j, w in rows[cur]:
+                if not visited[j] and w > 0.0:
+                    acc += w
+                    nxt = j
+                    if acc >= r:
+                        break
+        if nxt < 0:
+            left = [j for j in range(n) if not visited[j]]
+            nxt = min(left, key=lambda j: _dist(coords, cur, j))
+        cur = nxt
+    return tour
+
+
+def reverse_naive(tour, i: int, j: int) -> list[int]:
+    """The tour with the cyclic position range i..j (inclusive, walking forward, possibly
+    wrapping) read backwards in place."""
+    t = [int(v) for v in tour]
+    n = len(t)
+    idx = [(i + q) % n for q in range((j - i) % n + 1)]
+    vals = [t[p] for p in idx]
+    for p, v in zip(idx, reversed(vals), strict=True):
+        t[p] = v
+    return t
+
+
+def same_cycle(a, b) -> bool:
+    """True iff tours a and b are the same cycle (up to rotation and direction)."""
+    return tour_edges(a) == tour_edges(b)

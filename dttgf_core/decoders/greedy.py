@@ -15,11 +15,11 @@ import numpy as np
 from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
-from dttgf_core.decoders.localsearch import tour_length, two_opt
+from dttgf_core.decoders.tours import tour_length, two_opt
 from dttgf_core.graph import Heatmap, knn_lists
 from dttgf_core.params import build_params
 
-_kernels = lazy_module("dttgf_core.decoders._kernels")
+_construct = lazy_module("dttgf_core.decoders._kernels.construct")
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class Greedy:
     def decode(self, heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext) -> np.ndarray:
         e = heatmap.edges
         order = np.lexsort((e.length, -heatmap.p)).astype(np.int64)
-        tour = _kernels.greedy_tour(coords, e.u, e.v, order, grid_side(coords.shape[0]))
+        tour = _construct.greedy_tour(coords, e.u, e.v, order, grid_side(coords.shape[0]))
         ctx.improved(tour_length(coords, tour))
         if self.params.two_opt and not ctx.should_stop():
             tour = two_opt(coords, tour, knn_lists(coords, self.params.k), ctx,

@@ -27,6 +27,12 @@ Which walk wins a chunk depends on how far each got in wall time, so the
 result is not reproducible then; with ``threads=1`` (default) the same seed
 gives the same tour whenever the run ends by kick count or stall (the default
 without a time limit); a deadline ends it wherever the clock says.
+
+Deadlines: numba cannot read the clock, so the kicks run in chunks between deadline and
+cancel checks, sized without a deadline by n alone (reproducible) and under one by the
+kick rate measured on the run's own first, small chunk. The Held-Karp ascent likewise runs
+in chunks of rounds and, under a deadline, fits itself to a share of the time left from the
+measured time per round; no machine-measured constant drives a budget.
 """
 
 from __future__ import annotations
@@ -38,20 +44,31 @@ from typing import Literal
 
 import numpy as np
 
+from dttgf_core._kernels import GAIN_EPS
 from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
-from dttgf_core.decoders.localsearch import tour_length, two_opt
+from dttgf_core.decoders.tours import tour_length, two_opt
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.params import build_params
 
-_kernels = lazy_module("dttgf_core.decoders._kernels")
+_cand = lazy_module("dttgf_core.decoders._kernels.candidates")
+_construct = lazy_module("dttgf_core.decoders._kernels.construct")
+_search = lazy_module("dttgf_core.decoders._kernels.search")
+_rng = lazy_module("dttgf_core._kernels.rng")
 
 _JOURNAL_ROWS = 1 << 16
+# Under a deadline: the first chunk's kicks, from which the kick rate is measured, and the
+# wall time a chunk aims at (the poll interval of deadline and cancel).
+_PROBE_KICKS = 10
+_CHUNK_S = 0.02
+# Share of the time left that the Held-Karp ascent may take under a deadline.
+_ASCENT_SHARE = 0.3
 
 
 def chunk_kicks(n: int) -> int:
-    """Kicks per kernel call between deadline / cancel checks: about 10-50 ms.
+    """Kicks per kernel call between cancel checks without a deadline: inversely
+    proportional to n (a kick's re-optimisation grows with n), clamped to 50..2000.
 
     Fixed by n, not adapted to measured time, so that a run stopped by a kick
     count is reproducible.
@@ -75,8 +92,8 @@ class LSParams:
     alternatives. threads: 1 or 2 parallel walks.
     max_kicks: kicks in all (None: unlimited with a deadline, else
     min(10 n, 100000)). stall_kicks: without a deadline, also stop after this many
-    kicks without a new best (None: 2 n). A k-opt kick costs about 0.1-1 ms, so
-    these keep a call without a time limit to seconds at n = 1000.
+    kicks without a new best (None: 2 n); together they bound a call without a time
+    limit.
     time_budget: seconds to search when the call has no deadline (None: none
     beyond the kick counts).
     """
@@ -125,11 +142,6 @@ class LSParams:
                 raise ValueError(f"{name} must be >= 0, got {val}")
 
 
-# Seconds per pool edge per ascent round (Kruskal with a sort), measured here:
-# 1.8e-7 at n = 10k and 2.3e-7 at 100k; used to fit the ascent into a deadline.
-_ASCENT_S_PER_EDGE = 2.5e-7
-
-
 def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
                     source: str = "heatmap", ascent_iters: int = 300,
                     time_left: float = float("inf")) -> np.ndarray:
@@ -141,7 +153,7 @@ def candidate_lists(heatmap: Heatmap, coords: np.ndarray, k: int,
     knn = knn_lists(coords, k)
     if source == "knn":
         return knn
-    return _kernels.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
+    return _cand.heatmap_candidates(coords, e.indptr, e.indices, heatmap.slot_p(), knn, k)
 
 
 def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
@@ -152,9 +164,9 @@ def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
     The pool is ``graph`` (the Delaunay edges) plus the 10 nearest neighbours,
     so every node has at least k pool edges. Falls back to the k nearest when
     the pool is not connected (alpha needs a spanning tree). The ascent gets
-    about 30% of ``time_left`` seconds at most (fewer rounds, down to one: alpha
-    on plain lengths), so a short deadline at large n is still kept; the
-    benchmarked budgets (1 s at n = 500 up to 600 s at 100k) all get 300 rounds.
+    ``_ASCENT_SHARE`` of ``time_left`` seconds at most (:func:`held_karp_pi`; fewer
+    rounds, down to one: alpha on plain lengths), so a short deadline at large n is
+    still kept.
     """
     n = coords.shape[0]
     kk = min(k, n - 1)
@@ -166,34 +178,77 @@ def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
         np.stack([np.repeat(np.arange(n), knn.shape[1]), knn.ravel()], axis=1)])
     pool = EdgeSet.from_pairs(n, pairs, coords)
     step = 0.2 * float(pool.length.mean()) if pool.m else 0.0
-    iters = ascent_iters
-    if np.isfinite(time_left):
-        fit = int(0.3 * time_left / (_ASCENT_S_PER_EDGE * max(pool.m, 1)))
-        iters = max(1, min(ascent_iters, fit))
-    pi, bound = _kernels.held_karp_pi(n, pool.u, pool.v, pool.length, iters, step)
+    pi, bound = held_karp_pi(pool, ascent_iters, step, _ASCENT_SHARE * time_left)
     if not np.isfinite(bound):
         return knn[:, :kk]
-    alpha = _kernels.alpha_values(n, pool.u, pool.v, pool.length, pi)
-    return _kernels.alpha_candidates(n, pool.indptr, pool.indices, pool.slot_edge,
+    alpha = _cand.alpha_values(n, pool.u, pool.v, pool.length, pi)
+    return _cand.alpha_candidates(n, pool.indptr, pool.indices, pool.slot_edge,
                                      pool.length, alpha, kk)
 
 
-class _Walk:
-    """The state of one ILS walk: current tour, best tour, RNG stream, journal."""
+def held_karp_pi(pool: EdgeSet, iters: int, step: float,
+                 budget: float = float("inf")) -> tuple[np.ndarray, float]:
+    """Held-Karp subgradient ascent on the 1-tree bound over the edges of ``pool``.
 
-    def __init__(self, tour: np.ndarray, length: float, seed: int) -> None:
+    Runs ``iters`` rounds (fewer once the 1-tree is a tour), the step decaying
+    geometrically from ``step`` (length units) to 1% of it. With a finite ``budget``
+    (seconds) the rounds run in chunks of doubling size; after each chunk the measured time
+    per round decides how many of the remaining rounds fit, and when that changes the plan
+    the decay is steepened so that the step still ends at 1%. The first round always runs.
+    Without a budget the result depends only on the arguments.
+    Returns (pi float64 (n,), the best bound); (zeros, -inf) when the pool is not connected.
+    """
+    n = pool.n
+    pi = np.zeros(n)
+    vprev = np.zeros(n)
+    best = np.zeros(n)
+    track = np.array([step, -np.inf])
+    decay = 0.01 ** (1.0 / max(iters, 1))
+    timed = np.isfinite(budget)
+    t_start = time.monotonic()
+    plan = iters
+    done = 0
+    chunk = 1 if timed else iters
+    while done < plan:
+        todo = min(chunk, plan - done)
+        t_chunk = time.monotonic()
+        status, r = _cand.ascent_rounds(n, pool.u, pool.v, pool.length, todo, decay, pi,
+                                        vprev, best, track)
+        if status < 0:
+            return np.zeros(n), -np.inf
+        done += r
+        if status > 0:
+            break
+        if timed:
+            now = time.monotonic()
+            per_round = max(now - t_chunk, 1e-9) / todo
+            fit = int((budget - (now - t_start)) / per_round)
+            new_plan = min(iters, done + max(fit, 0))
+            if new_plan != plan:
+                plan = new_plan
+                if plan > done and track[0] > 0.0:
+                    decay = (0.01 * step / track[0]) ** (1.0 / (plan - done))
+            chunk *= 2
+    return best, float(track[1])
+
+
+class _Walk:
+    """The state of one ILS walk: current tour, best tour, RNG state, journal."""
+
+    def __init__(self, tour: np.ndarray, length: float, seed: int, stream: int) -> None:
         self.tour = tour.copy()
         self.best = tour.copy()
         self.best_len = length
-        self.rng = np.random.default_rng(seed)
+        # One stream per walk, advanced in place by every chunk of kicks.
+        self.state = _rng.seed_state(np.int64(seed), np.int64(stream))
         self.journal = np.empty((_JOURNAL_ROWS, 2), dtype=np.int64)
         self.ubuf = np.zeros(max(_JOURNAL_ROWS, 8 * tour.shape[0]) + 1, dtype=np.int32)
 
     def run(self, coords: np.ndarray, neigh: np.ndarray, kicks: int, p: LSParams,
             window: int, accept: float) -> int:
-        _, self.best_len, better = _kernels.ils(
+        _, self.best_len, better = _search.ils(
             coords, self.tour, self.best, self.best_len, neigh, kicks,
-            int(self.rng.integers(2**31 - 1)), window, True, self.journal,
+            self.state, window, True, self.journal,
             p.lk_depth, p.lk_breadth, accept, p.kopt, self.ubuf, p.kopt_chain)
         return int(better)
 
@@ -214,7 +269,7 @@ class LS:
         n = coords.shape[0]
         e = heatmap.edges
         order = np.lexsort((e.length, -heatmap.p)).astype(np.int64)
-        tour = _kernels.greedy_tour(coords, e.u, e.v, order, grid_side(n))
+        tour = _construct.greedy_tour(coords, e.u, e.v, order, grid_side(n))
         if n < 4:
             return tour
         neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters,
@@ -238,10 +293,10 @@ class LS:
                 max_kicks = min(10 * n, 100_000)
         window = p.window if p.window is not None else min(n, 400)
         accept = p.accept * length / n
-        walks = [_Walk(tour, length, ctx.seed * 7919 + w) for w in range(p.threads)]
+        walks = [_Walk(tour, length, ctx.seed, w) for w in range(p.threads)]
         pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
         kicks = chunk_kicks(n)
-        per_kick = 1e-4
+        per_kick: float | None = None
         done = 0
         stall = 0
         best_len = length
@@ -250,11 +305,15 @@ class LS:
                 if ctx.should_stop() or (t_end is not None and time.monotonic() >= t_end):
                     break
                 if ctx.deadline is not None:
-                    # Under a deadline the run is not reproducible anyway, so the
-                    # chunk follows the measured kick rate: about 20 ms, and never
-                    # much past the deadline (a k-opt kick can take 0.1 ms at n=500).
-                    left = ctx.time_left()
-                    kicks = max(1, min(chunk_kicks(n), int(min(0.02, left) / per_kick)))
+                    # Under a deadline the run is not reproducible anyway, so the chunk
+                    # follows the kick rate measured on this run, first on a small probe:
+                    # about _CHUNK_S of work, and never much past the deadline.
+                    if per_kick is None:
+                        kicks = min(chunk_kicks(n), _PROBE_KICKS)
+                    else:
+                        left = ctx.time_left()
+                        kicks = max(1, min(chunk_kicks(n),
+                                           int(min(_CHUNK_S, left) / per_kick)))
                 if max_kicks is not None:
                     kicks = min(kicks, max_kicks - done)
                     if kicks <= 0:
@@ -269,9 +328,9 @@ class LS:
                 per_kick = max((time.monotonic() - t_chunk) / kicks, 1e-7)
                 lead = min(walks, key=lambda w: w.best_len)
                 for w in walks:
-                    if w is not lead and w.best_len > lead.best_len + 1e-12:
+                    if w is not lead and w.best_len > lead.best_len + GAIN_EPS:
                         w.adopt(lead)
-                if lead.best_len < best_len - 1e-12:
+                if lead.best_len < best_len - GAIN_EPS:
                     best_len = lead.best_len
                     stall = 0
                     ctx.improved(best_len)

@@ -4,9 +4,12 @@ Draw tours from the heatmap with the sampling decoder (Kool et al. 2019), improv
 each with 2-opt over k-nearest neighbour lists with don't-look bits, keep the
 best. Runs ``samples`` draws, or fewer when the deadline or a cancel comes.
 
-By default the local search also makes Or-opt moves (segments of 1-3 nodes):
-on TSP-500 that takes the best-of-256 gap from 4.6% to 2.6% for 2.5x the
-time (BENCHMARKS.md). ``or_opt=False`` is the paper's plain 2-opt.
+By default the local search also makes Or-opt moves (segments of 1-3 nodes): a
+much lower gap for a few times the time (measured in BENCHMARKS.md).
+``or_opt=False`` is the paper's plain 2-opt.
+
+Randomness: one numpy Generator per call, seeded by ``seed``, draws each sample's
+start node and the kernel's RNG state, so the same seed gives the same tours.
 """
 
 from __future__ import annotations
@@ -15,18 +18,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dttgf_core._kernels import GAIN_EPS
 from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
-from dttgf_core.decoders.localsearch import tour_length, two_opt
+from dttgf_core.decoders.tours import sample_tour, tour_length, two_opt
 from dttgf_core.graph import Heatmap, knn_lists
 from dttgf_core.params import build_params
 
-_kernels = lazy_module("dttgf_core.decoders._kernels")
-
+_rng = lazy_module("dttgf_core._kernels.rng")
 
 def default_samples(n: int) -> int:
-    """About 0.1-0.3 s of sampling on one core: 256 at n = 500, 12 at n = 10k, 4 at 100k."""
+    """256 at n = 500, 12 at n = 10k, 4 at 100k: the draws fall as 1/n so that sampling
+    costs about the same at every n."""
     return int(min(256, max(4, 128_000 // max(n, 1))))
 
 
@@ -56,6 +60,8 @@ def sample_and_improve(heatmap: Heatmap, coords: np.ndarray, neigh: np.ndarray,
     n = coords.shape[0]
     edges = heatmap.edges
     slot_p = heatmap.slot_p()
+    row_start = edges.indptr[:-1].astype(np.int64)
+    row_end = edges.indptr[1:].astype(np.int64)
     g = grid_side(n)
     rng = np.random.default_rng(seed)
     best: np.ndarray | None = None
@@ -64,12 +70,11 @@ def sample_and_improve(heatmap: Heatmap, coords: np.ndarray, neigh: np.ndarray,
         if i > 0 and ctx.should_stop():
             break
         start = int(rng.integers(n))
-        kseed = int(rng.integers(2**31 - 1))
-        tour = _kernels.sample_tour(coords, edges.indptr, edges.indices, slot_p,
-                                    start, g, kseed)
+        tour = sample_tour(coords, row_start, row_end, edges.indices, slot_p, start, g,
+                           _rng.state_from(rng))
         tour = two_opt(coords, tour, neigh, ctx, or_opt)
         length = tour_length(coords, tour)
-        if length < best_len - 1e-12:
+        if length < best_len - GAIN_EPS:
             best, best_len = tour, length
             if report:
                 ctx.improved(length)

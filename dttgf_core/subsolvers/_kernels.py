@@ -2,31 +2,25 @@
 
 All public kernels take a C-contiguous ``float64`` array of shape ``(m, s, 2)`` holding ``m``
 independent sub-graphs of ``s`` points each and work on every sub-graph in parallel
-(``numba.prange`` over ``m``).  Tours are closed and use the array representation: row ``l`` of
+(numba's ``prange`` over ``m``).  Tours are closed and use the array representation: row ``l`` of
 the ``int32`` result of shape ``(m, s)`` is a permutation of ``0..s-1``; the edge from the last
 entry back to the first is implied.
 
-Public kernels carry explicit signatures so they are compiled (or loaded from the on-disk
-cache) at import time instead of on the first, possibly timed, call; the helpers are compiled
-along with the kernels that call them.  Coordinates must be finite: NaN distances compare false
-everywhere, so the result is still a permutation but not a meaningful tour.
+Kernels follow the conventions of :mod:`dttgf_core._kernels` (compiled on first call,
+explicit RNG state; the cyclic reversal is the shared one of :mod:`dttgf_core._kernels.tour`).
+Coordinates must be finite: NaN distances compare false everywhere, so the result is still a
+permutation but not a meaningful tour.
 """
 
-import numba
+import numba as nb
 import numpy as np
 
-# A move must shorten the tour by more than this.  Zero-length edges (duplicate points) and
-# rounding noise would otherwise let equal-cost moves cycle forever.
-_EPS = 1e-12
+from dttgf_core._kernels import GAIN_EPS
+from dttgf_core._kernels.rng import randint, seed_state
+from dttgf_core._kernels.tour import no_journal, reverse
 
 # Or-opt moves segments of 1.._OR_MAX consecutive nodes.
 _OR_MAX = 3
-
-# Default number of iterated-local-search kicks per sub-graph for ``heuristic_batch``.  On
-# uniform random points with s = 100 the mean gap to optimal is about 1.0 / 0.6 / 0.3 / 0.2 %
-# for 100 / 200 / 500 / 1000 kicks, at roughly 0.2 / 0.3 / 0.7 / 1.1 s for 500 sub-graphs on
-# 2 cores; 500 is past the knee of that curve.
-DEFAULT_ITERATIONS = 500
 
 
 # --------------------------------------------------------------------------------------------
@@ -34,7 +28,7 @@ DEFAULT_ITERATIONS = 500
 # --------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@nb.njit(cache=True)
 def _dist_matrix(xy):
     """(s, 2) float64 -> (s, s) float64 Euclidean distance matrix."""
     s = xy.shape[0]
@@ -50,7 +44,7 @@ def _dist_matrix(xy):
     return d
 
 
-@numba.njit(cache=True)
+@nb.njit(cache=True)
 def _neighbour_lists(d):
     """(s, s) float64 -> (s, s-1) int32; row i lists the other nodes by increasing distance.
 
@@ -59,19 +53,19 @@ def _neighbour_lists(d):
     list length.
     """
     s = d.shape[0]
-    nb = np.empty((s, max(s - 1, 0)), dtype=np.int32)
+    nbr = np.empty((s, max(s - 1, 0)), dtype=np.int32)
     for i in range(s):
         # mergesort is stable, so ties (duplicate points) are ordered by index, deterministically
         order = np.argsort(d[i], kind="mergesort")
         k = 0
         for j in order:
             if j != i:
-                nb[i, k] = j
+                nbr[i, k] = j
                 k += 1
-    return nb
+    return nbr
 
 
-@numba.njit(cache=True)
+@nb.njit(cache=True)
 def _closed_length(d, tour):
     s = tour.shape[0]
     total = 0.0
@@ -82,7 +76,7 @@ def _closed_length(d, tour):
     return total
 
 
-@numba.njit(cache=True)
+@nb.njit(cache=True)
 def _nearest_neighbour_tour(d, tour, pos):
     s = tour.shape[0]
     used = np.zeros(s, dtype=np.bool_)
@@ -106,38 +100,11 @@ def _nearest_neighbour_tour(d, tour, pos):
         cur = best
 
 
-@numba.njit(cache=True)
-def _reverse(tour, pos, i, j):
-    """Reverse tour positions i..j (inclusive, walking forward, may wrap around).
-
-    Reversing the complementary stretch yields the same cyclic tour (mirrored), so the shorter
-    of the two is reversed.
-    """
-    s = tour.shape[0]
-    length = (j - i + s) % s + 1
-    if 2 * length > s:
-        i, j = (j + 1) % s, (i - 1 + s) % s
-        length = s - length
-    for _ in range(length // 2):
-        a = tour[i]
-        b = tour[j]
-        tour[i] = b
-        pos[b] = i
-        tour[j] = a
-        pos[a] = j
-        i += 1
-        if i == s:
-            i = 0
-        j -= 1
-        if j < 0:
-            j = s - 1
-
-
-@numba.njit(cache=True)
-def _local_search(d, nb, tour, pos, active, queue, buf, seg):
+@nb.njit(cache=True)
+def _local_search(d, nbr, tour, pos, active, queue, buf, seg):
     """2-opt + Or-opt local search driven by a queue of active nodes (don't-look bits).
 
-    d: (s, s) f8; nb: (s, s-1) i4 neighbour lists; tour, pos: (s,) i4 tour and its inverse;
+    d: (s, s) f8; nbr: (s, s-1) i4 neighbour lists; tour, pos: (s,) i4 tour and its inverse;
     active: (s,) bool, nodes whose neighbourhood must be searched (cleared on return);
     queue, buf: (s,) i4 scratch; seg: (_OR_MAX,) i4 scratch.  Returns the number of moves made.
 
@@ -162,6 +129,7 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
     tail = count % s
     moves = 0
     touched = np.empty(6, dtype=np.int64)
+    none = no_journal()
     or_max = min(_OR_MAX, s - 3)
 
     while count > 0:
@@ -172,7 +140,7 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
         count -= 1
         active[a] = False
 
-        best = _EPS
+        best = GAIN_EPS
         kind = 0  # 0 none, 1 2-opt, 2 or-opt
         m_dir = 0
         m_b = 0
@@ -189,9 +157,9 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
             b = nxt_a if direction == 0 else prv_a
             d_ab = d[a, b]
             for k in range(nnb):
-                c = nb[a, k]
+                c = nbr[a, k]
                 g1 = d_ab - d[a, c]
-                # not `<= _EPS`: a move whose gain is split evenly between its two endpoints
+                # not `<= GAIN_EPS`: a move whose gain is split evenly between its two endpoints
                 # must still be found from one of them
                 if g1 <= 0.0:
                     break
@@ -220,7 +188,7 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
                 z = tour[(pa + step * (length - 1)) % s]
                 n = tour[(pa + step * length) % s]
                 g1 = d[p, a] + d[z, n] - d[p, n]
-                if g1 <= _EPS:
+                if g1 <= GAIN_EPS:
                     continue
                 # in forward tour order the block runs first..last, between before and after
                 if direction == 0:
@@ -228,9 +196,9 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
                 else:
                     first, last, before, after = z, a, n, p
                 for k in range(nnb):
-                    c = nb[a, k]
+                    c = nbr[a, k]
                     d_ac = d[a, c]
-                    if d_ac >= g1 - _EPS:
+                    if d_ac >= g1 - GAIN_EPS:
                         break
                     pc = pos[c]
                     off = (pc - pa + s) % s if direction == 0 else (pa - pc + s) % s
@@ -264,9 +232,9 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
 
         if kind == 1:
             if m_dir == 0:
-                _reverse(tour, pos, pos[m_b], pos[m_c])
+                reverse(tour, pos, s, pos[m_b], pos[m_c], none, 0)
             else:
-                _reverse(tour, pos, pa, pos[m_d])
+                reverse(tour, pos, s, pa, pos[m_d], none, 0)
             touched[0] = a
             touched[1] = m_b
             touched[2] = m_c
@@ -326,22 +294,23 @@ def _local_search(d, nb, tour, pos, active, queue, buf, seg):
     return moves
 
 
-@numba.njit(cache=True)
-def _double_bridge(tour, pos, active, buf):
+@nb.njit(cache=True)
+def _double_bridge(tour, pos, active, buf, state):
     """Random double-bridge kick A B C D -> A C B D (needs s >= 4); marks the 8 endpoints.
+    ``state``: int64 (3,) RNG state, advanced.
 
     Cut points are uniform over the whole tour: on s <= ~100 this beat kicks restricted to
     short nearby segments, which the Or-opt moves tend to undo.
     """
     s = tour.shape[0]
     # three distinct cut positions in 1..s-1
-    p1 = np.random.randint(1, s)
-    p2 = np.random.randint(1, s - 1)
+    p1 = 1 + randint(state, s - 1)
+    p2 = 1 + randint(state, s - 2)
     if p2 >= p1:
         p2 += 1
     lo = min(p1, p2)
     hi = max(p1, p2)
-    p3 = np.random.randint(1, s - 2)
+    p3 = 1 + randint(state, s - 3)
     if p3 >= lo:
         p3 += 1
     if p3 >= hi:
@@ -369,19 +338,17 @@ def _double_bridge(tour, pos, active, buf):
         pos[buf[k]] = k
 
 
-@numba.njit(cache=True)
-def _solve_one(xy, iterations, out):
+@nb.njit(cache=True)
+def _solve_one(xy, iterations, out, state):
     """Iterated local search on one sub-graph; xy (s, 2) f8, writes the tour to out (s,) i4.
-
-    Uses the calling thread's numba RNG, which the caller must have seeded.
-    """
+    ``state``: int64 (3,) RNG state of this sub-graph, advanced."""
     s = xy.shape[0]
     if s <= 3:
         for k in range(s):
             out[k] = k
         return
     d = _dist_matrix(xy)
-    nb = _neighbour_lists(d)
+    nbr = _neighbour_lists(d)
     tour = np.empty(s, dtype=np.int32)
     pos = np.empty(s, dtype=np.int32)
     best = np.empty(s, dtype=np.int32)
@@ -391,17 +358,17 @@ def _solve_one(xy, iterations, out):
     active = np.ones(s, dtype=np.bool_)
 
     _nearest_neighbour_tour(d, tour, pos)
-    _local_search(d, nb, tour, pos, active, queue, buf, seg)
+    _local_search(d, nbr, tour, pos, active, queue, buf, seg)
     best[:] = tour
     best_len = _closed_length(d, tour)
 
     for _ in range(iterations):
-        _double_bridge(tour, pos, active, buf)
-        _local_search(d, nb, tour, pos, active, queue, buf, seg)
+        _double_bridge(tour, pos, active, buf, state)
+        _local_search(d, nbr, tour, pos, active, queue, buf, seg)
         cur = _closed_length(d, tour)
         # accepting ties lets the search drift across plateaus; comparing against the minimum
-        # seen so far keeps the accumulated slack to a single _EPS
-        if cur <= best_len + _EPS:
+        # seen so far keeps the accumulated slack to a single GAIN_EPS
+        if cur <= best_len + GAIN_EPS:
             best[:] = tour
             best_len = min(best_len, cur)
         else:
@@ -417,12 +384,12 @@ def _solve_one(xy, iterations, out):
         pos[tour[k]] = k
     while True:
         active[:] = True
-        if _local_search(d, nb, tour, pos, active, queue, buf, seg) == 0:
+        if _local_search(d, nbr, tour, pos, active, queue, buf, seg) == 0:
             break
     out[:] = tour
 
 
-@numba.njit(cache=True)
+@nb.njit(cache=True)
 def _insertion_one(xy, out):
     """Farthest insertion on one sub-graph; xy (s, 2) f8, writes the tour to out (s,) i4."""
     s = xy.shape[0]
@@ -478,50 +445,34 @@ def _insertion_one(xy, out):
                 mind[u] = d[v, u]
 
 
-@numba.njit(cache=True)
-def _sub_seed(seed, index):
-    """Mix (seed, sub-graph index) into a 32-bit seed (splitmix64 finaliser).
-
-    Everything is kept in uint64 because numba turns mixed signed/unsigned arithmetic into
-    float64.
-    """
-    z = np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(index)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    z = z ^ (z >> np.uint64(31))
-    return np.int64(z >> np.uint64(32))
-
-
 # --------------------------------------------------------------------------------------------
 # public kernels
 # --------------------------------------------------------------------------------------------
 
 
-@numba.njit("i4[:, ::1](f8[:, :, ::1], i8, i8)", parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True)
 def heuristic_batch(coords, iterations, seed):
     """Near-optimal closed tours for a batch of small instances by iterated local search.
 
     coords: (m, s, 2) float64, C-contiguous.  iterations: int64 number of double-bridge kicks
-    per sub-graph (each followed by 2-opt + Or-opt local search; ``DEFAULT_ITERATIONS`` is a
-    good value for s <= 100, negative means 0).  seed: int64.
+    per sub-graph (each followed by 2-opt + Or-opt local search; the ``heuristic``
+    sub-solver's ``DEFAULT_ITERATIONS`` is its default, negative means 0).  seed: int64.
     Returns (m, s) int32; each row is a permutation of 0..s-1.  For s <= 3 rows are 0..s-1.
 
-    The result depends only on (coords, iterations, seed), not on the thread count: numba's
-    RNG state is per thread and every sub-graph re-seeds it from (seed, index) before its first
-    draw, and one prange iteration never migrates between threads.
+    The result depends only on (coords, iterations, seed), not on the thread count: every
+    sub-graph draws from its own RNG state, stream ``index`` of ``seed``.
     """
     m = coords.shape[0]
     s = coords.shape[1]
     if coords.shape[2] != 2:
         raise ValueError("coords must have shape (m, s, 2)")
     tours = np.empty((m, s), dtype=np.int32)
-    for g in numba.prange(m):
-        np.random.seed(_sub_seed(seed, g))
-        _solve_one(coords[g], iterations, tours[g])
+    for g in nb.prange(m):
+        _solve_one(coords[g], iterations, tours[g], seed_state(seed, g))
     return tours
 
 
-@numba.njit("i4[:, ::1](f8[:, :, ::1])", parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True)
 def insertion_batch(coords):
     """Farthest-insertion tours; deterministic, no RNG.
 
@@ -534,16 +485,12 @@ def insertion_batch(coords):
     if coords.shape[2] != 2:
         raise ValueError("coords must have shape (m, s, 2)")
     tours = np.empty((m, s), dtype=np.int32)
-    for g in numba.prange(m):
+    for g in nb.prange(m):
         _insertion_one(coords[g], tours[g])
     return tours
 
 
-@numba.njit(
-    ["f8[::1](f8[:, :, ::1], i4[:, ::1])", "f8[::1](f8[:, :, ::1], i8[:, ::1])"],
-    parallel=True,
-    cache=True,
-)
+@nb.njit(parallel=True, cache=True)
 def tour_length_batch(coords, tours):
     """Closed-tour lengths.
 
@@ -555,7 +502,7 @@ def tour_length_batch(coords, tours):
     if tours.shape[0] != m or tours.shape[1] != s:
         raise ValueError("tours must have shape (m, s) matching coords")
     out = np.zeros(m, dtype=np.float64)
-    for g in numba.prange(m):
+    for g in nb.prange(m):
         total = 0.0
         for k in range(s):
             a = tours[g, k]

@@ -16,14 +16,15 @@ from dttgf_core.subsolvers.base import SUBSOLVERS
 
 _kernels = lazy_module("dttgf_core.subsolvers._kernels")
 
-# ILS kicks per sub-graph: 0.30% above optimal at |Vsub| = 100 (see _kernels.py).
+# ILS kicks per sub-graph: past the knee of the gap-versus-kicks curve at |Vsub| = 100,
+# where more kicks cost time roughly in proportion and gain little (curve: BENCHMARKS.md).
 DEFAULT_ITERATIONS = 500
 
 
 @dataclass(frozen=True)
 class HeuristicParams:
-    """iterations: ILS kicks per sub-graph (500: about 0.3% above optimal at |Vsub| = 100,
-    1.2 s per 500 sub-graphs on one core). subgraph_size: |Vsub| (the paper's 100)."""
+    """iterations: ILS kicks per sub-graph (see ``DEFAULT_ITERATIONS``).
+    subgraph_size: |Vsub| (the paper's 100)."""
 
     iterations: int = DEFAULT_ITERATIONS
     subgraph_size: int = 100

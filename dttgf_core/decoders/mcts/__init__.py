@@ -81,17 +81,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dttgf_core._kernels import GAIN_EPS
 from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
-from dttgf_core.decoders.localsearch import tour_length
+from dttgf_core.decoders.tours import sample_tour, tour_length
 from dttgf_core.graph import Heatmap, knn_lists
 from dttgf_core.params import build_params
 
 _kernels = lazy_module("dttgf_core.decoders.mcts._kernels")
+_rng = lazy_module("dttgf_core._kernels.rng")
 
-# Work units (candidate scans plus reversal swaps) per round: about 5 ms on
-# one core, so deadlines and cancels are seen within that, and a search that
+# Work units (candidate scans plus reversal swaps) per round: a few milliseconds
+# on one core, so deadlines and cancels are seen within that, and a search that
 # ends its restart early in a round leaves the other thread alone only briefly.
 _CHUNK_WORK = 1_000_000
 # Work charged per node for drawing a tour.
@@ -156,12 +158,15 @@ class MCTSParams:
 @dataclass(frozen=True)
 class Candidates:
     """cand int32 (n, cap), ncand int32 (n,), twin int32 (n, cap) (see _kernels);
-    w0 float64 (n, cap) the initial W = 100·P."""
+    w0 float64 (n, cap) the initial W = 100·P; row_start / row_end int64 (n,) the slot
+    range of each row in ``cand.ravel()``, for the shared sampler."""
 
     cand: np.ndarray
     ncand: np.ndarray
     twin: np.ndarray
     w0: np.ndarray
+    row_start: np.ndarray
+    row_end: np.ndarray
 
 
 def build_candidates(heatmap: Heatmap, coords: np.ndarray, params: MCTSParams) -> Candidates:
@@ -171,7 +176,8 @@ def build_candidates(heatmap: Heatmap, coords: np.ndarray, params: MCTSParams) -
     cand, ncand, p, twin = _kernels.build_candidates(
         e.indptr, e.indices, heatmap.slot_p(), knn, params.candidates,
         params.min_candidates, params.p_min)
-    return Candidates(cand, ncand, twin, 100.0 * p)
+    row_start = np.arange(cand.shape[0], dtype=np.int64) * cand.shape[1]
+    return Candidates(cand, ncand, twin, 100.0 * p, row_start, row_start + ncand)
 
 
 def search_seed(seed: int, k: int) -> np.random.Generator:
@@ -181,6 +187,9 @@ def search_seed(seed: int, k: int) -> np.random.Generator:
 
 class Search:
     """One independent search: its own W, Q, M, RNG and current tour.
+
+    ``rng`` draws the start nodes of sampled tours; the kernels draw from ``state``
+    (int64 (3,), taken from ``rng`` once), which they advance in place.
 
     ``advance`` does a bounded amount of work through the phases of a restart
     (new tour -> 2-opt -> MCTS -> done); ``tour`` int32 (n,) / ``pos`` int64
@@ -193,6 +202,7 @@ class Search:
         self.c = cands
         self.params = params
         self.rng = rng
+        self.state = _rng.state_from(rng)
         n = coords.shape[0]
         self.g = grid_side(n)
         self.W = cands.w0.copy()
@@ -211,9 +221,6 @@ class Search:
         # Driver bookkeeping: has this restart improved the best tour?
         self.improved = False
 
-    def _seed(self) -> int:
-        return int(self.rng.integers(2**31 - 1))
-
     def _set_tour(self, tour: np.ndarray) -> None:
         self.tour = np.ascontiguousarray(tour, dtype=np.int32)
         self.pos = np.empty(self.tour.shape[0], dtype=np.int64)
@@ -224,8 +231,9 @@ class Search:
     def new_tour(self) -> None:
         n = self.coords.shape[0]
         start = int(self.rng.integers(n))
-        tour = _kernels.sample_tour_w(self.coords, self.c.cand, self.c.ncand, self.W,
-                                      start, self.g, self._seed())
+        # Ravelled views: the sampler reads the live W without a copy.
+        tour = sample_tour(self.coords, self.c.row_start, self.c.row_end,
+                           self.c.cand.ravel(), self.W.ravel(), start, self.g, self.state)
         self._set_tour(tour)
         _kernels.two_opt_queue(self.tour, self.queue, self.inq, self.qstate)
         self.phase = _TWO_OPT
@@ -261,7 +269,7 @@ class Search:
                     self.coords, c.cand, c.ncand, c.twin, self.W, self.Wsum, self.Q, self.Qis,
                     self.M, self.tour, self.pos, self.step, self.length, p.alpha, p.beta,
                     p.max_depth, p.H * n, p.first_gain, p.both_ends, p.gain_prune, left,
-                    self._seed())
+                    self.state)
                 left -= used
                 if local_opt:
                     self.phase = _DONE
@@ -311,7 +319,7 @@ class MCTS:
                     for f in futs:
                         f.result()
                 for s in searches:
-                    if s.length < best_len - 1e-12:
+                    if s.length < best_len - GAIN_EPS:
                         best = s.tour.copy()
                         best_len = tour_length(coords, best)
                         version += 1

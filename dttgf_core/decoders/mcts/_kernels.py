@@ -12,10 +12,12 @@ Shared layout (n nodes, ``cap`` candidate slots per node):
   candidate, ``M`` int64 (n,) node visit counts.
 * Tours are int32 (n,) with an int64 (n,) position index (pos[tour[i]] = i).
 
-Every kernel that draws random numbers reseeds numba's generator from an
-explicit ``seed`` argument on entry. Numba's generator state is per thread, so
-two searches in two threads do not disturb each other, and the result of a
-call depends only on its arguments.
+Kernels that draw random numbers take an int64 (3,) RNG state
+(:mod:`dttgf_core._kernels.rng`) that they advance in place, so each search owns its
+stream and a result depends only on the arguments. W-biased tours are drawn by the
+decoders' one sampler (:func:`dttgf_core.decoders._kernels.construct.sample_tour`) over
+ravelled views of ``cand`` and ``W``; reversals are the shared
+:func:`dttgf_core._kernels.tour.reverse`.
 """
 
 from __future__ import annotations
@@ -23,15 +25,10 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from dttgf_core.decoders._kernels import (
-    _dist,
-    _reverse,
-    grid_build,
-    grid_nearest,
-    grid_remove,
-)
+from dttgf_core._kernels import GAIN_EPS
+from dttgf_core._kernels.rng import rand, randint
+from dttgf_core._kernels.tour import dist, no_journal, reverse
 
-EPS = 1e-12
 # W / mean(W) of a row whose weights are all equal is 1 up to rounding; without
 # the slack such rows would lose every candidate to the Z >= 1 filter.
 Z_SLACK = 1e-9
@@ -39,10 +36,10 @@ Z_SLACK = 1e-9
 
 @nb.njit(cache=True)
 def _flip(tour, pos, n, i, j):
-    """Shorter-side reversal of the cyclic range i..j (the shared kernel, no
-    journal). Returns the swaps made, which the chunk budget counts as work."""
+    """The shared shorter-side reversal of the cyclic range i..j, unjournaled. Returns
+    the swaps made, which the chunk budget counts as work."""
     inner = (j - i) % n + 1
-    _reverse(tour, pos, n, i, j, np.empty((0, 2), dtype=np.int64), 0)
+    reverse(tour, pos, n, i, j, no_journal(), 0)
     return min(inner, n - inner) // 2
 
 
@@ -133,47 +130,6 @@ def _bump(cand, ncand, W, Wsum, x, y, inc):
 
 
 @nb.njit(cache=True, nogil=True)
-def sample_tour_w(coords, cand, ncand, W, start_node, g, seed):
-    """A W-biased tour: the next node is an unvisited candidate drawn ∝ W.
-
-    When no unvisited candidate has W > 0, jump to the nearest unvisited node
-    (grid search), so every row, padded or not, yields a tour.
-    Returns int32 (n,) starting at ``start_node``.
-    """
-    np.random.seed(seed)
-    n = coords.shape[0]
-    gs, gn, gslot, galive = grid_build(coords, g)
-    visited = np.zeros(n, dtype=np.bool_)
-    tour = np.empty(n, dtype=np.int32)
-    cur = start_node
-    for k in range(n):
-        tour[k] = cur
-        visited[cur] = True
-        grid_remove(coords, g, gs, gn, gslot, galive, cur)
-        if k == n - 1:
-            break
-        total = 0.0
-        for s in range(ncand[cur]):
-            if not visited[cand[cur, s]]:
-                total += W[cur, s]
-        nxt = -1
-        if total > 0.0:
-            r = np.random.random() * total
-            acc = 0.0
-            for s in range(ncand[cur]):
-                j = cand[cur, s]
-                if not visited[j] and W[cur, s] > 0.0:
-                    acc += W[cur, s]
-                    nxt = j
-                    if acc >= r:
-                        break
-        if nxt < 0:
-            nxt = grid_nearest(coords, g, gs, gn, galive, cur)
-        cur = nxt
-    return tour
-
-
-@nb.njit(cache=True, nogil=True)
 def two_opt_w(coords, cand, ncand, W, Wsum, tour, pos, queue, inq, qstate, length, beta,
               work_budget):
     """2-opt over the candidate lists; each move adds β(e^{Δ/L} − 1) to W on its new edges.
@@ -207,19 +163,19 @@ def two_opt_w(coords, cand, ncand, W, Wsum, tour, pos, queue, inq, qstate, lengt
         for direction in range(2):
             pa = pos[a]
             b = tour[(pa + 1) % n] if direction == 0 else tour[(pa - 1) % n]
-            d_ab = _dist(coords, a, b)
+            d_ab = dist(coords, a, b)
             work += ncand[a]
             for s in range(ncand[a]):
                 c = cand[a, s]
-                g1 = d_ab - _dist(coords, a, c)
-                if g1 <= EPS:
+                g1 = d_ab - dist(coords, a, c)
+                if g1 <= GAIN_EPS:
                     continue
                 pc = pos[c]
                 d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
                 if c == b or d == a:
                     continue
-                delta = g1 + _dist(coords, c, d) - _dist(coords, b, d)
-                if delta > EPS:
+                delta = g1 + dist(coords, c, d) - dist(coords, b, d)
+                if delta > GAIN_EPS:
                     inc = beta * (np.exp(delta / L) - 1.0)
                     if direction == 0:
                         work += _flip(tour, pos, n, pos[b], pos[c])
@@ -260,7 +216,7 @@ def two_opt_queue(tour, queue, inq, qstate):
 @nb.njit(cache=True, nogil=True)
 def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, length,
                alpha, beta, max_depth, step_samples, first_gain, both_ends, gain_prune,
-               work_budget, seed):
+               work_budget, state):
     """Sample k-opt actions on ``tour`` for about ``work_budget`` units of work.
 
     One action (Fu et al. 2021): pick a₁ at random and drop its tour edge
@@ -282,10 +238,11 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
     closing gain so far, up to ``max_depth``. ``gain_prune``: also stop once
     the open gain is <= 0 (Lin–Kernighan's gain criterion).
 
+    ``state`` int64 (3,) is the search's RNG state, advanced in place.
+
     Returns (improvements, local_opt, new length, work done): local_opt is
     True when a whole step drew no improving action.
     """
-    np.random.seed(seed)
     n = tour.shape[0]
     if n < 4:
         return 0, True, length, 0
@@ -298,17 +255,17 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
     improvements = 0
     L = length
     while work < work_budget:
-        t1 = np.random.randint(0, n)
+        t1 = randint(state, n)
         p1 = pos[t1]
         # Which end of a₁'s tour edge is dropped: Fu et al. always take
         # succ(a₁); both ends double the actions reachable from a₁.
         dirn = 1
-        if both_ends and np.random.random() < 0.5:
+        if both_ends and rand(state) < 0.5:
             dirn = -1
         cur = tour[(p1 + dirn) % n]
         seq[0] = t1
         seq[1] = cur
-        gain = _dist(coords, t1, cur)
+        gain = dist(coords, t1, cur)
         k = 0
         best = -np.inf
         best_k = 0
@@ -347,7 +304,7 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
             qa = -1
             pick = 0
             while cnt > 0:
-                r0 = np.random.random() * tot
+                r0 = rand(state) * tot
                 pick = cnt - 1
                 acc = 0.0
                 for c in range(cnt):
@@ -392,8 +349,8 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
             if tw >= 0:
                 Q[a, tw] += 1
                 Qis[a, tw] = 1.0 / np.sqrt(Q[a, tw] + 1.0)
-            gain += _dist(coords, a, bn) - _dist(coords, cur, a)
-            close = gain - _dist(coords, bn, t1)
+            gain += dist(coords, a, bn) - dist(coords, cur, a)
+            close = gain - dist(coords, bn, t1)
             ends[k] = qa - 1
             seq[2 * k + 2] = a
             seq[2 * k + 3] = bn
@@ -402,14 +359,14 @@ def mcts_chunk(coords, cand, ncand, twin, W, Wsum, Q, Qis, M, tour, pos, step, l
                 best = close
                 best_k = k
             cur = bn
-            if best > EPS and (first_gain or gain <= best):
+            if best > GAIN_EPS and (first_gain or gain <= best):
                 break
             # No closing can gain once the open gain is spent, though a deeper
             # step might win it back; LK gives that up, Fu et al. do not.
-            if gain_prune and gain <= EPS:
+            if gain_prune and gain <= GAIN_EPS:
                 break
         step[0] += 1
-        if best > EPS:
+        if best > GAIN_EPS:
             for i in range(best_k):
                 bi = seq[2 * i + 1]
                 bi1 = seq[2 * i + 3]

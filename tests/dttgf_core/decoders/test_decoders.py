@@ -2,12 +2,12 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from dttgf_core.callbacks import SearchContext
-from dttgf_core.decoders import DECODERS, _kernels, get_decoder
-from dttgf_core.decoders.localsearch import tour_length, two_opt
+from dttgf_core.decoders import DECODERS, get_decoder
+from dttgf_core.decoders.tours import tour_length, two_opt
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import UnknownNameError
 from dttgf_core.graph import Heatmap, knn_lists
@@ -37,8 +37,7 @@ def test_every_decoder_returns_a_permutation(name, n):
 def test_every_decoder_on_degenerate_inputs(name, pts, collinear, seed):
     raw = np.array([(x, 2 * x + 1 if collinear else y) for x, y in pts], float)
     unit = make_instance(raw).unit
-    if unit.shape[0] < 4:
-        return
+    assume(unit.shape[0] >= 4)
     tour = get_decoder(name).decode(distance_heatmap(unit), unit, SearchContext(seed=seed))
     assert is_permutation(tour, unit.shape[0])
     assert tour_length(unit, tour) == pytest.approx(naive_length(unit, tour))
@@ -85,23 +84,3 @@ def test_two_opt_with_full_lists_reaches_a_naive_2opt_optimum(n, seed):
     again = two_opt_naive(c, ours)
     assert naive_length(c, again) == pytest.approx(naive_length(c, ours), rel=1e-9)
     assert naive_length(c, ours) <= naive_length(c, start) + 1e-9
-
-
-@settings(max_examples=40, deadline=None)
-@given(n=st.integers(1, 200), seed=st.integers(0, 10_000), removed=st.floats(0, 0.95))
-def test_grid_nearest_matches_brute_force(n, seed, removed):
-    rng = np.random.default_rng(seed)
-    c = rng.random((n, 2))
-    g = max(1, int(np.sqrt(n / 2)))
-    start, nodes, slot, alive = _kernels.grid_build(c, g)
-    gone = rng.random(n) < removed
-    for i in np.flatnonzero(gone):
-        _kernels.grid_remove(c, g, start, nodes, slot, alive, i)
-    q = int(rng.integers(n))
-    got = _kernels.grid_nearest(c, g, start, nodes, alive, q)
-    left = np.flatnonzero(~gone)
-    if left.size == 0:
-        assert got == -1
-    else:
-        d = np.hypot(*(c[left] - c[q]).T)
-        assert np.hypot(*(c[got] - c[q])) == pytest.approx(d.min())

@@ -5,7 +5,6 @@ import pytest
 
 from dttgf_core.callbacks import NullCallbacks, SearchContext
 from dttgf_core.decoders import get_decoder
-from dttgf_core.decoders.localsearch import tour_length
 from dttgf_core.decoders.mcts import (
     _DONE,
     _NEW,
@@ -15,6 +14,7 @@ from dttgf_core.decoders.mcts import (
     build_candidates,
     search_seed,
 )
+from dttgf_core.decoders.tours import tour_length
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import Heatmap

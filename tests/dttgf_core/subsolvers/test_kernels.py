@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dttgf_core.subsolvers import _kernels
+from dttgf_core.subsolvers.heuristic import DEFAULT_ITERATIONS
 from tests.naive import brute_force_tour, is_permutation, tour_length, two_opt_naive
 
 # Few kicks keep the tests fast; small instances need far fewer than the default.
@@ -115,7 +116,7 @@ def test_quality_ordering_on_50_nodes():
     ins = _kernels.tour_length_batch(coords, _kernels.insertion_batch(coords))
     ls_only = _kernels.tour_length_batch(coords, _kernels.heuristic_batch(coords, 0, 0))
     ils = _kernels.tour_length_batch(
-        coords, _kernels.heuristic_batch(coords, _kernels.DEFAULT_ITERATIONS, 0)
+        coords, _kernels.heuristic_batch(coords, DEFAULT_ITERATIONS, 0)
     )
     # accepted kicks never lengthen the tour, and ILS beats plain insertion everywhere
     assert np.all(ils <= ls_only + 1e-9)

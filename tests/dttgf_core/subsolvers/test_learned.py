@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders import get_decoder
-from dttgf_core.decoders.localsearch import two_opt
+from dttgf_core.decoders.tours import two_opt
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.pipeline import solve

@@ -1,0 +1,90 @@
+"""The `ls` decoder's Python layer: candidate lists, the chunked Held-Karp ascent, params."""
+
+import numpy as np
+import pytest
+
+from dttgf_core.decoders._kernels.candidates import ascent_rounds
+from dttgf_core.decoders.ls import LSParams, alpha_candidates, held_karp_pi
+from dttgf_core.delaunay import delaunay_graph
+from dttgf_core.graph import EdgeSet, knn_lists
+from dttgf_core.instance import make_instance
+from tests.naive import tour_edges
+
+
+def _pool(c):
+    n = c.shape[0]
+    knn = knn_lists(c, 10)
+    g = delaunay_graph(c)
+    pairs = np.concatenate([np.stack([g.u, g.v], 1),
+                            np.stack([np.repeat(np.arange(n), knn.shape[1]), knn.ravel()], 1)])
+    return EdgeSet.from_pairs(n, pairs, c)
+
+
+@pytest.mark.parametrize("n", [4, 5, 12, 300])
+def test_alpha_candidates_are_valid_nearest_first_lists(n):
+    c = make_instance(np.random.default_rng(n).random((n, 2))).unit
+    cand = alpha_candidates(c, delaunay_graph(c), 5)
+    k = min(5, n - 1)
+    assert cand.shape == (n, k) and cand.dtype == np.int32
+    for i in range(n):
+        row = cand[i]
+        assert i not in row and len(set(row.tolist())) == k
+        d = np.hypot(*(c[row] - c[i]).T)
+        assert (np.diff(d) >= -1e-12).all()
+
+
+def test_alpha_candidates_hold_more_optimal_edges_than_nearest_neighbours():
+    # The reference is a long `ls` run on 200 fixed points (near-optimal at this
+    # size): alpha-nearness exists to hold its edges with fewer candidates.
+    from dttgf_core.pipeline import solve
+
+    c = make_instance(np.random.default_rng(3).random((200, 2))).unit
+    tour = solve(c, decoder="ls", decoder_params={"max_kicks": 20000, "k": 8}).tour
+    edges = tour_edges(tour)
+
+    def missing(cand):
+        have = {frozenset((i, int(j))) for i in range(200) for j in cand[i]}
+        return len(edges - have)
+
+    assert missing(alpha_candidates(c, delaunay_graph(c), 4)) < missing(knn_lists(c, 4))
+
+
+@pytest.mark.parametrize("field,value", [("kopt", 2), ("kopt", 7), ("ascent_iters", 0),
+                                         ("accept", -0.1), ("window", 3),
+                                         ("candidates", "nope")])
+def test_ls_params_reject_bad_values_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        LSParams(**{field: value})
+
+
+def _one_shot(pool, iters, step):
+    n = pool.n
+    pi, vprev, best = np.zeros(n), np.zeros(n), np.zeros(n)
+    track = np.array([step, -np.inf])
+    ascent_rounds(n, pool.u, pool.v, pool.length, iters, 0.01 ** (1 / iters), pi, vprev, best,
+                  track)
+    return best, track[1]
+
+
+@pytest.mark.parametrize("budget", [float("inf"), 1e9])
+def test_ascent_in_chunks_matches_one_call_when_the_budget_is_ample(budget):
+    # Doubling chunks carry the whole ascent state, so cutting the rounds into chunks
+    # changes nothing unless the budget forces fewer rounds.
+    c = make_instance(np.random.default_rng(4).random((150, 2))).unit
+    pool = _pool(c)
+    step = 0.2 * float(pool.length.mean())
+    want_pi, want_bound = _one_shot(pool, 60, step)
+    pi, bound = held_karp_pi(pool, 60, step, budget)
+    assert np.array_equal(pi, want_pi)
+    assert bound == want_bound
+
+
+def test_ascent_without_time_still_runs_one_round():
+    c = make_instance(np.random.default_rng(5).random((80, 2))).unit
+    pool = _pool(c)
+    step = 0.2 * float(pool.length.mean())
+    # A spent budget keeps the first round only: its bound is the plain 1-tree's.
+    pi, bound = held_karp_pi(pool, 60, step, 0.0)
+    _, want = _one_shot(pool, 1, step)
+    assert np.array_equal(pi, np.zeros(80)) and bound == want
+    assert bound < held_karp_pi(pool, 60, step)[1]
