@@ -26,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 
+from dttgf_core._kernels import GAIN_EPS
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.sample2opt import sample_and_improve
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists, tour_edge_ids
@@ -119,7 +120,7 @@ def warm_up(heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext,
         tour_d, len_d = sample_and_improve(Heatmap(hm.edges, p_del), coords, neigh,
                                            params.samples, ctx, seed, report=False,
                                            or_opt=params.or_opt)
-        if len_d >= len_b - 1e-12:
+        if len_d >= len_b - GAIN_EPS:
             continue
         improvements += 1
         g = params.beta * (math.exp((len_b - len_d) / len_b) - 1.0)

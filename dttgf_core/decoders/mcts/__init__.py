@@ -1,75 +1,57 @@
 """`mcts`: the Monte Carlo tree search decoder of Fu, Qiu & Zha (AAAI 2021).
 
-Candidates are each node's heatmap edges with P >= ``p_min``, highest P
-first, at most ``candidates`` a node; rows with fewer than ``min_candidates``
-are padded with k-nearest neighbours. Weights W start at 100·P; Q (per
-candidate slot) and M (per node) count visits. All of them live on the
-(n, candidates) slots, never n x n, so 100k nodes take a few tens of MB.
+Candidates are each node's heatmap edges with P >= ``p_min``, highest P first, at most
+``candidates`` a node; rows with fewer than ``min_candidates`` are padded with k-nearest
+neighbours. Weights W start at 100·P; Q (per candidate slot) and M (per node) count
+visits. All of them live on the (n, candidates) slots, never n x n.
 
-One restart: a W-biased sampled tour, 2-opt over the candidates, then MCTS
-steps of up to H·n sampled k-opt actions (depth <= ``max_depth``), each step
-applying the first improving action, until a step finds none (a local
-optimum). Every improvement Δ on a tour of length L adds β(e^{Δ/L} − 1) to W
-on its new edges, so later actions and restarts lean towards edges that paid
-off. The next restart continues from the best tour if that tour has not been
-restarted from yet, else draws a new tour from the learned W; on TSP-500 this
-re-search of each new best gains ~0.2 points of gap over sampling only (5 s,
-one thread).
+One restart: a W-biased sampled tour (the decoders' one sampler, reading W in place),
+2-opt over the candidates, then MCTS steps of up to H·n sampled k-opt actions (depth <=
+``max_depth``), each step applying the first improving action, until a step finds none
+(a local optimum). Every improvement Δ on a tour of length L adds β(e^{Δ/L} − 1) to W on
+its new edges, so later actions and restarts lean towards edges that paid off. The next
+restart continues from the best tour if no search has restarted from it yet, else draws
+a new tour from the learned W.
 
-Where this differs from a literal reading of the paper (measured on TSP-500):
-Ω_i, the row mean in Z = W/Ω + α·sqrt(ln(M+1)/(Q+1)), is over the whole
-n-entry row (zero off the candidates), as in Fu et al.'s code, so W/Ω ~ n·P
-and the draws follow the heatmap; a mean over the candidate slots makes W/Ω
-~ 1, the exploration term dominates the draws, and a 5 s TSP-500 run ends
-near 4% gap instead of ~1%. M_i counts every expansion of node i, so Z >= 1
-cannot starve a node for ever. An action
-drops either tour edge of a₁ (``both_ends``; Fu et al. take succ(a₁) only),
-which lowers the gap at equal work.
+Decisions where the paper leaves room (the measurements behind them are in BENCHMARKS.md):
 
-H at large n: with the paper's H = 10, a restart at n = 10k ends its MCTS
-phase after about 3 s (a step of 10·n draws finds no gain), and a restart
-from a fresh W-biased tour then never catches up with the best tour, so most
-of a long budget goes to restarts that cannot win. On TSP-10000 instance 0,
-two threads, 100 s (T = 0.01): H = 10 ends at 3.19% gap, H = 100 at 2.78%,
-H = 1000 at 2.66%; one thread with H = 100000 (the whole budget is one
-restart) is at 2.58% after 250 s. So pass a large H for n in the thousands.
-The default stays at the paper's 10; BENCHMARKS.md's rows at n <= 1000 use it.
+* Ω_i, the row mean in Z = W/Ω + α·sqrt(ln(M+1)/(Q+1)), is over the whole n-entry row
+  (zero off the candidates), as in Fu et al.'s code: W/Ω ~ n·P then dominates the
+  exploration term and the draws follow the heatmap, where a mean over the candidate
+  slots would make W/Ω ~ 1 and the draws near uniform.
+* M_i counts every expansion of node i, chosen or not, so Z >= 1 cannot starve a node.
+* An action drops either tour edge of a₁ (``both_ends``; Fu et al. take succ(a₁) only),
+  doubling the actions reachable from a₁.
+* H stays at the paper's 10 by default. At n in the thousands a restart with H = 10 ends
+  its MCTS phase early and a fresh W-biased restart rarely catches up with the best tour,
+  so long runs at large n should pass a much larger H (BENCHMARKS.md gives the values
+  used at TSP-10000).
+* Which heatmap suits mcts depends on n and budget (BENCHMARKS.md compares ``softdist``
+  with ``gcn`` + warm-up).
 
-Heatmap at large n: on TSP-10000 at the paper's budget (T = 0.1, one thread,
-H = 100000) the trained ``gcn`` heatmap with warm-up gives a lower gap than
-the ``softdist`` prior (BENCHMARKS.md, session 5), although on TSP-500/1000
-at T = 0.01 (Table I rows) ``softdist`` is better. One plausible reason: the GCN's P is less
-peaked, so W/Ω leaves the exploration term more room.
+Stopping: the time budget is T·n seconds (``T=None``: none of its own), capped by the
+context's deadline; a cancel stops too. ``patience`` ends the search after that many
+consecutive restarts that did not improve the best tour, ``max_restarts`` after that
+many restarts in all (None: no limit). The default ``patience=20`` makes a call without a
+deadline end once the search stalls, long before T·n, so tests and small inputs stay
+fast; twenty stale restarts in a row come well before convergence, so pass
+``patience=None`` to spend the whole T·n budget as the paper does.
 
-Stopping: the time budget is T·n seconds (``T=None``: none of its own),
-capped by the context's deadline; a cancel stops too. ``patience`` ends the
-search after that many consecutive restarts that did not improve the best
-tour, ``max_restarts`` after that many restarts in all (None: no limit). The
-default ``patience=20`` makes a call without a deadline end once the search
-stalls (about 0.7 s at n = 500, well before T·n = 50 s), so tests and small
-inputs stay fast; pass ``patience=None`` to spend the whole T·n budget as the
-paper does. On TSP-500, 20 stale restarts in a row are common long before
-the search has converged: the default ends near 1.9% gap, where
-``T=0.01, patience=None`` (5 s) reaches ~1.2% and ``T=0.02`` ~1.0%.
+Wall clock: numba cannot read the clock, so the search runs in chunks of a bounded
+amount of work (``_CHUNK_WORK``); between chunks Python checks the deadline and the
+cancel flag and reports improvements of the best tour. A valid tour is always returned:
+with an expired deadline, the first sampled tour.
 
-Wall clock: numba cannot read the clock, so the search runs in chunks of a
-bounded amount of work (``_CHUNK_WORK``, ~5 ms); between chunks Python
-checks the deadline and the cancel flag and reports improvements of the best
-tour. A valid tour is always returned: with an expired deadline, the first
-sampled tour.
-
-Threads: ``threads`` independent searches (own W, Q, M, and a seed derived
-from ``ctx.seed`` and the search's index) run their chunks in parallel in
-Python threads on ``nogil`` kernels, in lock-step rounds; only the main
-thread touches the context. After each round the best tour is taken over all
-searches, and a search that ends a restart takes the best tour as its next
-start if no search has started from it yet. Because rounds are lock-step and
-chunks are sized in work, not time, nothing depends on thread timing: a
-given seed and thread count give the same tour on every run (one thread or
-two, though not the same tour for both) as long as no deadline, T·n budget or
-cancel cuts the search. When one does, the result
-depends on how many rounds fitted, and that depends on the machine's load
-(with one thread as with two). Lock-step rounds cost some idle time when the
+Threads: ``threads`` independent searches (own W, Q, M, numpy Generator and kernel RNG
+state, derived from ``ctx.seed`` and the search's index) run their chunks in parallel in
+Python threads on ``nogil`` kernels, in lock-step rounds; only the main thread touches
+the context. After each round the best tour is taken over all searches, and a search
+that ends a restart takes the best tour as its next start if no search has started from
+it yet. Because rounds are lock-step and chunks are sized in work, not time, nothing
+depends on thread timing: a given seed and thread count give the same tour on every run
+(though not the same tour for one thread and two) as long as no deadline, T·n budget or
+cancel cuts the search; when one does, the result depends on how many rounds fitted,
+which depends on the machine's load. Lock-step rounds cost some idle time when the
 other core is busy: the faster search waits for the slower at each round.
 """
 
@@ -113,7 +95,7 @@ class MCTSParams:
     consecutive restarts without a new best (None: never). max_restarts: stop
     after this many restarts (None: never). first_gain: close an action at its
     first positive gain, as Fu et al.'s code does (False: extend it while the
-    open gain exceeds the best closing gain; worse on TSP-500). both_ends:
+    open gain exceeds the best closing gain; measured worse, BENCHMARKS.md). both_ends:
     drop either tour edge of a₁ (False: succ(a₁) only). gain_prune: stop
     extending an action once its open gain (removed minus added length) is
     <= 0, Lin–Kernighan's gain criterion; not in Fu et al., so off by default.
