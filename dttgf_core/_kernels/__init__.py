@@ -18,6 +18,10 @@ Conventions of every kernel module in ``dttgf_core``:
   caller, never from ``np.random`` inside a kernel: a result depends on its arguments alone,
   whatever thread runs it, and parallel loops give each item its own state.
 * Names used across modules carry no leading underscore.
+* numba's on-disk cache checks only the source file of the function it caches, not the
+  files of the kernels it calls: after editing a shared module (this package,
+  ``decoders/_kernels/``), clear the caches of the modules that import it
+  (``find . -name '*.nb[ic]' -delete``, or the ``NUMBA_CACHE_DIR``).
 
 This ``__init__`` imports no numba, so Python code may read the tolerances below without
 loading the compiler.
