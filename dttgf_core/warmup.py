@@ -5,7 +5,7 @@ decodes with S+2-opt and, when the tour beats the baseline T_b, keeps the
 deletion and back-propagates (eq. 5) with g = beta * (exp((D(T_b) - D(T_del)) /
 D(T_b)) - 1).
 
-Decisions where the paper is ambiguous (NOTES.md item 1):
+Decisions where the paper is ambiguous (docs/decisions.md §1–§3):
 - ``sign="intent"`` (default) raises P on edges only in the better tour T_del
   and lowers it on edges only in T_b; ``sign="printed"`` does the opposite, as
   eq. (5) is printed. The undefined D(T_d) is read as D(T_b).

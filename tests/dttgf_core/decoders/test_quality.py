@@ -53,9 +53,9 @@ def test_small_instances_reach_the_brute_force_optimum(name: str, seed: int) -> 
 
 
 def test_ls_reaches_lkh3_on_the_fixed_200_instance() -> None:
-    c = np.random.default_rng(200).random((200, 2))
-    # 2,000 kicks (about a second): the k-opt chains reach LKH-3's length
-    # itself; the tolerance only absorbs float rounding.
+    c = np.array(REF["coords"], dtype=np.float64)
+    # A fixed kick count keeps the run deterministic; the k-opt chains reach
+    # LKH-3's length itself, and the tolerance only absorbs float rounding.
     res = solve(c, decoder="ls", seed=0,
                 decoder_params={"max_kicks": 2_000, "stall_kicks": 10**9})
     assert res.length <= REF["lkh3_length"] * (1 + 1e-6)
