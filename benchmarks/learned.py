@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from dttgf_core.sampling import SubgraphBatch
-from dttgf_core.subsolvers import get_subsolver
+from dttgf_core.subsolvers import one_stage_solver, two_stage_solver
 
 
 def reference(coords: np.ndarray) -> tuple[np.ndarray, str]:
@@ -84,7 +84,7 @@ def main() -> None:
         ref = lengths(coords, ref_tours)
         batch = as_batch(coords)
         for aug in (1, 8):
-            solver = get_subsolver("pomo", augment=aug, subgraph_size=n)
+            solver = one_stage_solver("pomo", augment=aug, subgraph_size=n)
             t = time.perf_counter()
             tours = solver.solve_tours(batch, 0)
             sec = time.perf_counter() - t
@@ -92,7 +92,7 @@ def main() -> None:
             print(f"| pomo | {n} | x{aug} | {ln.mean():.4f} | {ref_name} {ref.mean():.4f} | "
                   f"{100 * (ln / ref - 1).mean():.3f}% | {1000 * sec / args.count:.1f} |",
                   flush=True)
-        ins = lengths(coords, get_subsolver("insertion").solve_tours(batch, 0))
+        ins = lengths(coords, one_stage_solver("insertion").solve_tours(batch, 0))
         print(f"| insertion | {n} | - | {ins.mean():.4f} | {ref_name} {ref.mean():.4f} | "
               f"{100 * (ins / ref - 1).mean():.3f}% | - |")
         if n == 50:
@@ -102,7 +102,7 @@ def main() -> None:
             lab = lengths(coords, reference_tours(coords, 1000, 1))
             print(f"| gcn labels: heuristic ILS 1000 kicks | {n} | - | {lab.mean():.4f} | "
                   f"{ref_name} {ref.mean():.4f} | {100 * (lab / ref - 1).mean():.4f}% | - |")
-            gcn = get_subsolver("gcn", subgraph_size=n)
+            gcn = two_stage_solver("gcn", subgraph_size=n)
             t = time.perf_counter()
             heat = gcn.solve_heatmaps(batch, 0)
             sec = time.perf_counter() - t
@@ -116,8 +116,8 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for name, size in (("pomo", 100), ("gcn", 50)):
         sub = rng.random((1000, size, 2))
-        solver = get_subsolver(name)
-        fn = solver.solve_tours if name == "pomo" else solver.solve_heatmaps
+        fn = (one_stage_solver(name).solve_tours if name == "pomo"
+              else two_stage_solver(name).solve_heatmaps)
         fn(as_batch(sub[:8]), 0)  # model load and first-call warm-up
         t = time.perf_counter()
         fn(as_batch(sub), 0)

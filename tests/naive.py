@@ -28,8 +28,8 @@ def brute_force_tour(coords) -> tuple[np.ndarray, float]:
     if n > 9:
         raise ValueError(f"brute force is for n <= 9, got {n}")
     if n <= 3:
-        t = np.arange(n, dtype=np.int64)
-        return t, tour_length(coords, t)
+        small = np.arange(n, dtype=np.int64)
+        return small, tour_length(coords, small)
     best_tour: tuple[int, ...] = ()
     best = math.inf
     for rest in itertools.permutations(range(1, n)):
@@ -113,11 +113,12 @@ def alpha_naive(n: int, u, v, w) -> np.ndarray:
     in_tree = {0}
     tree: dict[int, list[tuple[int, float]]] = {i: [] for i in range(n)}
     while len(in_tree) < n:
-        best = None
+        best: tuple[int, int, float] | None = None
         for a in in_tree:
             for b, wb in adj[a]:
                 if b not in in_tree and (best is None or wb < best[2]):
                     best = (a, b, wb)
+        assert best is not None, "the graph must be connected"
         a, b, wb = best
         tree[a].append((b, wb))
         tree[b].append((a, wb))

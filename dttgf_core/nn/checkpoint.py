@@ -18,13 +18,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 
 from dttgf_core.errors import ModelError
 from dttgf_core.nn.config import CHECKPOINT_FORMAT as FORMAT
 from dttgf_core.nn.config import CHECKPOINT_FORMAT_VERSION as FORMAT_VERSION
+
+M = TypeVar("M", bound=torch.nn.Module)
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "Checkpoint", "build_module", "load_checkpoint",
            "save_checkpoint"]
@@ -82,7 +84,7 @@ def load_checkpoint(path: str | Path, model: str, model_version: str) -> Checkpo
     return Checkpoint(model, model_version, doc["hparams"], doc["state_dict"], doc["meta"], path)
 
 
-def build_module(ckpt: Checkpoint, cls: type[torch.nn.Module]) -> torch.nn.Module:
+def build_module(ckpt: Checkpoint, cls: type[M]) -> M:
     """Instantiates ``cls(**hparams)`` and loads the weights strictly."""
     try:
         module = cls(**ckpt.hparams)

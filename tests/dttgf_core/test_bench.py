@@ -55,8 +55,8 @@ def test_sets_and_references_load_in_step(fu_data_dir, set_name, n, count):
 
 
 def test_bench_gap_is_against_the_per_instance_reference(fu_data_dir, monkeypatch, capsys):
-    kw = {"solver": "softdist", "decoder": "greedy", "warmup": False, "seed": 3}
-    row = run_bench("tsp500", data_dir=fu_data_dir, count=2, **kw)
+    row = run_bench("tsp500", data_dir=fu_data_dir, count=2, solver="softdist", decoder="greedy",
+                    warmup=False, seed=3)
     ref = _reference_rows(fu_data_dir, "tsp500")
     coords = load_set(fu_data_dir, "tsp500", 2)
     lengths = [solve(c, solver="softdist", decoder="greedy", warmup=False, seed=3 + i).length

@@ -1,4 +1,5 @@
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from tests.naive import brute_force_tour, is_permutation
 from tests.naive import tour_length as naive_length
 
 # Small budgets: every test here stops by restart counts, never by the clock.
-FAST = {"patience": 3, "T": None}
+FAST: dict[str, Any] = {"patience": 3, "T": None}
 
 
 def distance_heatmap(unit):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from tests.naive import brute_force_tour, tour_length
 REF = json.loads((Path(__file__).parents[2] / "data" / "lkh3_tsp200.json").read_text())
 
 # Small, deterministic budgets (counts, not seconds) per decoder.
-QUICK = {"ls": {"max_kicks": 3000}, "mcts": {"T": 0.002, "threads": 1},
+QUICK: dict[str, dict[str, Any]] = {"ls": {"max_kicks": 3000}, "mcts": {"T": 0.002, "threads": 1},
          "sample2opt": {"samples": 8}, "greedy": {}}
 
 

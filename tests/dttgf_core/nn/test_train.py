@@ -6,7 +6,7 @@ import pytest
 from dttgf_core.nn.config import GcnTrainConfig, PomoTrainConfig
 from dttgf_core.nn.train import train_gcn, train_pomo
 from dttgf_core.sampling import SubgraphBatch
-from dttgf_core.subsolvers import get_subsolver
+from dttgf_core.subsolvers import one_stage_solver, two_stage_solver
 from dttgf_core.subsolvers.learned import reference_tours
 from tests.naive import is_permutation
 
@@ -67,10 +67,10 @@ def test_same_seed_same_curve(pomo_run, tmp_path):
 def test_trained_checkpoints_plug_into_the_solvers(pomo_run, gcn_run):
     c = np.random.default_rng(0).random((4, 12, 2))
     batch = SubgraphBatch(np.tile(np.arange(12, dtype=np.int32), (4, 1)), c, np.ones(4), 12)
-    tours = get_subsolver("pomo", checkpoint=str(pomo_run[1].checkpoint),
+    tours = one_stage_solver("pomo", checkpoint=str(pomo_run[1].checkpoint),
                           subgraph_size=12).solve_tours(batch, 0)
     assert all(is_permutation(t, 12) for t in tours)
-    heat = get_subsolver("gcn", checkpoint=str(gcn_run[1].checkpoint)).solve_heatmaps(batch, 0)
+    heat = two_stage_solver("gcn", checkpoint=str(gcn_run[1].checkpoint)).solve_heatmaps(batch, 0)
     assert heat.shape == (4, 12, 12) and np.allclose(heat, heat.transpose(0, 2, 1))
 
 

@@ -16,8 +16,10 @@ from dttgf_core.errors import InvalidInputError, ModelError
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.pipeline import solve
 from dttgf_core.sampling import SubgraphBatch
-from dttgf_core.subsolvers import get_subsolver
+from dttgf_core.subsolvers import get_subsolver, one_stage_solver, two_stage_solver
+from dttgf_core.subsolvers.gcn import Gcn
 from dttgf_core.subsolvers.learned import load_model
+from dttgf_core.subsolvers.pomo import Pomo
 from tests.naive import is_permutation, tour_length
 
 
@@ -48,11 +50,11 @@ def tsp50():
 
 @pytest.fixture(scope="module")
 def insertion_length(tsp50):
-    return mean_length(tsp50, get_subsolver("insertion").solve_tours(tsp50, 0))
+    return mean_length(tsp50, one_stage_solver("insertion").solve_tours(tsp50, 0))
 
 
 def test_pomo_beats_insertion_on_tsp50(tsp50, insertion_length):
-    tours = get_subsolver("pomo", subgraph_size=50).solve_tours(tsp50, 0)
+    tours = one_stage_solver("pomo", subgraph_size=50).solve_tours(tsp50, 0)
     assert all(is_permutation(t, 50) for t in tours)
     # Insertion is about 5.5% above optimal at TSP-50 (BENCHMARKS.md, issue 4); the
     # checkpoint must be clearly better.
@@ -62,10 +64,10 @@ def test_pomo_beats_insertion_on_tsp50(tsp50, insertion_length):
 def test_gcn_heatmap_beats_insertion_on_tsp50(tsp50):
     # A heatmap is not a tour: both sides get the same plain 2-opt, so the test
     # compares the starting points (greedy on the heatmap vs farthest insertion).
-    insertion = get_subsolver("insertion").solve_tours(tsp50, 0)
+    insertion = one_stage_solver("insertion").solve_tours(tsp50, 0)
     polished = [two_opt(c, t, knn_lists(c, 10), SearchContext(), False)
                 for c, t in zip(tsp50.coords, insertion, strict=True)]
-    heat = get_subsolver("gcn").solve_heatmaps(tsp50, 0)
+    heat = two_stage_solver("gcn").solve_heatmaps(tsp50, 0)
     # The bound is the design's claim, not a measurement: greedy edge insertion on the
     # heatmap must start 2-opt from a better place than farthest insertion does, by a
     # margin (0.5%) that BLAS rounding across machines cannot close.
@@ -75,16 +77,18 @@ def test_gcn_heatmap_beats_insertion_on_tsp50(tsp50):
 @pytest.mark.parametrize("name", ["pomo", "gcn"])
 def test_batch_size_does_not_change_the_answer(name):
     batch = random_batch(10, 30, seed=5)
-    a = get_subsolver(name, batch_size=3, subgraph_size=30)
-    b = get_subsolver(name, batch_size=64, subgraph_size=30)
     if name == "pomo":
+        a = one_stage_solver(name, batch_size=3, subgraph_size=30)
+        b = one_stage_solver(name, batch_size=64, subgraph_size=30)
         la = [tour_length(c, t) for c, t in zip(batch.coords, a.solve_tours(batch, 0),
                                                 strict=True)]
         lb = [tour_length(c, t) for c, t in zip(batch.coords, b.solve_tours(batch, 0),
                                                 strict=True)]
         assert np.allclose(la, lb, rtol=1e-5)
     else:
-        assert np.allclose(a.solve_heatmaps(batch, 0), b.solve_heatmaps(batch, 0), atol=1e-5)
+        ha = two_stage_solver(name, batch_size=3, subgraph_size=30).solve_heatmaps(batch, 0)
+        hb = two_stage_solver(name, batch_size=64, subgraph_size=30).solve_heatmaps(batch, 0)
+        assert np.allclose(ha, hb, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", ["pomo", "gcn"])
@@ -92,11 +96,14 @@ def test_model_is_loaded_once_per_process(name):
     from dttgf_core.nn import gcn, pomo
 
     solver = get_subsolver(name)
+    assert isinstance(solver, Pomo | Gcn)
     net = {"pomo": pomo, "gcn": gcn}[name]
     cls = {"pomo": pomo.POMO, "gcn": gcn.GatedGCN}[name]
     bundled = f"{name}/{name}.pt"
     first, _ = load_model(solver.params, bundled, name, net.VERSION, cls)
-    again, _ = load_model(get_subsolver(name).params, bundled, name, net.VERSION, cls)
+    again_solver = get_subsolver(name)
+    assert isinstance(again_solver, Pomo | Gcn)
+    again, _ = load_model(again_solver.params, bundled, name, net.VERSION, cls)
     assert first is again and not first.training
 
 
@@ -112,10 +119,10 @@ def test_version_names_the_weights(name, tmp_path):
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this host has CUDA")
 @pytest.mark.parametrize("name", ["pomo", "gcn"])
 def test_cuda_without_a_gpu_is_a_clear_input_error(name):
-    solver = get_subsolver(name, device="cuda", subgraph_size=20)
+    fn = (one_stage_solver(name, device="cuda", subgraph_size=20).solve_tours if name == "pomo"
+          else two_stage_solver(name, device="cuda", subgraph_size=20).solve_heatmaps)
     with pytest.raises(InvalidInputError, match=r"solver_params\.device.*no CUDA"):
-        (solver.solve_tours if name == "pomo" else solver.solve_heatmaps)(
-            random_batch(2, 20, 0), 0)
+        fn(random_batch(2, 20, 0), 0)
 
 
 @pytest.mark.parametrize("name", ["pomo", "gcn"])

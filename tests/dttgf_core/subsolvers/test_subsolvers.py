@@ -5,7 +5,7 @@ from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError, UnknownNameError
 from dttgf_core.sampling import sample_subgraphs
 from dttgf_core.subsolvers import SUBSOLVERS, OneStageSolver, TwoStageSolver, get_subsolver
-from dttgf_core.subsolvers.softdist import SoftDistParams, default_tau
+from dttgf_core.subsolvers.softdist import SoftDist, SoftDistParams, default_tau
 from tests.naive import is_permutation
 
 
@@ -64,6 +64,7 @@ def test_softdist_tau_hits_the_papers_points_and_interpolates():
 
 def test_softdist_rows_are_softmax_of_distance_on_k_nearest():
     solver = get_subsolver("softdist", k=3, tau=0.05)
+    assert isinstance(solver, SoftDist)
     assert solver.params == SoftDistParams(k=3, tau=0.05)
     batch = batch_for(solver, n=200, seed=5)
     p = solver.solve_heatmaps(batch, seed=0)[0]
