@@ -62,7 +62,7 @@ def _passthrough(sub: argparse._SubParsersAction, name: str, help_: str) -> argp
     return p
 
 
-def _extend(sub: argparse._SubParsersAction) -> None:
+def _extend(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     missing = missing_service_modules()
     if missing:
         for name, help_ in _COMMANDS.items():

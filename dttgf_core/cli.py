@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from dttgf_core.errors import DTTGFError
@@ -162,7 +163,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-untyped-def]
+# Adds sub-commands to the ``dttgf`` parser (the service adds serve/worker this way).
+Extend = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
+
+
+def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
     """The ``dttgf`` parser; ``extend(subparsers)`` may add commands (the service's)."""
     from dttgf_core.decoders import DECODERS
     from dttgf_core.nn.config import TRAIN_CONFIGS
@@ -217,7 +222,7 @@ def build_parser(extend=None) -> argparse.ArgumentParser:  # type: ignore[no-unt
     return ap
 
 
-def main(argv: list[str] | None = None, extend=None) -> int:  # type: ignore[no-untyped-def]
+def main(argv: list[str] | None = None, extend: Extend | None = None) -> int:
     ap = build_parser(extend)
     args = ap.parse_args(argv)
     try:
