@@ -23,6 +23,7 @@ import redis
 
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
+from app.service.store import job_key
 from benchmarks.service_bench import free_port, start_worker, stop_all
 
 
@@ -72,7 +73,7 @@ def main() -> None:
         for _ in stub.WatchJob(pb.JobRef(job_id=job.job_id), timeout=60):
             times.append(time.perf_counter())
         end = stub.GetJob(pb.JobRef(job_id=job.job_id))
-        finished = float(r.hget(f"dttgf:job:{job.job_id}", "finished_at"))
+        finished = float(r.hget(job_key(job.job_id), "finished_at"))
         lag = time.time() - (time.perf_counter() - times[-1]) - finished
         print(f"WatchJob 5 s job: {len(times)} updates in {times[-1] - t0:.2f} s "
               f"({len(times) / (times[-1] - t0):.1f}/s); final update {1e3 * lag:.0f} ms after "

@@ -13,7 +13,7 @@ import subprocess
 import sys
 
 CHILD = r"""
-import json, resource, sys, time
+import dataclasses, json, resource, sys, time
 import numpy as np
 import dttgf_core
 n = int(sys.argv[1])
@@ -29,8 +29,7 @@ peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({"n": n, "wall_s": wall, "peak_rss_mb": peak / 1024,
                   "rss_after_warmup_mb": base / 1024, "length": r.length,
                   "bhh_ratio": r.length / (0.7124 * (n * 1.0) ** 0.5),
-                  "timings": r.timings, "stats": {k: v for k, v in r.stats.items()
-                                                  if isinstance(v, (int, float, bool))}}))
+                  "timings": r.timings, "stats": dataclasses.asdict(r.stats)}))
 """
 
 

@@ -24,6 +24,8 @@ import httpx
 import numpy as np
 import redis
 
+from app.service.store import workers_alive
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -68,10 +70,10 @@ def start_api(env: dict, port: int) -> subprocess.Popen:
 
 
 def start_worker(env: dict, r: redis.Redis) -> subprocess.Popen:
-    before = sum(1 for _ in r.scan_iter("dttgf:worker:*"))
+    before = len(workers_alive(r))
     p = subprocess.Popen([sys.executable, "-m", "workers"], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    while sum(1 for _ in r.scan_iter("dttgf:worker:*")) <= before:
+    while len(workers_alive(r)) <= before:
         time.sleep(0.1)
     return p
 

@@ -6,8 +6,9 @@
 A solver written `pomo@50` runs with |Vsub| = 50 instead of its default.
 
 Per instance and sub-solver the heatmap is built once (Delaunay, sampling,
-sub-solving, merging: its time is in every row's seconds), then decoded four
-ways: S+2-OPT, WU+S+2-OPT, MCTS and WU+MCTS. WU+MCTS runs MCTS on the heatmap
+sub-solving, merging: its time is in every row's seconds) into a
+``MemoryCache`` that the other solves replay, then decoded four ways:
+S+2-OPT, WU+S+2-OPT, MCTS and WU+MCTS. WU+MCTS runs MCTS on the heatmap
 the warm-up left (its seconds include the warm-up's). MCTS budgets are T·n
 seconds with T from ``--T`` per set, far below the paper's T = 0.1 where CPU
 time does not allow it; the row says which T ran. Gaps are mean per-instance
@@ -25,6 +26,8 @@ from collections import defaultdict
 import numpy as np
 
 from dttgf_core.bench import default_data_dir, load_reference, load_set
+from dttgf_core.cache import MemoryCache
+from dttgf_core.graph import EdgeSet, Heatmap
 from dttgf_core.pipeline import solve
 
 # Paper gaps (%): DTTGF+POMO (Table I) and DTTGF+GCN (Table II), by set.
@@ -36,6 +39,31 @@ PAPER = {
 }
 SET_COL = {"tsp500": 0, "tsp1000": 1, "tsp10000": 2}
 ROWS = ("S+2-OPT", "WU+S+2-OPT", "MCTS", "WU+MCTS")
+
+
+class PinnedHeatmap:
+    """A read-only stage cache that answers every heatmap lookup with one heatmap.
+
+    WU+MCTS decodes the heatmap a WU+S+2-OPT solve's warm-up left, without
+    warming up again (so MCTS alone is timed, and the warm-up's own tour is
+    not a fallback): handing that heatmap to ``solve`` as if cached does it.
+    """
+
+    def __init__(self, graphs: MemoryCache, heatmap: Heatmap) -> None:
+        self.graphs = graphs
+        self.heatmap = heatmap
+
+    def get_graph(self, key: str, unit: np.ndarray) -> EdgeSet | None:
+        return self.graphs.get_graph(key, unit)
+
+    def put_graph(self, key: str, graph: EdgeSet) -> None:
+        pass
+
+    def get_heatmap(self, key: str, unit: np.ndarray) -> Heatmap | None:
+        return self.heatmap
+
+    def put_heatmap(self, key: str, heatmap: Heatmap) -> None:
+        pass
 
 
 def main() -> None:
@@ -69,34 +97,37 @@ def main() -> None:
             heat_s = []
             for i, coords in enumerate(insts):
                 t = time.perf_counter()
+                cache = MemoryCache()
                 base = solve(coords, solver=solver, decoder="greedy", warmup=False,
-                             solver_params=sp,
+                             solver_params=sp, cache=cache,
                              decoder_params={"two_opt": False}, seed=args.seed)
                 hs = sum(base.timings[s] for s in ("delaunay", "sampling", "subsolve", "merge")
                          if s in base.timings)
                 heat_s.append(hs)
-                graph, heat = base.graph, base.merged_heatmap
                 runs = {}
                 t = time.perf_counter()
                 runs["S+2-OPT"] = solve(coords, solver=solver, decoder="sample2opt",
-                                        warmup=False, graph=graph, heatmap=heat, seed=args.seed)
+                                        warmup=False, solver_params=sp, cache=cache,
+                                        seed=args.seed)
                 secs["S+2-OPT"].append(hs + time.perf_counter() - t)
                 t = time.perf_counter()
                 runs["WU+S+2-OPT"] = wu = solve(coords, solver=solver, decoder="sample2opt",
-                                                warmup=True, graph=graph, heatmap=heat,
+                                                warmup=True, solver_params=sp, cache=cache,
                                                 seed=args.seed)
                 wu_s = time.perf_counter() - t
                 secs["WU+S+2-OPT"].append(hs + wu_s)
                 wu_only = wu.timings.get("warmup", 0.0)
                 t = time.perf_counter()
                 runs["MCTS"] = solve(coords, solver=solver, decoder="mcts", warmup=False,
-                                     graph=graph, heatmap=heat, decoder_params=mcts,
+                                     solver_params=sp, cache=cache, decoder_params=mcts,
                                      seed=args.seed)
                 secs["MCTS"].append(hs + time.perf_counter() - t)
+                assert wu.heatmap is not None
                 t = time.perf_counter()
                 runs["WU+MCTS"] = solve(coords, solver=solver, decoder="mcts", warmup=False,
-                                        graph=graph, heatmap=wu.heatmap, decoder_params=mcts,
-                                        seed=args.seed)
+                                        solver_params=sp,
+                                        cache=PinnedHeatmap(cache, wu.heatmap),
+                                        decoder_params=mcts, seed=args.seed)
                 secs["WU+MCTS"].append(hs + wu_only + time.perf_counter() - t)
                 for name, res in runs.items():
                     gaps[name].append(res.length / ref[i] - 1.0)

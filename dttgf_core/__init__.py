@@ -2,7 +2,11 @@
 
     >>> import numpy as np, dttgf_core
     >>> result = dttgf_core.solve(np.random.rand(1000, 2), seed=1)
-    >>> result.tour, result.length
+    >>> result.tour, result.length, result.stats.n_unique
+
+Solves of the same points can share their Delaunay graph and heatmap through
+one cache, e.g. ``cache = dttgf_core.MemoryCache()`` passed as
+``dttgf_core.solve(pts, cache=cache)`` on every call.
 
 Attributes are resolved lazily (PEP 562) so that importing a sub-module, e.g.
 ``dttgf_core.decoders`` for its registry, does not pull in scipy or numba.
@@ -16,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
+    "MemoryCache": "dttgf_core.cache",
+    "StageCache": "dttgf_core.cache",
     "Callbacks": "dttgf_core.callbacks",
     "NullCallbacks": "dttgf_core.callbacks",
     "SearchContext": "dttgf_core.callbacks",
@@ -31,6 +37,7 @@ _EXPORTS = {
     "UnknownNameError": "dttgf_core.errors",
     "STAGES": "dttgf_core.pipeline",
     "SolveResult": "dttgf_core.pipeline",
+    "SolveStats": "dttgf_core.pipeline",
     "build_heatmap": "dttgf_core.pipeline",
     "solve": "dttgf_core.pipeline",
 }
@@ -43,10 +50,13 @@ __all__ = [
     "CancelledError",
     "DTTGFError",
     "InvalidInputError",
+    "MemoryCache",
     "ModelError",
     "NullCallbacks",
     "SearchContext",
     "SolveResult",
+    "SolveStats",
+    "StageCache",
     "TooLargeError",
     "UnknownNameError",
     "build_heatmap",
@@ -56,6 +66,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
+    from dttgf_core.cache import MemoryCache, StageCache
     from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
     from dttgf_core.decoders import DECODERS, get_decoder
     from dttgf_core.errors import (
@@ -66,7 +77,7 @@ if TYPE_CHECKING:
         TooLargeError,
         UnknownNameError,
     )
-    from dttgf_core.pipeline import STAGES, SolveResult, build_heatmap, solve
+    from dttgf_core.pipeline import STAGES, SolveResult, SolveStats, build_heatmap, solve
     from dttgf_core.subsolvers import SUBSOLVERS, get_subsolver
 
 

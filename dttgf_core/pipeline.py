@@ -3,23 +3,24 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from dttgf_core.cache import StageCache, graph_digest, heatmap_digest
 from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
 from dttgf_core.decoders import get_decoder
 from dttgf_core.decoders.localsearch import tour_length as unit_tour_length
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import EdgeSet, Heatmap
-from dttgf_core.instance import Instance, expand_tour, make_instance, tour_length
+from dttgf_core.instance import expand_tour, make_instance, tour_length
 from dttgf_core.merging import HeatmapMerger
 from dttgf_core.params import build_params
 from dttgf_core.sampling import SamplingParams, sample_subgraphs
 from dttgf_core.subsolvers import OneStageSolver, SubSolver, get_subsolver
-from dttgf_core.warmup import WarmupParams, warm_up
+from dttgf_core.warmup import WarmupParams, WarmupResult, warm_up
 
 STAGES = ("delaunay", "sampling", "subsolve", "merge", "warmup", "decode")
 
@@ -34,6 +35,59 @@ WARMUP_SHARE = 0.5
 
 
 @dataclass(frozen=True)
+class SolveStats:
+    """Counts and flags of one :func:`solve` call.
+
+    Attributes:
+        n, n_unique: input points and distinct points.
+        subgraphs: sub-graphs sampled; subgraphs_solved: those solved before a
+            deadline or a cancel (all of them otherwise); subgraph_size: |Vsub|.
+            All three are 0 when the heatmap came from the cache or the
+            instance was trivial.
+        heatmap_edges: edges with P > 0 in the merged heatmap.
+        graph_cached, heatmap_cached: the Delaunay graph / merged heatmap came
+            from the ``cache`` given to :func:`solve`.
+        warmup: the warm-up ran; warmup_iterations / warmup_improvements: its
+            edges tried and accepted; warmup_length: its best tour in input
+            units (None when it did not run).
+        cancelled: the callbacks asked to stop; time_limit_hit: the deadline passed.
+        elapsed_s: wall-clock seconds of the whole call.
+    """
+
+    n: int
+    n_unique: int
+    subgraphs: int = 0
+    subgraphs_solved: int = 0
+    subgraph_size: int = 0
+    heatmap_edges: int = 0
+    graph_cached: bool = False
+    heatmap_cached: bool = False
+    warmup: bool = False
+    warmup_iterations: int = 0
+    warmup_improvements: int = 0
+    warmup_length: float | None = None
+    cancelled: bool = False
+    time_limit_hit: bool = False
+    elapsed_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class HeatmapStats:
+    """What :func:`build_heatmap` did: sub-graphs sampled and solved, |Vsub|,
+    and the merged heatmap's edges with P > 0."""
+
+    subgraphs: int
+    subgraphs_solved: int
+    subgraph_size: int
+    heatmap_edges: int
+
+    @property
+    def complete(self) -> bool:
+        """Every sampled sub-graph was solved (no deadline or cancel cut it short)."""
+        return self.subgraphs_solved == self.subgraphs
+
+
+@dataclass(frozen=True)
 class SolveResult:
     """The outcome of :func:`solve`.
 
@@ -41,13 +95,9 @@ class SolveResult:
         tour: int32 (n,), 0-based indices into the input coordinates.
         length: closed-tour length in input units.
         timings: seconds per stage (stages that did not run are absent).
-        stats: counts and flags (n_unique, subgraphs, heatmap_edges, warm-up
-            iterations, ``cancelled``, ``time_limit_hit``).
+        stats: counts and flags, see :class:`SolveStats`.
         heatmap: the final heatmap over the distinct points (unit square), or None
             when the instance was trivial.
-        graph: the Delaunay graph of the distinct points (None when trivial).
-        merged_heatmap: the heatmap before the warm-up, i.e. what a cache keyed
-            by coordinates and solver can replay (None when trivial).
     """
 
     tour: np.ndarray
@@ -56,10 +106,8 @@ class SolveResult:
     decoder: str
     seed: int
     timings: dict[str, float]
-    stats: dict[str, Any] = field(default_factory=dict)
+    stats: SolveStats
     heatmap: Heatmap | None = None
-    graph: EdgeSet | None = None
-    merged_heatmap: Heatmap | None = None
 
 
 class _Stages:
@@ -82,7 +130,7 @@ class _Stages:
 def build_heatmap(unit: np.ndarray, graph: EdgeSet, solver: SubSolver, *,
                   sampling: SamplingParams | None = None, seed: int = 0,
                   ctx: SearchContext | None = None,
-                  stages: _Stages | None = None) -> tuple[Heatmap, dict[str, Any]]:
+                  stages: _Stages | None = None) -> tuple[Heatmap, HeatmapStats]:
     """Sampling, sub-graph solving and merging (stages 3-5).
 
     unit: float64 (n, 2), distinct points on the unit square. Returns the merged,
@@ -112,9 +160,9 @@ def build_heatmap(unit: np.ndarray, graph: EdgeSet, solver: SubSolver, *,
     # their time is reported together as "subsolve", the final division as "merge".
     st.run("subsolve", _solve)
     heatmap = st.run("merge", merger.result)
-    stats = {"subgraphs": batch.count, "subgraphs_solved": solved, "subgraph_size": batch.size,
-             "heatmap_edges": int((heatmap.p > 0).sum())}
-    return heatmap, stats
+    return heatmap, HeatmapStats(subgraphs=batch.count, subgraphs_solved=solved,
+                                 subgraph_size=batch.size,
+                                 heatmap_edges=int((heatmap.p > 0).sum()))
 
 
 def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2opt",
@@ -124,8 +172,7 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
           decoder_params: dict[str, Any] | None = None,
           warmup_params: dict[str, Any] | None = None,
           sampling_params: dict[str, Any] | None = None,
-          graph: EdgeSet | None = None,
-          heatmap: Heatmap | None = None) -> SolveResult:
+          cache: StageCache | None = None) -> SolveResult:
     """Plan a tour with DTTGF.
 
     Args:
@@ -142,8 +189,10 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
             kernels, which the time limit does not cover.
         seed: the same seed gives the same tour.
         callbacks: stage start/end, improvements and the cancel poll.
-        graph, heatmap: precomputed Delaunay graph / heatmap of the distinct
-            points (from a cache); the matching stages are skipped.
+        cache: where the Delaunay graph and the merged heatmap are looked up
+            before their stages run, and stored after (see
+            :mod:`dttgf_core.cache`; e.g. a :class:`~dttgf_core.cache.MemoryCache`).
+            A heatmap cut short by the deadline or a cancel is not stored.
     Returns:
         A :class:`SolveResult`; lengths are in input units.
     """
@@ -151,7 +200,7 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
     t0 = time.monotonic()
     if time_limit is not None and not time_limit > 0:
         raise InvalidInputError("time_limit", f"must be > 0 seconds, got {time_limit}")
-    inst: Instance = make_instance(coords)
+    inst = make_instance(coords)
     sub = get_subsolver(solver, **(solver_params or {}))
     dec = get_decoder(decoder, **(decoder_params or {}))
     wu_params = build_params(WarmupParams, "warmup_params", warmup_params or {})
@@ -159,38 +208,63 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
     deadline = None if time_limit is None else t0 + time_limit
     ctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb,
                         length_scale=inst.scale, t0=t0)
-    stats: dict[str, Any] = {"n": inst.n, "n_unique": inst.n_unique}
     st = _Stages(cb)
-
-    merged: Heatmap | None = None
+    if warmup is None:
+        warmup = isinstance(sub, OneStageSolver)
+    unit = inst.unit
+    hstats = HeatmapStats(0, 0, 0, 0)
+    graph_cached = heatmap_cached = False
+    wres: WarmupResult | None = None
 
     def finish(unique_tour: np.ndarray, hm: Heatmap | None) -> SolveResult:
         tour = expand_tour(inst, unique_tour.astype(np.int32))
-        stats["cancelled"] = ctx.cancelled
-        stats["time_limit_hit"] = deadline is not None and time.monotonic() > deadline
-        stats["elapsed_s"] = time.monotonic() - t0
+        stats = SolveStats(
+            n=inst.n, n_unique=inst.n_unique, subgraphs=hstats.subgraphs,
+            subgraphs_solved=hstats.subgraphs_solved, subgraph_size=hstats.subgraph_size,
+            heatmap_edges=hstats.heatmap_edges, graph_cached=graph_cached,
+            heatmap_cached=heatmap_cached, warmup=wres is not None,
+            warmup_iterations=wres.iterations if wres else 0,
+            warmup_improvements=wres.improvements if wres else 0,
+            warmup_length=wres.length * inst.scale if wres else None,
+            cancelled=ctx.cancelled,
+            time_limit_hit=deadline is not None and time.monotonic() > deadline,
+            elapsed_s=time.monotonic() - t0)
         return SolveResult(tour=tour, length=tour_length(inst.coords, tour), solver=solver,
                            decoder=decoder, seed=seed, timings=st.timings, stats=stats,
-                           heatmap=hm, graph=graph, merged_heatmap=merged)
+                           heatmap=hm)
 
-    unit = inst.unit
     if inst.n_unique <= 3:
         # Every order of at most three points is the same closed tour.
         return finish(np.arange(inst.n_unique, dtype=np.int32), None)
 
+    graph: EdgeSet | None = None
+    heatmap: Heatmap | None = None
+    if cache is not None:
+        gkey = graph_digest(unit)
+        # The resolved params, so that an omitted default and the same value
+        # given explicitly share one entry.
+        hkey = heatmap_digest(unit, solver, getattr(sub, "params", solver_params or {}),
+                              sub.version, sp)
+        graph = cache.get_graph(gkey, unit)
+        # A heatmap is stored only after its graph, so a graph miss is taken as
+        # a heatmap miss: one lookup instead of two on the common cold path.
+        if graph is not None:
+            heatmap = cache.get_heatmap(hkey, unit)
+        graph_cached, heatmap_cached = graph is not None, heatmap is not None
     if graph is None:
         graph = st.run("delaunay", delaunay_graph, unit)
+        if cache is not None:
+            cache.put_graph(gkey, graph)
     if heatmap is None:
         heatmap, hstats = build_heatmap(unit, graph, sub, sampling=sp, seed=seed, ctx=ctx,
                                         stages=st)
-        stats.update(hstats)
+        # A heatmap cut short by the deadline or a cancel would be replayed
+        # for calls that have the time to build the whole one.
+        if cache is not None and hstats.complete:
+            cache.put_heatmap(hkey, heatmap)
     else:
-        stats["heatmap_cached"] = True
-    merged = heatmap
+        hstats = HeatmapStats(0, 0, 0, int((heatmap.p > 0).sum()))
 
-    if warmup is None:
-        warmup = isinstance(sub, OneStageSolver)
-    stats["warmup"] = warmup
     fallback: np.ndarray | None = None
     fallback_len = np.inf
     if warmup:
@@ -202,8 +276,6 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
         ctx.cancelled = wctx.cancelled
         heatmap = wres.heatmap
         fallback, fallback_len = wres.tour, wres.length
-        stats.update(warmup_iterations=wres.iterations, warmup_improvements=wres.improvements,
-                     warmup_length=wres.length * inst.scale)
 
     tour = st.run("decode", dec.decode, heatmap, unit, ctx)
     if fallback is not None and fallback_len < unit_tour_length(unit, tour) - 1e-12:

@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import redis
 
-from app.core.config import get_settings
+from app.core.config import Settings, get_settings
 from app.service import codec, geo
-from app.service.cache import ArtifactCache, heat_key, tri_key
+from app.service.cache import RedisStageCache
 from app.service.schemas import PlanResult
-from app.service.store import RUNNING, JobStore, cancel_key, sites_key
-from workers.runtime import Lease
+from app.service.store import JobStore, cancel_key, sites_key
+from workers.runtime import Lease, current_connection, current_worker_name
 
 log = logging.getLogger("dttgf.worker")
 
@@ -25,11 +25,7 @@ _STAGE_START = {"delaunay": 0.0, "sampling": 0.03, "subsolve": 0.05, "merge": 0.
 
 
 def host_solver_params(settings: Any, solver: str, params: dict[str, Any]) -> dict[str, Any]:
-    """The client's solver params plus the host's checkpoint choice for learned solvers.
-
-    The heatmap cache key needs no entry for it: a learned solver's ``version``
-    carries the digest of its checkpoint file.
-    """
+    """The client's solver params plus the host's checkpoint choice for learned solvers."""
     ckpt = {"pomo": settings.pomo_checkpoint, "gcn": settings.gcn_checkpoint}.get(solver)
     return {**params, "checkpoint": ckpt} if ckpt else dict(params)
 
@@ -91,8 +87,6 @@ class JobCallbacks:
 
 def plan(job_id: str) -> None:
     """Run one job. Never raises for bad data: failures are recorded on the job."""
-    from workers.worker import current_connection, current_name
-
     settings = get_settings()
     r = current_connection()
     store = JobStore(r, settings)
@@ -104,23 +98,16 @@ def plan(job_id: str) -> None:
     if h["status"] != "queued":
         log.info("job %s is %s; not running it", job_id, h["status"])
         return
-    attempts = int(h.get("attempts", 0)) + 1
-    me = current_name()
+    me = current_worker_name()
     lease = Lease(r, job_id, me, settings.lease_ttl_s)
-    p = r.pipeline()
-    p.hset(f"dttgf:job:{job_id}", mapping={"status": "running", "started_at": str(time.time()),
-                                            "worker": me, "attempts": str(attempts)})
-    p.sadd(RUNNING, job_id)
-    p.execute()
+    store.start(job_id, me, int(h.get("attempts", 0)) + 1)
     lease.start()
     t_start = time.monotonic()
     try:
         result = _run(r, settings, store, job_id, h)
-        status = "cancelled" if result.pop("_cancelled") else "succeeded"
-        result["status"] = status
-        store.finish(job_id, status, result=result,
+        store.finish(job_id, result.status, result=result.model_dump(),
                      progress={"stage": "done", "fraction": 1.0,
-                               "best_length_m": result["length_m"],
+                               "best_length_m": result.length_m,
                                "elapsed_s": round(time.monotonic() - t_start, 3)})
     except Exception as exc:
         log.exception("job %s failed", job_id)
@@ -130,11 +117,9 @@ def plan(job_id: str) -> None:
         lease.join(timeout=1)
 
 
-def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore[no-untyped-def]
-         h: dict[str, Any]) -> dict[str, Any]:
+def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
+         h: dict[str, Any]) -> PlanResult:
     import dttgf_core
-    from dttgf_core.instance import make_instance
-    from dttgf_core.subsolvers import get_subsolver
 
     params = h["params"]
     blob = r.get(sites_key(job_id))
@@ -145,31 +130,15 @@ def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore
     coords = geo.project(raw[:, 0], raw[:, 1]) if is_geo else raw
     n = coords.shape[0]
 
-    inst = make_instance(coords)
-    cache = ArtifactCache(r, settings)
-    solver_params = host_solver_params(settings, params["solver"],
-                                       params["solver_params"])
-    solver = get_subsolver(params["solver"], **solver_params)
-    tkey = tri_key(inst.unit)
-    hkey = heat_key(inst.unit, params["solver"], params["solver_params"], solver.version)
-    graph = heatmap = None
-    if inst.n_unique > 3:
-        graph = cache.get_graph(tkey, inst.unit)
-        heatmap = cache.get_heatmap(hkey, inst.unit) if graph is not None else None
-    hits = {"triangulation": graph is not None, "heatmap": heatmap is not None}
-
     cb = JobCallbacks(r, store, job_id, params["time_limit_s"], settings.progress_interval_s,
                       settings.cancel_poll_s)
     res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
                            warmup=params["warmup"], time_limit=params["time_limit_s"],
                            seed=params["seed"], callbacks=cb,
-                           solver_params=solver_params,
+                           solver_params=host_solver_params(settings, params["solver"],
+                                                            params["solver_params"]),
                            decoder_params=params["decoder_params"],
-                           graph=graph, heatmap=heatmap)
-    if res.graph is not None and not hits["triangulation"]:
-        cache.put_graph(tkey, res.graph)
-    if res.merged_heatmap is not None and not hits["heatmap"]:
-        cache.put_heatmap(hkey, res.merged_heatmap)
+                           cache=RedisStageCache(r, settings))
 
     tour = res.tour.astype(np.int64)
     home = int(params["home"])
@@ -177,11 +146,11 @@ def _run(r: redis.Redis, settings, store: JobStore, job_id: str,  # type: ignore
     tour = np.roll(tour, -start)
     length_m = geo.geodesic_length(raw[:, 0], raw[:, 1], tour) if is_geo else res.length
     ids = h.get("ids")
-    out = PlanResult(
-        job_id=job_id, status="succeeded",
+    # A cancelled solve still returns its best tour: the job keeps it as its result.
+    return PlanResult(
+        job_id=job_id, status="cancelled" if res.stats.cancelled else "succeeded",
         tour=[ids[i] for i in tour] if ids else tour.tolist(), tour_indices=tour.tolist(),
         length_m=float(length_m), n_sites=n, solver=res.solver, decoder=res.decoder,
-        seed=res.seed, warmup=bool(res.stats.get("warmup", False)),
-        timings={k: round(v, 6) for k, v in res.timings.items()}, cache=hits).model_dump()
-    out["_cancelled"] = bool(res.stats.get("cancelled"))
-    return out
+        seed=res.seed, warmup=res.stats.warmup,
+        timings={k: round(v, 6) for k, v in res.timings.items()},
+        cache={"triangulation": res.stats.graph_cached, "heatmap": res.stats.heatmap_cached})

@@ -1,4 +1,5 @@
-"""Worker process set-up: thread caps, kernel preloading, heartbeats and the reaper."""
+"""Worker process set-up and runtime: thread caps, kernel preloading, the job's
+Redis client and worker name, heartbeats and the reaper."""
 
 from __future__ import annotations
 
@@ -66,7 +67,35 @@ def preload(torch_device: str = "auto") -> float:
 
 
 def worker_name() -> str:
+    """``<host>-<pid>-<random>``: unique, and names the process to look for."""
     return f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+
+
+def _current_job():  # type: ignore[no-untyped-def]
+    from rq import get_current_job
+
+    job = get_current_job()
+    if job is None:
+        raise RuntimeError("workers.jobs.plan runs inside an RQ worker (dttgf worker)")
+    return job
+
+
+def current_connection() -> redis.Redis:
+    """The Redis client of the RQ job being run: the one its worker dequeued it with.
+
+    That client has no read timeout (RQ's blocking dequeue needs none); a read
+    that hangs is ended by the job's RQ timeout, and a lease it fails to renew
+    meanwhile lets the reaper retry the job elsewhere.
+    """
+    return _current_job().connection
+
+
+def current_worker_name() -> str:
+    """The name of the worker running the current RQ job (as in its heartbeat key)."""
+    name = _current_job().worker_name
+    if not name:
+        raise RuntimeError("the current RQ job has no worker name")
+    return str(name)
 
 
 class _Loop(threading.Thread):
@@ -132,12 +161,11 @@ class Reaper(_Loop):
     reaper acts on a lost job even with workers on several hosts.
     """
 
-    def __init__(self, r: redis.Redis, settings: Settings, requeue) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, r: redis.Redis, settings: Settings) -> None:
         super().__init__(max(0.5, settings.lease_ttl_s / 3), "reaper")
         self.r = r
         self.settings = settings
         self.store = JobStore(r, settings)
-        self.requeue = requeue
 
     def tick(self) -> None:
         for raw in self.r.smembers(RUNNING):
@@ -154,11 +182,13 @@ class Reaper(_Loop):
                 continue
             attempts = int(h.get("attempts", 0))
             if attempts < self.settings.max_attempts:
+                # Imported here: the service layer pulls in numpy, which must not
+                # load before configure_threads has set the BLAS thread caps.
+                from app.service.jobs import retry
+
                 log.warning("job %s lost its worker; retrying (attempt %d)", job_id,
                             attempts + 1)
-                self.store.update(job_id, status="queued", progress={},
-                                  lost_worker=h.get("worker", "?"))
-                self.requeue(job_id, attempts)
+                retry(self.store, job_id, h, attempts)
             else:
                 self.store.finish(job_id, "failed", error={
                     "type": "worker_lost",

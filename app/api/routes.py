@@ -47,9 +47,7 @@ def cancel_job(job_id: str, svc: Service) -> JobView:
 @router.post("/solve", response_model=PlanResult, responses=ERRORS)
 def solve_now(req: PlanRequest, svc: Service) -> PlanResult:
     """Plan a small site set synchronously (n <= DTTGF_SYNC_MAX_SITES)."""
-    view = svc.submit(req, sync=True)
-    tl = req.time_limit_s or svc.settings.default_time_limit_s
-    return svc.wait(view.job_id, tl + svc.settings.sync_wait_margin_s)
+    return svc.solve_now(req)
 
 
 @router.get("/solvers", response_model=Catalog)

@@ -136,10 +136,7 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
 
     @_mapped
     def Plan(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.PlanResult:
-        req = to_plan_request(request)
-        view = self.svc.submit(req, sync=True)
-        tl = req.time_limit_s or self.svc.settings.default_time_limit_s
-        return result_msg(self.svc.wait(view.job_id, tl + self.svc.settings.sync_wait_margin_s))
+        return result_msg(self.svc.solve_now(to_plan_request(request)))
 
     @_mapped
     def ListSolvers(self, request: pb.ListSolversRequest,

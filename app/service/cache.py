@@ -1,50 +1,37 @@
-"""Redis caches of triangulations and heatmaps, under content-hash keys.
+"""The Redis :class:`~dttgf_core.cache.StageCache` the workers hand to ``dttgf_core.solve``.
+
+The core computes the content digests (:mod:`dttgf_core.cache`); this module
+only names them in Redis (:func:`app.service.store.tri_key`,
+:func:`app.service.store.heat_key`):
 
 - ``dttgf:tri:<sha256 of the unit-square coordinates>`` -> Delaunay edges (u, v).
-- ``dttgf:heat:<sha256 of coordinates + solver + params + model version>`` ->
-  the merged heatmap (u, v, p) before the warm-up.
+- ``dttgf:heat:<sha256 of coordinates + solver + params + model version +
+  sampling>`` -> the merged heatmap (u, v, p) before the warm-up.
 
 Values are :mod:`app.service.codec` blobs, never pickle. Writes are skipped
 while Redis uses more memory than ``cache_max_memory_bytes``; every entry has
-``cache_ttl_s``. A heatmap of a seeded one-stage solver (``heuristic``) is
-reused across seeds: the cache trades exact seed reproducibility of such
-solvers for speed, while ``softdist`` is deterministic anyway.
+``cache_ttl_s``. A Redis error on a lookup is a miss and on a write a skipped
+write: the cache saves time, it never fails a job.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-from typing import Any
+import logging
 
 import numpy as np
 import redis
 
 from app.core.config import Settings
 from app.service import codec
+from app.service.store import heat_key, tri_key
 from dttgf_core.graph import EdgeSet, Heatmap
 
-
-def _digest(*parts: bytes) -> str:
-    h = hashlib.sha256()
-    for p in parts:
-        h.update(len(p).to_bytes(8, "little"))
-        h.update(p)
-    return h.hexdigest()
+log = logging.getLogger("dttgf.cache")
 
 
-def tri_key(unit: np.ndarray) -> str:
-    return "dttgf:tri:" + _digest(np.ascontiguousarray(unit, "<f8").tobytes())
+class RedisStageCache:
+    """Delaunay graphs and merged heatmaps in Redis, shared by every worker."""
 
-
-def heat_key(unit: np.ndarray, solver: str, params: dict[str, Any], version: str,
-             sampling: dict[str, Any] | None = None) -> str:
-    meta = json.dumps({"solver": solver, "params": params, "version": version,
-                       "sampling": sampling or {}}, sort_keys=True).encode()
-    return "dttgf:heat:" + _digest(np.ascontiguousarray(unit, "<f8").tobytes(), meta)
-
-
-class ArtifactCache:
     def __init__(self, r: redis.Redis, settings: Settings) -> None:
         self.r = r
         self.settings = settings
@@ -53,37 +40,41 @@ class ArtifactCache:
         cap = self.settings.cache_max_memory_bytes
         if cap <= 0:
             return True
-        try:
-            return int(self.r.info("memory")["used_memory"]) < cap
-        except redis.RedisError:
-            return False
+        return int(self.r.info("memory")["used_memory"]) < cap
 
-    def _put(self, key: str, blob: bytes) -> bool:
-        if not self._room():
-            return False
-        self.r.set(key, blob, ex=self.settings.cache_ttl_s)
-        return True
+    def _get(self, key: str) -> dict[str, np.ndarray] | None:
+        try:
+            blob = self.r.get(key)
+            return None if blob is None else codec.unpack(blob)
+        except (redis.RedisError, ValueError) as exc:
+            log.warning("cache lookup of %s failed: %s", key, exc)
+            return None
+
+    def _put(self, key: str, blob: bytes) -> None:
+        try:
+            if self._room():
+                self.r.set(key, blob, ex=self.settings.cache_ttl_s)
+        except redis.RedisError as exc:
+            log.warning("cache write of %s failed: %s", key, exc)
 
     def get_graph(self, key: str, unit: np.ndarray) -> EdgeSet | None:
-        blob = self.r.get(key)
-        if blob is None:
+        a = self._get(tri_key(key))
+        if a is None:
             return None
-        a = codec.unpack(blob)
         return EdgeSet.from_pairs(unit.shape[0], np.stack([a["u"], a["v"]], axis=1), unit)
 
-    def put_graph(self, key: str, graph: EdgeSet) -> bool:
-        return self._put(key, codec.pack(u=graph.u, v=graph.v))
+    def put_graph(self, key: str, graph: EdgeSet) -> None:
+        self._put(tri_key(key), codec.pack(u=graph.u, v=graph.v))
 
     def get_heatmap(self, key: str, unit: np.ndarray) -> Heatmap | None:
-        blob = self.r.get(key)
-        if blob is None:
+        a = self._get(heat_key(key))
+        if a is None:
             return None
-        a = codec.unpack(blob)
         edges = EdgeSet.from_pairs(unit.shape[0], np.stack([a["u"], a["v"]], axis=1), unit)
         p = np.zeros(edges.m)
         p[edges.find(a["u"], a["v"])] = a["p"]
         return Heatmap(edges, p)
 
-    def put_heatmap(self, key: str, heatmap: Heatmap) -> bool:
+    def put_heatmap(self, key: str, heatmap: Heatmap) -> None:
         e = heatmap.edges
-        return self._put(key, codec.pack(u=e.u, v=e.v, p=heatmap.p))
+        self._put(heat_key(key), codec.pack(u=e.u, v=e.v, p=heatmap.p))

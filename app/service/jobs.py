@@ -2,7 +2,10 @@
 
 REST routes and the gRPC servicer call only these functions; workers run
 ``workers.jobs.plan`` (enqueued by dotted path, so this process never imports
-numba or torch).
+numba or torch). :func:`enqueue` is the one way onto a queue, for a new job
+and for the retry of a job whose worker died, so both follow the same
+timeout and queued-TTL rules and a retry goes back to the queue (sync or
+async) its job was sent to.
 """
 
 from __future__ import annotations
@@ -42,6 +45,37 @@ from app.service.store import (
 from dttgf_core.errors import InvalidInputError, TooLargeError
 
 PLAN_FUNC = "workers.jobs.plan"
+
+
+def rq_job_id(job_id: str, attempt: int) -> str:
+    """The RQ job that runs attempt ``attempt`` (0 first) of the dttgf job ``job_id``."""
+    return job_id if attempt == 0 else f"{job_id}-retry{attempt}"
+
+
+def enqueue(r: redis.Redis, settings: Settings, job_id: str, queue_name: str,
+            time_limit_s: float, *, attempt: int = 0) -> None:
+    """Queue ``workers.jobs.plan(job_id)`` on ``queue_name``.
+
+    RQ kills the run after the job's time limit plus ``job_timeout_margin_s``
+    and drops it if it waited ``pending_ttl_s`` in the queue (the job's keys
+    expire then too). A retry goes to the front: its job has waited already.
+    """
+    timeout = math.ceil(time_limit_s + settings.job_timeout_margin_s)
+    Queue(queue_name, connection=r).enqueue_call(
+        PLAN_FUNC, args=(job_id,), job_id=rq_job_id(job_id, attempt), timeout=timeout,
+        result_ttl=0, failure_ttl=settings.result_ttl_s, ttl=settings.pending_ttl_s,
+        at_front=attempt > 0)
+
+
+def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> None:
+    """Queue a job whose worker died (``h``: its hash, after ``attempts`` attempts) again."""
+    # Jobs submitted before the queue was recorded can only have been async.
+    queue_name = h.get("queue") or store.settings.queue_name
+    # Queued before it is enqueued: a worker that takes it at once must not skip it.
+    store.update(job_id, status="queued", progress={}, lost_worker=h.get("worker", "?"),
+                 rq_job=rq_job_id(job_id, attempts))
+    enqueue(store.r, store.settings, job_id, queue_name, float(h["params"]["time_limit_s"]),
+            attempt=attempts)
 
 
 # Solver parameters that pick files, devices or threads on the worker host.
@@ -97,6 +131,20 @@ class PlannerService:
 
     # ------------------------------------------------------------ jobs
     def submit(self, req: PlanRequest, *, sync: bool = False) -> JobView:
+        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits)."""
+        return self.view(self._submit(req, sync=sync)[0])
+
+    def solve_now(self, req: PlanRequest) -> PlanResult:
+        """Plan synchronously: submit to the sync queue and wait for the result.
+
+        The wait allows the job's time limit plus ``sync_wait_margin_s`` (a
+        worker busy with another job, kernel loading); past it the job is
+        cancelled and ServiceUnavailableError raised.
+        """
+        job_id, params = self._submit(req, sync=True)
+        return self.wait(job_id, params["time_limit_s"] + self.settings.sync_wait_margin_s)
+
+    def _submit(self, req: PlanRequest, *, sync: bool) -> tuple[str, dict[str, Any]]:
         params = self.validate(req, sync=sync)
         job_id = uuid.uuid4().hex
         if req.kind == "geo":
@@ -106,23 +154,21 @@ class PlannerService:
         ids = [s.id for s in req.sites] if req.sites[0].id is not None else None
         now = time.time()
         ttl = self.settings.pending_ttl_s
-        timeout = math.ceil(params["time_limit_s"] + self.settings.job_timeout_margin_s)
+        queue = self.sync_queue if sync else self.queue
         try:
             p = self.r.pipeline()
             p.set(sites_key(job_id), codec.pack(coords=coords), ex=ttl)
             p.hset(job_key(job_id), mapping={
                 "status": "queued", "created_at": str(now), "n": str(len(req.sites)),
-                "kind": req.kind, "attempts": "0",
+                "kind": req.kind, "attempts": "0", "queue": queue.name,
+                "rq_job": rq_job_id(job_id, 0),
                 "params": _json(params), "ids": _json(ids), "progress": _json({})})
             p.expire(job_key(job_id), ttl)
             p.execute()
-            queue = self.sync_queue if sync else self.queue
-            queue.enqueue_call(PLAN_FUNC, args=(job_id,), job_id=job_id, timeout=timeout,
-                               result_ttl=0, failure_ttl=self.settings.result_ttl_s,
-                               ttl=ttl)
+            enqueue(self.r, self.settings, job_id, queue.name, params["time_limit_s"])
         except redis.RedisError as exc:
             raise ServiceUnavailableError(f"redis: {exc}") from None
-        return self.view(job_id)
+        return job_id, params
 
     def view(self, job_id: str) -> JobView:
         h = self.store.get(job_id)
@@ -146,7 +192,7 @@ class PlannerService:
                 from rq.job import Job
 
                 with contextlib.suppress(Exception):
-                    Job.fetch(job_id, connection=self.r).cancel()
+                    Job.fetch(h.get("rq_job") or job_id, connection=self.r).cancel()
             elif status == "running":
                 self.r.set(cancel_key(job_id), b"1", ex=self.settings.pending_ttl_s)
         except redis.RedisError as exc:

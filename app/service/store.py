@@ -1,10 +1,12 @@
 """Redis access: the connection, key names and the job hash.
 
-A job lives in the hash ``dttgf:job:<id>`` (status, timestamps, progress, the
-request's parameters, the result) beside ``dttgf:job:<id>:sites`` (the site
-coordinates, binary). Running jobs are in the set ``dttgf:running`` and hold a
-lease key renewed by their worker; workers announce themselves with
-``dttgf:worker:<name>`` keys.
+Every Redis key of the service is spelled here and only here. A job lives in
+the hash ``dttgf:job:<id>`` (status, timestamps, progress, the request's
+parameters, the queue it was sent to, the result) beside
+``dttgf:job:<id>:sites`` (the site coordinates, binary). Running jobs are in
+the set ``dttgf:running`` and hold a lease key renewed by their worker;
+workers announce themselves with ``dttgf:worker:<name>`` keys. The stage
+caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,20 @@ def lease_key(job_id: str) -> str:
 
 def worker_key(name: str) -> str:
     return f"dttgf:worker:{name}"
+
+
+# SCAN pattern of every worker's announcement key.
+WORKER_KEYS = worker_key("*")
+
+
+def tri_key(digest: str) -> str:
+    """The Delaunay graph of the points with :func:`dttgf_core.cache.graph_digest` ``digest``."""
+    return f"dttgf:tri:{digest}"
+
+
+def heat_key(digest: str) -> str:
+    """The merged heatmap with :func:`dttgf_core.cache.heatmap_digest` ``digest``."""
+    return f"dttgf:heat:{digest}"
 
 
 def connect(settings: Settings, *, blocking: bool = False) -> redis.Redis:
@@ -87,6 +103,14 @@ class JobStore:
         enc = {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
         self.r.hset(job_key(job_id), mapping=enc)
 
+    def start(self, job_id: str, worker: str, attempts: int) -> None:
+        """Mark the job running on ``worker`` (its lease is the worker's to keep)."""
+        p = self.r.pipeline()
+        p.hset(job_key(job_id), mapping={"status": "running", "started_at": str(time.time()),
+                                         "worker": worker, "attempts": str(attempts)})
+        p.sadd(RUNNING, job_id)
+        p.execute()
+
     def finish(self, job_id: str, status: str, **fields: Any) -> None:
         """Move to a terminal state and start the result TTL on every key of the job."""
         ttl = self.settings.result_ttl_s
@@ -102,4 +126,5 @@ class JobStore:
 
 
 def workers_alive(r: redis.Redis) -> list[str]:
-    return [k.decode().rsplit(":", 1)[1] for k in r.scan_iter("dttgf:worker:*", count=100)]
+    prefix = len(worker_key(""))
+    return [k.decode()[prefix:] for k in r.scan_iter(WORKER_KEYS, count=100)]

@@ -17,6 +17,7 @@ from fastapi.testclient import TestClient
 
 from app.api.main import create_app
 from app.core.config import Settings
+from app.service.store import workers_alive
 
 REDIS_URL = os.environ.get("DTTGF_TEST_REDIS_URL", "redis://127.0.0.1:6379/9")
 ENV = {
@@ -46,7 +47,7 @@ class WorkerPool:
         return self.procs
 
     def registered(self) -> int:
-        return sum(1 for _ in self.r.scan_iter("dttgf:worker:*"))
+        return len(workers_alive(self.r))
 
     def start(self, extra_env: dict[str, str] | None = None, burst: bool = False,
               wait: bool = True) -> subprocess.Popen:

@@ -14,6 +14,9 @@ import redis
 from fastapi.testclient import TestClient
 
 from app.api.main import create_app
+from app.service.jobs import PlannerService, rq_job_id
+from app.service.schemas import PlanRequest
+from app.service.store import heat_key, job_key, tri_key
 from tests.app.conftest import (
     WorkerPool,
     free_port,
@@ -52,10 +55,21 @@ def test_submit_poll_result(client: TestClient, pool: WorkerPool) -> None:
     assert resp.status_code == 202
     job_id = resp.json()["job_id"]
     assert resp.headers["location"] == f"/v1/jobs/{job_id}"
-    seen = {wait_status(client, job_id, TERMINAL | {"running"})["status"]}
-    view = wait_status(client, job_id, TERMINAL)
-    seen.add(view["status"])
-    assert view["status"] == "succeeded" and view["progress"]["fraction"] == 1.0
+    statuses, fractions = [], []
+    deadline = time.monotonic() + 60
+    while True:
+        view = client.get(f"/v1/jobs/{job_id}").json()
+        if not statuses or statuses[-1] != view["status"]:
+            statuses.append(view["status"])
+        fractions.append(view["progress"].get("fraction", 0.0))
+        if view["status"] in TERMINAL:
+            break
+        assert time.monotonic() < deadline, view
+        time.sleep(0.02)
+    # Polled every 20 ms, a 1.5 s run is always seen running; it may leave the
+    # queue before the first poll.
+    assert statuses in (["queued", "running", "succeeded"], ["running", "succeeded"]), statuses
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
     res = client.get(f"/v1/jobs/{job_id}/result").json()
     assert res["tour"][0] == "p17" and res["tour_indices"][0] == 17
     assert is_permutation(np.array(res["tour_indices"]), 300)
@@ -121,17 +135,35 @@ def test_cancel_running_job_keeps_best_tour(client: TestClient, pool: WorkerPool
     assert res["status"] == "cancelled" and is_permutation(np.array(res["tour_indices"]), 3000)
 
 
-def test_repeat_hits_the_caches(client: TestClient, pool: WorkerPool) -> None:
-    body = {"sites": planar_sites(800, 7), "time_limit_s": 0.5}
+def test_repeat_hits_the_caches(client: TestClient, redis_client: redis.Redis,
+                                pool: WorkerPool) -> None:
+    from dttgf_core.cache import graph_digest, heatmap_digest
+    from dttgf_core.instance import make_instance
+    from dttgf_core.sampling import SamplingParams
+    from dttgf_core.subsolvers import get_subsolver
+
+    sites = planar_sites(800, 7)
+    body = {"sites": sites, "time_limit_s": 0.5}
     first = client.post("/v1/jobs", json=body).json()["job_id"]
-    wait_status(client, first, TERMINAL)
+    assert wait_status(client, first, TERMINAL)["status"] == "succeeded"
     second = client.post("/v1/jobs", json=body).json()["job_id"]
-    wait_status(client, second, TERMINAL)
+    assert wait_status(client, second, TERMINAL)["status"] == "succeeded"
     a = client.get(f"/v1/jobs/{first}/result").json()
     b = client.get(f"/v1/jobs/{second}/result").json()
     assert a["cache"] == {"triangulation": False, "heatmap": False}
     assert b["cache"] == {"triangulation": True, "heatmap": True}
     assert "delaunay" not in b["timings"] and "subsolve" not in b["timings"]
+    # Under the names ARCHITECTURE.md gives, with the core's digests.
+    unit = make_instance([(s["x"], s["y"]) for s in sites]).unit
+    sub = get_subsolver("softdist")
+    assert redis_client.exists(tri_key(graph_digest(unit)))
+    assert redis_client.exists(heat_key(heatmap_digest(unit, "softdist", sub.params, sub.version,
+                                                       SamplingParams())))
+    # Another solver's heatmap is not that one: the graph is shared, the heatmap is not.
+    third = client.post("/v1/jobs", json={**body, "solver": "insertion"}).json()["job_id"]
+    assert wait_status(client, third, TERMINAL)["status"] == "succeeded"
+    c = client.get(f"/v1/jobs/{third}/result").json()
+    assert c["cache"] == {"triangulation": True, "heatmap": False}
 
 
 def test_killed_worker_job_still_finishes(client: TestClient, redis_client: redis.Redis,
@@ -139,14 +171,51 @@ def test_killed_worker_job_still_finishes(client: TestClient, redis_client: redi
     job = client.post("/v1/jobs", json={"sites": planar_sites(2000, 8), "time_limit_s": 6}).json()
     job_id = job["job_id"]
     wait_status(client, job_id, {"running"} | TERMINAL)
-    worker = redis_client.hget(f"dttgf:job:{job_id}", "worker").decode()
+    worker = redis_client.hget(job_key(job_id), "worker").decode()
     pid = int(worker.split("-")[-2])
     os.kill(pid, signal.SIGKILL)
     view = wait_status(client, job_id, TERMINAL, timeout=60)
     # Retried once on the surviving worker.
     assert view["status"] == "succeeded", view
     assert view["attempts"] == 2
-    assert redis_client.hget(f"dttgf:job:{job_id}", "worker").decode() != worker
+    assert redis_client.hget(job_key(job_id), "worker").decode() != worker
+
+
+def test_lost_sync_job_is_retried_on_the_sync_queue(redis_client: redis.Redis) -> None:
+    from rq import Queue
+    from rq.job import Job
+
+    from workers.runtime import Reaper
+
+    # Queues no worker listens to, so the retry stays where it was put.
+    settings = make_settings(queue_name="dttgf-test-lost-async",
+                             sync_queue_name="dttgf-test-lost-sync")
+    sync_q = Queue(settings.sync_queue_name, connection=redis_client)
+    async_q = Queue(settings.queue_name, connection=redis_client)
+    svc = PlannerService(redis_client, settings)
+    try:
+        req = PlanRequest(sites=[{"x": float(i), "y": float(i % 3)} for i in range(10)],
+                          time_limit_s=1.0)
+        job_id = svc.submit(req, sync=True).job_id
+        # What a worker that died during the first attempt leaves: running, no lease.
+        svc.store.start(job_id, "lost-host-1-abcdef", 1)
+        Reaper(redis_client, settings).tick()
+        # The session's workers run reapers too: whichever claimed it, it is queued again.
+        deadline = time.monotonic() + 10
+        while svc.store.get(job_id)["status"] != "queued":
+            assert time.monotonic() < deadline, svc.store.get(job_id)
+            time.sleep(0.05)
+        retry_id = rq_job_id(job_id, 1)
+        h = svc.store.get(job_id)
+        assert h["rq_job"] == retry_id and h["lost_worker"] == "lost-host-1-abcdef"
+        assert sync_q.job_ids[0] == retry_id and retry_id not in async_q.job_ids
+        job = Job.fetch(retry_id, connection=redis_client)
+        assert job.ttl == settings.pending_ttl_s
+        assert job.timeout == math.ceil(1.0 + settings.job_timeout_margin_s)
+        assert job.args == (job_id,)
+    finally:
+        sync_q.empty()
+        async_q.empty()
 
 
 def test_redis_down_gives_503_then_recovers(tmp_path) -> None:  # type: ignore[no-untyped-def]

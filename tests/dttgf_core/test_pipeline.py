@@ -38,8 +38,8 @@ def test_every_solver_decoder_pair_plans_a_valid_tour(solver, decoder):
                 solver_params={"subgraph_size": 40})
     assert res.tour.dtype == np.int32 and is_permutation(res.tour, 260)
     assert res.length == pytest.approx(tour_length(c, res.tour))
-    assert res.stats["warmup"] == isinstance(dttgf_core.get_subsolver(solver), OneStageSolver)
-    assert res.stats["subgraphs"] >= 260 * 5 // 40
+    assert res.stats.warmup == isinstance(dttgf_core.get_subsolver(solver), OneStageSolver)
+    assert res.stats.subgraphs >= 260 * 5 // 40
 
 
 @pytest.mark.parametrize("n", [1, 2, 3])
@@ -96,14 +96,14 @@ def test_time_limit_is_honoured():
     assert is_permutation(res.tour, 20_000)
     # Stated margin: one local-search chunk plus result assembly.
     assert elapsed < 1.5 + 1.0
-    assert res.stats["time_limit_hit"]
+    assert res.stats.time_limit_hit
 
 
 def test_cancel_returns_best_so_far():
     rec = Recorder(stop_after=0.3)
     c = np.random.default_rng(3).random((5000, 2))
     res = solve(c, callbacks=rec, decoder_params={"samples": 100_000})
-    assert res.stats["cancelled"]
+    assert res.stats.cancelled
     assert is_permutation(res.tour, 5000)
 
 
