@@ -44,10 +44,27 @@ def configure_threads(settings: Settings) -> dict[str, str]:
     return {k: os.environ[k] for k in env}
 
 
+# Bounds on the preload's decoding work for decoders that would otherwise
+# search for seconds without a deadline.
+_PRELOAD_DECODER_PARAMS: dict[str, dict[str, object]] = {
+    "ls": {"max_kicks": 20},
+    "mcts": {"T": None, "max_restarts": 1},
+}
+# Only a safety net: a deadline that passes while the first kernels compile
+# (a cold cache) ends a search before it reaches the others, which the first
+# job would then compile inside its own time limit.
+_PRELOAD_TIME_LIMIT_S = 300.0
+
+
 def preload(torch_device: str = "auto") -> float:
-    """Import the pipeline and run every solver and decoder once on a tiny instance,
-    so numba kernels are loaded (or compiled) and the learned sub-solvers' models
-    are in memory on ``torch_device`` before the first job. Returns seconds."""
+    """Import the pipeline and call every numba kernel once on a tiny instance, so
+    that each is loaded (or compiled, on a cold cache) and the learned sub-solvers'
+    models are in memory on ``torch_device`` before the first job. Returns seconds.
+
+    Each sub-solver runs once with the cheapest decoder, the warm-up once, and
+    each decoder once over ``softdist`` with its work bounded by count, not by
+    time, so that every kernel is reached however long compiling takes.
+    """
     import numpy as np
 
     import dttgf_core
@@ -59,10 +76,13 @@ def preload(torch_device: str = "auto") -> float:
     set_default_device(torch_device)
     pts = np.random.default_rng(0).random((120, 2))
     for solver in SUBSOLVERS.names():
-        dttgf_core.solve(pts, solver=solver, decoder="sample2opt", time_limit=2.0,
-                         solver_params={"subgraph_size": 30})
+        dttgf_core.solve(pts, solver=solver, decoder="greedy", warmup=False,
+                         time_limit=_PRELOAD_TIME_LIMIT_S, solver_params={"subgraph_size": 30})
+    dttgf_core.solve(pts, solver="insertion", decoder="greedy", warmup=True,
+                     time_limit=_PRELOAD_TIME_LIMIT_S)
     for decoder in DECODERS.names():
-        dttgf_core.solve(pts, decoder=decoder, time_limit=0.5)
+        dttgf_core.solve(pts, decoder=decoder, time_limit=_PRELOAD_TIME_LIMIT_S,
+                         decoder_params=_PRELOAD_DECODER_PARAMS.get(decoder))
     return time.perf_counter() - t
 
 
