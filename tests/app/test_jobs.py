@@ -48,7 +48,8 @@ def haversine_closed(lat: np.ndarray, lon: np.ndarray, tour: list[int]) -> float
     return float((2 * r * np.arcsin(np.sqrt(a))).sum())
 
 
-def test_submit_poll_result(client: TestClient, pool: WorkerPool) -> None:
+def test_submit_poll_result(client: TestClient, redis_client: redis.Redis,
+                            pool: WorkerPool) -> None:
     sites = planar_sites(300, 1)
     resp = client.post("/v1/jobs", json={"sites": sites, "home": "p17", "time_limit_s": 1.5,
                                          "decoder": "ls", "seed": 3})
@@ -70,6 +71,9 @@ def test_submit_poll_result(client: TestClient, pool: WorkerPool) -> None:
     # queue before the first poll.
     assert statuses in (["queued", "running", "succeeded"], ["running", "succeeded"]), statuses
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    # The worker recorded on the job is the one RQ ran it on, by its heartbeat name.
+    assert redis_client.hget(job_key(job_id), "worker").decode() in client.get(
+        "/readyz").json()["workers"]
     res = client.get(f"/v1/jobs/{job_id}/result").json()
     assert res["tour"][0] == "p17" and res["tour_indices"][0] == 17
     assert is_permutation(np.array(res["tour_indices"]), 300)
