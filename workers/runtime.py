@@ -57,9 +57,11 @@ _PRELOAD_TIME_LIMIT_S = 300.0
 
 
 def preload(torch_device: str = "auto") -> float:
-    """Import the pipeline and call every numba kernel once on a tiny instance, so
-    that each is loaded (or compiled, on a cold cache) and the learned sub-solvers'
-    models are in memory on ``torch_device`` before the first job. Returns seconds.
+    """Import the pipeline and call the numba kernels of every sub-solver, the
+    warm-up and every decoder (with default params) once on a tiny instance, so
+    that each is loaded (or compiled, on a cold cache) and the learned
+    sub-solvers' models are in memory on ``torch_device`` before the first job.
+    Returns seconds.
 
     Each sub-solver runs once with the cheapest decoder, the warm-up once, and
     each decoder once over ``softdist`` with its work bounded by count, not by
