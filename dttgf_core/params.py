@@ -12,7 +12,9 @@ P = TypeVar("P")
 
 def build_params(cls: type[P], field: str, values: dict[str, Any]) -> P:
     """Instantiate the params dataclass ``cls`` from a dict, naming bad keys and values."""
-    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a params dataclass")
+    known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - known)
     if unknown:
         raise InvalidInputError(

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
+from dttgf_core._kernels import GAIN_EPS
 from dttgf_core.cache import StageCache, graph_digest, heatmap_digest
 from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
 from dttgf_core.decoders import get_decoder
@@ -21,6 +23,8 @@ from dttgf_core.params import build_params
 from dttgf_core.sampling import SamplingParams, sample_subgraphs
 from dttgf_core.subsolvers import OneStageSolver, SubSolver, get_subsolver
 from dttgf_core.warmup import WarmupParams, WarmupResult, warm_up
+
+R = TypeVar("R")
 
 STAGES = ("delaunay", "sampling", "subsolve", "merge", "warmup", "decode")
 
@@ -117,7 +121,7 @@ class _Stages:
         self.callbacks = callbacks
         self.timings: dict[str, float] = {}
 
-    def run(self, stage: str, fn, *args, **kwargs):  # type: ignore[no-untyped-def]
+    def run(self, stage: str, fn: Callable[..., R], *args: Any, **kwargs: Any) -> R:
         self.callbacks.on_stage_start(stage)
         t = time.perf_counter()
         out = fn(*args, **kwargs)
@@ -146,11 +150,10 @@ def build_heatmap(unit: np.ndarray, graph: EdgeSet, solver: SubSolver, *,
 
     def _solve() -> None:
         nonlocal solved
-        one_stage = isinstance(solver, OneStageSolver)
         for i, chunk in enumerate(batch.chunks(SUBSOLVE_CHUNK)):
             if i > 0 and ctx is not None and ctx.should_stop():
                 break
-            if one_stage:
+            if isinstance(solver, OneStageSolver):
                 merger.add_tours(chunk.nodes, solver.solve_tours(chunk, seed + i))
             else:
                 merger.add_heatmaps(chunk.nodes, solver.solve_heatmaps(chunk, seed + i))
@@ -278,7 +281,7 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
         fallback, fallback_len = wres.tour, wres.length
 
     tour = st.run("decode", dec.decode, heatmap, unit, ctx)
-    if fallback is not None and fallback_len < unit_tour_length(unit, tour) - 1e-12:
+    if fallback is not None and fallback_len < unit_tour_length(unit, tour) - GAIN_EPS:
         # The warm-up's best S+2-opt tour is a valid answer too; never return worse.
         tour = fallback
     return finish(tour, heatmap)

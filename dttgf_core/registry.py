@@ -16,22 +16,24 @@ class Registry(Generic[T]):
     def __init__(self, field: str) -> None:
         self._field = field
         self._factories: dict[str, Callable[..., T]] = {}
+        self._params: dict[str, type | None] = {}
+        self._kinds: dict[str, str | None] = {}
 
     def register(self, name: str, *, params_class: type | None = None,
                  kind: str | None = None) -> Callable[[Callable[..., T]], Callable[..., T]]:
         """Register ``factory(**params)`` under ``name``.
 
         ``params_class`` (the plug-in's frozen params dataclass) and ``kind`` are
-        kept on the factory so that callers can validate parameters and list
-        plug-ins without instantiating them.
+        kept beside the factory so that callers can validate parameters and list
+        plug-ins without instantiating them (:meth:`params_class`, :meth:`kind`).
         """
 
         def deco(factory: Callable[..., T]) -> Callable[..., T]:
             if name in self._factories:
                 raise ValueError(f"{self._field} {name!r} registered twice")
-            factory.params_class = params_class  # type: ignore[attr-defined]
-            factory.kind = kind  # type: ignore[attr-defined]
             self._factories[name] = factory
+            self._params[name] = params_class
+            self._kinds[name] = kind
             return factory
 
         return deco
@@ -48,6 +50,15 @@ class Registry(Generic[T]):
         if name not in self._factories:
             raise UnknownNameError(self._field, name, list(self._factories))
         return self._factories[name]
+
+    def params_class(self, name: str) -> type | None:
+        """The params dataclass ``name`` was registered with (None: it takes none)."""
+        self.factory(name)
+        return self._params[name]
+
+    def kind(self, name: str) -> str | None:
+        self.factory(name)
+        return self._kinds[name]
 
     def names(self) -> list[str]:
         return sorted(self._factories)

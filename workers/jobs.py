@@ -13,7 +13,7 @@ from app.core.config import Settings, get_settings
 from app.service import codec, geo
 from app.service.cache import RedisStageCache
 from app.service.schemas import PlanResult
-from app.service.store import JobStore, cancel_key, sites_key
+from app.service.store import JobStore, as_bytes, cancel_key, sites_key
 from workers.runtime import Lease, current_connection, current_worker_name
 
 log = logging.getLogger("dttgf.worker")
@@ -125,7 +125,7 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
     blob = r.get(sites_key(job_id))
     if blob is None:
         raise RuntimeError("the job's sites expired before it ran")
-    raw = codec.unpack(blob)["coords"]
+    raw = codec.unpack(as_bytes(blob))["coords"]
     is_geo = h["kind"] == "geo"
     coords = geo.project(raw[:, 0], raw[:, 1]) if is_geo else raw
     n = coords.shape[0]

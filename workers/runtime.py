@@ -10,11 +10,15 @@ import socket
 import threading
 import time
 import uuid
+from typing import TYPE_CHECKING
 
 import redis
 
 from app.core.config import Settings
-from app.service.store import RUNNING, JobStore, lease_key, worker_key
+from app.service.store import RUNNING, JobStore, as_text, lease_key, worker_key
+
+if TYPE_CHECKING:
+    from rq.job import Job
 
 log = logging.getLogger("dttgf.worker")
 
@@ -71,15 +75,29 @@ def preload(torch_device: str = "auto") -> float:
 
     import dttgf_core
     from dttgf_core.decoders import DECODERS
-    from dttgf_core.nn.device import set_default_device
+    from dttgf_core.errors import ModelError
     from dttgf_core.subsolvers import SUBSOLVERS
 
     t = time.perf_counter()
-    set_default_device(torch_device)
+    try:
+        from dttgf_core.nn.device import set_default_device
+    except ImportError:
+        # A worker installed without the [learned] extra still serves every other
+        # sub-solver; pomo/gcn jobs fail with the ModelError that names the extra.
+        learned = False
+        log.warning("PyTorch is not installed: the learned sub-solvers (pomo, gcn) are off")
+    else:
+        learned = True
+        set_default_device(torch_device)
     pts = np.random.default_rng(0).random((120, 2))
     for solver in SUBSOLVERS.names():
-        dttgf_core.solve(pts, solver=solver, decoder="greedy", warmup=False,
-                         time_limit=_PRELOAD_TIME_LIMIT_S, solver_params={"subgraph_size": 30})
+        try:
+            dttgf_core.solve(pts, solver=solver, decoder="greedy", warmup=False,
+                             time_limit=_PRELOAD_TIME_LIMIT_S,
+                             solver_params={"subgraph_size": 30})
+        except ModelError:
+            if learned:
+                raise
     dttgf_core.solve(pts, solver="insertion", decoder="greedy", warmup=True,
                      time_limit=_PRELOAD_TIME_LIMIT_S)
     for decoder in DECODERS.names():
@@ -93,7 +111,7 @@ def worker_name() -> str:
     return f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
 
-def _current_job():  # type: ignore[no-untyped-def]
+def _current_job() -> Job:
     from rq import get_current_job
 
     job = get_current_job()
@@ -191,7 +209,7 @@ class Reaper(_Loop):
 
     def tick(self) -> None:
         for raw in self.r.smembers(RUNNING):
-            job_id = raw.decode()
+            job_id = as_text(raw)
             if self.r.exists(lease_key(job_id)):
                 continue
             if not self.r.srem(RUNNING, job_id):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Response, status
 
@@ -13,8 +13,9 @@ from app.service.schemas import Catalog, JobView, PlanRequest, PlanResult, Submi
 router = APIRouter(prefix="/v1")
 Service = Annotated[PlannerService, Depends(get_service)]
 
-PROBLEM = {"content": {"application/problem+json": {}}}
-ERRORS = {400: PROBLEM, 413: PROBLEM, 422: PROBLEM, 503: PROBLEM}
+PROBLEM: dict[str, Any] = {"content": {"application/problem+json": {}}}
+ERRORS: dict[int | str, dict[str, Any]] = {400: PROBLEM, 413: PROBLEM, 422: PROBLEM,
+                                           503: PROBLEM}
 
 
 @router.post("/jobs", status_code=status.HTTP_202_ACCEPTED, response_model=SubmitResponse,

@@ -23,7 +23,7 @@ import redis
 
 from app.core.config import Settings
 from app.service import codec
-from app.service.store import heat_key, tri_key
+from app.service.store import as_bytes, heat_key, tri_key
 from dttgf_core.graph import EdgeSet, Heatmap
 
 log = logging.getLogger("dttgf.cache")
@@ -45,7 +45,7 @@ class RedisStageCache:
     def _get(self, key: str) -> dict[str, np.ndarray] | None:
         try:
             blob = self.r.get(key)
-            return None if blob is None else codec.unpack(blob)
+            return None if blob is None else codec.unpack(as_bytes(blob))
         except (redis.RedisError, ValueError) as exc:
             log.warning("cache lookup of %s failed: %s", key, exc)
             return None

@@ -43,6 +43,7 @@ from app.service.store import (
     workers_alive,
 )
 from dttgf_core.errors import InvalidInputError, TooLargeError
+from dttgf_core.registry import Registry
 
 PLAN_FUNC = "workers.jobs.plan"
 
@@ -106,12 +107,11 @@ class PlannerService:
             raise TooLargeError(f"sites: {n} sites exceed the limit of {limit} for {where}")
         for field, reg, name, params in (("solver", SUBSOLVERS, req.solver, req.solver_params),
                                           ("decoder", DECODERS, req.decoder, req.decoder_params)):
-            factory = reg.factory(name)  # raises UnknownNameError naming the field
+            cls = reg.params_class(name)  # raises UnknownNameError naming the field
             if field == "solver":
                 for key in sorted(set(params or {}) & HOST_SOLVER_PARAMS):
                     raise InvalidInputError(f"solver_params.{key}",
                                             "chosen by the server's settings, not by clients")
-            cls = getattr(factory, "params_class", None)
             if cls is not None:
                 build_params(cls, f"{field}_params", params or {})
         tl = req.time_limit_s
@@ -243,19 +243,19 @@ def catalog() -> Catalog:
     from dttgf_core.params import describe_params
     from dttgf_core.subsolvers import SUBSOLVERS
 
-    def infos(reg, kind_of, hidden) -> list[SolverInfo]:  # type: ignore[no-untyped-def]
+    def infos(reg: Registry[Any], default_kind: str,
+              hidden: frozenset[str]) -> list[SolverInfo]:
         out = []
         for name in reg.names():
-            f = reg.factory(name)
-            cls = getattr(f, "params_class", None)
+            cls = reg.params_class(name)
             params = describe_params(cls) if cls else {}
-            out.append(SolverInfo(name=name, kind=kind_of(f),
+            out.append(SolverInfo(name=name, kind=reg.kind(name) or default_kind,
                                   params={k: v for k, v in params.items() if k not in hidden}))
         return out
 
     # Host-only solver parameters are refused from clients, so not listed to them.
-    return Catalog(solvers=infos(SUBSOLVERS, lambda f: f.kind or "unknown", HOST_SOLVER_PARAMS),
-                   decoders=infos(DECODERS, lambda f: f.kind or "decoder", frozenset()))
+    return Catalog(solvers=infos(SUBSOLVERS, "unknown", HOST_SOLVER_PARAMS),
+                   decoders=infos(DECODERS, "decoder", frozenset()))
 
 
 def _json(v: Any) -> str:

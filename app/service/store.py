@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import redis
+from redis.typing import EncodableT, FieldT
 
 from app.core.config import Settings
 from app.service.errors import JobNotFoundError, ServiceUnavailableError
@@ -71,13 +73,27 @@ def connect(settings: Settings, *, blocking: bool = False) -> redis.Redis:
                                 health_check_interval=30)
 
 
-def _decode(raw: dict[bytes, bytes]) -> dict[str, Any]:
+def as_bytes(value: bytes | str) -> bytes:
+    """A Redis reply as bytes. Our clients never set ``decode_responses`` (RQ needs
+    bytes), so replies are bytes; redis-py types them as ``bytes | str``."""
+    return value if isinstance(value, bytes) else value.encode()
+
+
+def as_text(value: bytes | str) -> str:
+    return value.decode() if isinstance(value, bytes) else value
+
+
+def _decode(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in raw.items():
-        key = k.decode()
-        text = v.decode()
+        key = as_text(k)
+        text = as_text(v)
         out[key] = json.loads(text) if key in JSON_FIELDS else text
     return out
+
+
+def _encode(fields: Mapping[str, Any]) -> dict[FieldT, EncodableT]:
+    return {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
 
 
 JSON_FIELDS = {"progress", "error", "result", "params", "ids", "geo"}
@@ -100,8 +116,7 @@ class JobStore:
         return _decode(raw)
 
     def update(self, job_id: str, **fields: Any) -> None:
-        enc = {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
-        self.r.hset(job_key(job_id), mapping=enc)
+        self.r.hset(job_key(job_id), mapping=_encode(fields))
 
     def start(self, job_id: str, worker: str, attempts: int) -> None:
         """Mark the job running on ``worker`` (its lease is the worker's to keep)."""
@@ -114,7 +129,7 @@ class JobStore:
     def finish(self, job_id: str, status: str, **fields: Any) -> None:
         """Move to a terminal state and start the result TTL on every key of the job."""
         ttl = self.settings.result_ttl_s
-        enc = {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
+        enc = _encode(fields)
         enc.update(status=status, finished_at=str(time.time()))
         p = self.r.pipeline()
         p.hset(job_key(job_id), mapping=enc)

@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 
 from app.api.main import create_app
 from app.core.config import Settings
-from app.service.store import workers_alive
+from app.service.store import as_text, job_key, workers_alive
 
 REDIS_URL = os.environ.get("DTTGF_TEST_REDIS_URL", "redis://127.0.0.1:6379/9")
 ENV = {
@@ -30,9 +30,9 @@ ENV = {
 
 
 def make_settings(**over: object) -> Settings:
-    base = {k.removeprefix("DTTGF_").lower(): v for k, v in ENV.items()}
+    base: dict[str, object] = {k.removeprefix("DTTGF_").lower(): v for k, v in ENV.items()}
     base.update(over)
-    return Settings(**base)  # type: ignore[arg-type]
+    return Settings.model_validate(base)
 
 
 class WorkerPool:
@@ -62,7 +62,8 @@ class WorkerPool:
             deadline = time.monotonic() + 600
             while self.registered() <= before:
                 if p.poll() is not None:
-                    raise RuntimeError("worker died on start: " + p.stderr.read().decode()[-2000:])
+                    err = p.stderr.read().decode() if p.stderr is not None else ""
+                    raise RuntimeError("worker died on start: " + err[-2000:])
                 if time.monotonic() > deadline:
                     raise RuntimeError("worker did not register within 600 s")
                 time.sleep(0.2)
@@ -141,3 +142,10 @@ def wait_status(client: TestClient, job_id: str, statuses: set[str],
         if time.monotonic() > deadline:
             raise AssertionError(f"job {job_id} stuck in {view['status']}: {view}")
         time.sleep(0.05)
+
+
+def job_field(r: redis.Redis, job_id: str, name: str) -> str:
+    """One field of a job's hash, which must be there."""
+    raw = r.hget(job_key(job_id), name)
+    assert raw is not None, f"job {job_id} has no {name!r}"
+    return as_text(raw)

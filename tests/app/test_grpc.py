@@ -6,6 +6,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import grpc
 import numpy as np
@@ -118,7 +119,7 @@ def test_too_many_sites_is_resource_exhausted(redis_client: redis.Redis) -> None
         server.stop(grace=None)
 
 
-def test_health_and_unavailable_when_redis_down(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_health_and_unavailable_when_redis_down(tmp_path: Path) -> None:
     port = free_port()
     proc = subprocess.Popen([redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1",
                              "--save", "", "--appendonly", "no", "--dir", str(tmp_path)],

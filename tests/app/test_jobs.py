@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,10 +17,12 @@ from fastapi.testclient import TestClient
 from app.api.main import create_app
 from app.service.jobs import PlannerService, rq_job_id
 from app.service.schemas import PlanRequest
-from app.service.store import heat_key, job_key, tri_key
+from app.service.store import heat_key, tri_key
+from dttgf_core.subsolvers.softdist import SoftDist
 from tests.app.conftest import (
     WorkerPool,
     free_port,
+    job_field,
     make_settings,
     redis_server_binary,
     wait_status,
@@ -56,7 +59,8 @@ def test_submit_poll_result(client: TestClient, redis_client: redis.Redis,
     assert resp.status_code == 202
     job_id = resp.json()["job_id"]
     assert resp.headers["location"] == f"/v1/jobs/{job_id}"
-    statuses, fractions = [], []
+    statuses: list[str] = []
+    fractions: list[float] = []
     deadline = time.monotonic() + 60
     while True:
         view = client.get(f"/v1/jobs/{job_id}").json()
@@ -72,7 +76,7 @@ def test_submit_poll_result(client: TestClient, redis_client: redis.Redis,
     assert statuses in (["queued", "running", "succeeded"], ["running", "succeeded"]), statuses
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     # The worker recorded on the job is the one RQ ran it on, by its heartbeat name.
-    assert redis_client.hget(job_key(job_id), "worker").decode() in client.get(
+    assert job_field(redis_client, job_id, "worker") in client.get(
         "/readyz").json()["workers"]
     res = client.get(f"/v1/jobs/{job_id}/result").json()
     assert res["tour"][0] == "p17" and res["tour_indices"][0] == 17
@@ -160,6 +164,7 @@ def test_repeat_hits_the_caches(client: TestClient, redis_client: redis.Redis,
     # Under the names ARCHITECTURE.md gives, with the core's digests.
     unit = make_instance([(s["x"], s["y"]) for s in sites]).unit
     sub = get_subsolver("softdist")
+    assert isinstance(sub, SoftDist)
     assert redis_client.exists(tri_key(graph_digest(unit)))
     assert redis_client.exists(heat_key(heatmap_digest(unit, "softdist", sub.params, sub.version,
                                                        SamplingParams())))
@@ -175,14 +180,14 @@ def test_killed_worker_job_still_finishes(client: TestClient, redis_client: redi
     job = client.post("/v1/jobs", json={"sites": planar_sites(2000, 8), "time_limit_s": 6}).json()
     job_id = job["job_id"]
     wait_status(client, job_id, {"running"} | TERMINAL)
-    worker = redis_client.hget(job_key(job_id), "worker").decode()
+    worker = job_field(redis_client, job_id, "worker")
     pid = int(worker.split("-")[-2])
     os.kill(pid, signal.SIGKILL)
     view = wait_status(client, job_id, TERMINAL, timeout=60)
     # Retried once on the surviving worker.
     assert view["status"] == "succeeded", view
     assert view["attempts"] == 2
-    assert redis_client.hget(job_key(job_id), "worker").decode() != worker
+    assert job_field(redis_client, job_id, "worker") != worker
 
 
 def test_lost_sync_job_is_retried_on_the_sync_queue(redis_client: redis.Redis) -> None:
@@ -222,7 +227,7 @@ def test_lost_sync_job_is_retried_on_the_sync_queue(redis_client: redis.Redis) -
         async_q.empty()
 
 
-def test_redis_down_gives_503_then_recovers(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_redis_down_gives_503_then_recovers(tmp_path: Path) -> None:
     port = free_port()
     cmd = [redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", "",
            "--appendonly", "no", "--dir", str(tmp_path)]
@@ -294,7 +299,7 @@ def test_learned_solvers_plan_in_the_workers(client: TestClient, pool: WorkerPoo
     assert "subsolve" in res["timings"]
 
 
-def test_host_checkpoint_setting_reaches_the_solver(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_host_checkpoint_setting_reaches_the_solver(tmp_path: Path) -> None:
     from app.core.config import Settings
     from workers.jobs import host_solver_params
 

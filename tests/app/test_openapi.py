@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import redis
 import schemathesis
 from hypothesis import HealthCheck, settings
 
@@ -19,6 +22,6 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 @schema.exclude(path="/v1/solve").exclude(path="/readyz").parametrize()
 @settings(max_examples=15, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-def test_no_server_errors(case, redis_client) -> None:  # type: ignore[no-untyped-def]
+def test_no_server_errors(case: Any, redis_client: redis.Redis) -> None:
     response = case.call()
     assert response.status_code < 500, (case, response.status_code, response.text[:500])

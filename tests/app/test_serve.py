@@ -26,7 +26,12 @@ def test_serve_says_when_it_is_ready() -> None:
                           "--grpc-port", str(free_port()), "--workers", "2"],
                          env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines: Queue[str] = Queue()
-    threading.Thread(target=lambda: [lines.put(x) for x in p.stderr], daemon=True).start()
+    def pump() -> None:
+        assert p.stderr is not None
+        for line in p.stderr:
+            lines.put(line)
+
+    threading.Thread(target=pump, daemon=True).start()
     seen: list[str] = []
     try:
         # A cold numba cache makes the first worker compile every kernel: be patient.

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
+import redis
 from fastapi.testclient import TestClient
 
 from app.api.main import create_app
@@ -14,7 +15,7 @@ OK = [{"x": 0, "y": 0}, {"x": 1, "y": 1}]
 
 
 @pytest.fixture(scope="module")
-def small(redis_client) -> Iterator[TestClient]:  # type: ignore[no-untyped-def]
+def small(redis_client: redis.Redis) -> Iterator[TestClient]:
     # A parked queue: nothing here is meant to run.
     s = make_settings(queue_name="dttgf-test-validation", max_sites=50, sync_max_sites=10,
                       max_body_bytes=20_000, max_time_limit_s=100)
