@@ -29,8 +29,10 @@ from benchmarks.service_bench import free_port, start_worker, stop_all
 
 def request(n: int, seed: int, **kw: object) -> pb.PlanRequest:
     pts = np.random.default_rng(seed).random((n, 2)) * 1000
-    return pb.PlanRequest(sites=[pb.Site(x=float(x), y=float(y)) for x, y in pts],
-                          **kw)  # type: ignore[arg-type]
+    msg = pb.PlanRequest(sites=[pb.Site(x=float(x), y=float(y)) for x, y in pts])
+    for name, value in kw.items():  # scalar fields; protobuf type-checks each assignment
+        setattr(msg, name, value)
+    return msg
 
 
 def start_grpc(env: dict, port: int) -> subprocess.Popen:

@@ -128,8 +128,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     # Before numba and torch load: spinning OpenMP pools (numba's default
-    # layer, libgomp's active wait) made two training runs on two cores 7x
-    # slower than one; passive waits and numba's workqueue layer do not spin.
+    # layer, libgomp's active wait) made two training runs on two cores many
+    # times slower than one (BENCHMARKS.md); passive waits and numba's
+    # workqueue layer do not spin.
     os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     if args.threads is not None:

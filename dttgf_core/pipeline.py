@@ -187,9 +187,11 @@ def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2op
             heatmaps, and on dense two-stage heatmaps it concentrates P on one
             tour and made our S+2-opt tours worse (see BENCHMARKS.md).
         time_limit: wall-clock seconds for the whole call. The result comes
-            within it plus one local-search chunk (about 0.1 s at n = 10k,
-            under 1 s at n = 100k), and numba's first-call load of compiled
-            kernels, which the time limit does not cover.
+            within it plus one local-search chunk (chunks are sized so the
+            deadline is polled every few tens of milliseconds; at very large n
+            one pass over the start tour can take longer), and numba's
+            first-call load of compiled kernels, which the time limit does not
+            cover.
         seed: the same seed gives the same tour.
         callbacks: stage start/end, improvements and the cancel poll.
         cache: where the Delaunay graph and the merged heatmap are looked up

@@ -39,8 +39,8 @@ def configure_threads(settings: Settings) -> dict[str, str]:
         "MKL_NUM_THREADS": str(settings.torch_threads),
         "OPENBLAS_NUM_THREADS": str(settings.torch_threads),
         # libgomp's default active wait keeps idle OpenMP threads spinning after
-        # every parallel region; with two processes on two cores that made
-        # torch work 7x slower (measured while training, see dttgf train).
+        # every parallel region, so two processes on two cores slow each other
+        # down many times over (BENCHMARKS.md, the training section).
         "OMP_WAIT_POLICY": "PASSIVE",
     }
     for k, v in env.items():

@@ -27,7 +27,10 @@ from tests.naive import is_permutation
 def request(n: int, seed: int, **kw: object) -> pb.PlanRequest:
     pts = np.random.default_rng(seed).random((n, 2)) * 1000
     sites = [pb.Site(id=f"g{i}", x=float(x), y=float(y)) for i, (x, y) in enumerate(pts)]
-    return pb.PlanRequest(sites=sites, **kw)  # type: ignore[arg-type]
+    msg = pb.PlanRequest(sites=sites)
+    for name, value in kw.items():  # scalar fields; protobuf type-checks each assignment
+        setattr(msg, name, value)
+    return msg
 
 
 @pytest.fixture(scope="module")
