@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from dttgf_core import defaults
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.io import read_fu
 from dttgf_core.pipeline import STAGES, solve
@@ -115,7 +116,7 @@ class BenchRow:
 
 
 def run_bench(set_name: str, *, data_dir: str | Path | None = None, count: int | None = 16,
-              solver: str = "softdist", decoder: str = "sample2opt",
+              solver: str = defaults.SOLVER, decoder: str = defaults.DECODER,
               warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
               solver_params: dict[str, Any] | None = None,
               decoder_params: dict[str, Any] | None = None,

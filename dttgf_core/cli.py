@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from dttgf_core import defaults
 from dttgf_core.errors import DTTGFError
 
 
@@ -176,20 +177,27 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="dttgf", description="DTTGF large-scale TSP planner")
     sub = ap.add_subparsers(dest="command", required=True)
+    # A time limit is a budget the decoder uses; say which decoders end earlier, and why.
+    stops = "what stops each decoder:\n" + "\n".join(
+        f"  {name}: {DECODERS.stops(name)}" for name in DECODERS.names())
 
     def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--solver", default="softdist",
-                       help=f"sub-solver: {', '.join(SUBSOLVERS.names())} (default softdist)")
-        p.add_argument("--decoder", default="sample2opt",
-                       help=f"decoder: {', '.join(DECODERS.names())} (default sample2opt)")
+        p.add_argument("--solver", default=defaults.SOLVER,
+                       help=f"sub-solver: {', '.join(SUBSOLVERS.names())} "
+                            f"(default {defaults.SOLVER})")
+        p.add_argument("--decoder", default=defaults.DECODER,
+                       help=f"decoder: {', '.join(DECODERS.names())} (default {defaults.DECODER})")
         _bool_opt(p, "warmup", "pseudo-RL warm-up (default: on for one-stage solvers)")
-        p.add_argument("--time-limit", type=float, default=None, metavar="SEC")
+        p.add_argument("--time-limit", type=float, default=None, metavar="SEC",
+                       help="wall-clock budget for the whole call, used in full by every "
+                            "decoder but greedy (see below; default: none)")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--solver-params", metavar="JSON", help='e.g. \'{"k": 8}\'')
-        p.add_argument("--decoder-params", metavar="JSON", help='e.g. \'{"samples": 64}\'')
+        p.add_argument("--decoder-params", metavar="JSON", help='e.g. \'{"max_kicks": 5000}\'')
         p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
 
-    s = sub.add_parser("solve", help="plan a tour for one instance")
+    s = sub.add_parser("solve", help="plan a tour for one instance", epilog=stops,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("input", help="a .tsp (TSPLIB EUC_2D), .csv (x,y) or Fu-format file")
     s.add_argument("--format", choices=["auto", "tsplib", "csv", "fu"], default="auto")
     s.add_argument("--instance", type=int, default=0, help="0-based line of a Fu file")
@@ -197,7 +205,8 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
     common(s)
     s.set_defaults(func=_cmd_solve)
 
-    b = sub.add_parser("bench", help="gaps on Fu et al.'s test sets vs LKH-3 references")
+    b = sub.add_parser("bench", help="gaps on Fu et al.'s test sets vs LKH-3 references",
+                       epilog=stops, formatter_class=argparse.RawDescriptionHelpFormatter)
     b.add_argument("--set", choices=["tsp500", "tsp1000", "tsp10000"], required=True)
     # The text of bench.DATA_HELP, kept here so `dttgf --help` imports no kernels.
     b.add_argument("--data", metavar="DIR",

@@ -9,6 +9,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from dttgf_core import defaults
 from dttgf_core._kernels import GAIN_EPS
 from dttgf_core.cache import StageCache, graph_digest, heatmap_digest
 from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
@@ -168,7 +169,7 @@ def build_heatmap(unit: np.ndarray, graph: EdgeSet, solver: SubSolver, *,
                                  heatmap_edges=int((heatmap.p > 0).sum()))
 
 
-def solve(coords: object, *, solver: str = "softdist", decoder: str = "sample2opt",
+def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defaults.DECODER,
           warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
           callbacks: Callbacks | None = None,
           solver_params: dict[str, Any] | None = None,

@@ -18,14 +18,19 @@ class Registry(Generic[T]):
         self._factories: dict[str, Callable[..., T]] = {}
         self._params: dict[str, type | None] = {}
         self._kinds: dict[str, str | None] = {}
+        self._stops: dict[str, str | None] = {}
 
     def register(self, name: str, *, params_class: type | None = None,
-                 kind: str | None = None) -> Callable[[Callable[..., T]], Callable[..., T]]:
+                 kind: str | None = None,
+                 stops: str | None = None) -> Callable[[Callable[..., T]], Callable[..., T]]:
         """Register ``factory(**params)`` under ``name``.
 
         ``params_class`` (the plug-in's frozen params dataclass) and ``kind`` are
         kept beside the factory so that callers can validate parameters and list
         plug-ins without instantiating them (:meth:`params_class`, :meth:`kind`).
+        ``stops`` says in a sentence what ends the plug-in's search, for listings and
+        ``--help`` (a time limit is a budget to use; a user must know which plug-ins
+        end earlier).
         """
 
         def deco(factory: Callable[..., T]) -> Callable[..., T]:
@@ -34,6 +39,7 @@ class Registry(Generic[T]):
             self._factories[name] = factory
             self._params[name] = params_class
             self._kinds[name] = kind
+            self._stops[name] = stops
             return factory
 
         return deco
@@ -59,6 +65,10 @@ class Registry(Generic[T]):
     def kind(self, name: str) -> str | None:
         self.factory(name)
         return self._kinds[name]
+
+    def stops(self, name: str) -> str | None:
+        self.factory(name)
+        return self._stops[name]
 
     def names(self) -> list[str]:
         return sorted(self._factories)

@@ -48,11 +48,13 @@ def configure_threads(settings: Settings) -> dict[str, str]:
     return {k: os.environ[k] for k in env}
 
 
-# Bounds on the preload's decoding work for decoders that would otherwise
-# search for seconds without a deadline.
+# Bounds on the preload's decoding work: under the safety-net deadline below,
+# these decoders would otherwise search until it (a time limit is a budget to use).
 _PRELOAD_DECODER_PARAMS: dict[str, dict[str, object]] = {
     "ls": {"max_kicks": 20},
     "mcts": {"T": None, "max_restarts": 1},
+    "sample2opt": {"samples": 2},
+    "greedy": {},
 }
 # Only a safety net: a deadline that passes while the first kernels compile
 # (a cold cache) ends a search before it reaches the others, which the first

@@ -144,8 +144,8 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
         cat = catalog()
 
         def info(items: list) -> list[pb.PluginInfo]:
-            return [pb.PluginInfo(name=i.name, kind=i.kind, params_json=json.dumps(i.params))
-                    for i in items]
+            return [pb.PluginInfo(name=i.name, kind=i.kind, params_json=json.dumps(i.params),
+                                  stops=i.stops or "") for i in items]
 
         return pb.ListSolversResponse(solvers=info(cat.solvers), decoders=info(cat.decoders))
 

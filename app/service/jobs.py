@@ -250,7 +250,8 @@ def catalog() -> Catalog:
             cls = reg.params_class(name)
             params = describe_params(cls) if cls else {}
             out.append(SolverInfo(name=name, kind=reg.kind(name) or default_kind,
-                                  params={k: v for k, v in params.items() if k not in hidden}))
+                                  params={k: v for k, v in params.items() if k not in hidden},
+                                  stops=reg.stops(name)))
         return out
 
     # Host-only solver parameters are refused from clients, so not listed to them.

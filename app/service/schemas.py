@@ -7,6 +7,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from dttgf_core import defaults
+
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 TERMINAL: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
 
@@ -58,8 +60,8 @@ class PlanRequest(BaseModel):
     sites: list[Site] = Field(..., min_length=1)
     home: SiteId | None = Field(
         None, description="index (int) or id of the launch site; the tour starts and ends there")
-    solver: str = "softdist"
-    decoder: str = "ls"
+    solver: str = defaults.SOLVER
+    decoder: str = defaults.DECODER
     warmup: bool | None = None
     time_limit_s: float | None = Field(None, gt=0, allow_inf_nan=False)
     seed: int = Field(0, ge=0, le=2**31 - 1)
@@ -156,6 +158,7 @@ class SolverInfo(BaseModel):
     name: str
     kind: str
     params: dict[str, Any]
+    stops: str | None = Field(None, description="what ends the search (decoders)")
 
 
 class Catalog(BaseModel):

@@ -54,6 +54,9 @@ class Greedy:
         return tour
 
 
-@DECODERS.register("greedy", params_class=GreedyParams, kind="decoder")
+@DECODERS.register(
+    "greedy", params_class=GreedyParams, kind="decoder",
+    stops="its 2-opt/Or-opt local optimum, which it cannot improve (usually well "
+          "before a time limit), or the time limit if that comes first")
 def _make(**params: object) -> Greedy:
     return Greedy(build_params(GreedyParams, "decoder_params", params))

@@ -344,6 +344,9 @@ class LS:
         return min(walks, key=lambda w: w.best_len).best.copy()
 
 
-@DECODERS.register("ls", params_class=LSParams, kind="decoder")
+@DECODERS.register(
+    "ls", params_class=LSParams, kind="decoder",
+    stops="the time limit; without one, max_kicks (min(10 n, 100000)) or stall_kicks (2 n) "
+          "kicks without a new best, or time_budget seconds")
 def _make(**params: object) -> LS:
     return LS(build_params(LSParams, "decoder_params", params))

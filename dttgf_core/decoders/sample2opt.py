@@ -2,7 +2,9 @@
 
 Draw tours from the heatmap with the sampling decoder (Kool et al. 2019), improve
 each with 2-opt over k-nearest neighbour lists with don't-look bits, keep the
-best. Runs ``samples`` draws, or fewer when the deadline or a cancel comes.
+best. Stops after ``samples`` draws, or at the deadline or a cancel. With
+``samples`` left unset it draws until the deadline when the call has one (a time
+limit is a budget to use), else :func:`default_samples` draws.
 
 By default the local search also makes Or-opt moves (segments of 1-3 nodes): a
 much lower gap for a few times the time (measured in BENCHMARKS.md).
@@ -36,7 +38,8 @@ def default_samples(n: int) -> int:
 
 @dataclass(frozen=True)
 class Sample2OptParams:
-    """samples: tours drawn (None: :func:`default_samples`). k: neighbour-list length.
+    """samples: tours drawn (None: until the deadline when there is one, else
+    :func:`default_samples`). k: neighbour-list length.
     or_opt: add Or-opt moves to the 2-opt local search."""
 
     samples: int | None = None
@@ -51,9 +54,10 @@ class Sample2OptParams:
 
 
 def sample_and_improve(heatmap: Heatmap, coords: np.ndarray, neigh: np.ndarray,
-                       samples: int, ctx: SearchContext, seed: int,
+                       samples: int | None, ctx: SearchContext, seed: int,
                        report: bool = True, or_opt: bool = True) -> tuple[np.ndarray, float]:
-    """Best of ``samples`` sampled-then-2-opted tours. At least one is always drawn.
+    """Best of ``samples`` sampled-then-2-opted tours (None: until ``ctx`` says stop,
+    which needs a deadline or a cancel). At least one is always drawn.
 
     coords float64 (n, 2) on [0, 1]^2; neigh int32 (n, k). Returns (int32 (n,), length).
     """
@@ -66,9 +70,13 @@ def sample_and_improve(heatmap: Heatmap, coords: np.ndarray, neigh: np.ndarray,
     rng = np.random.default_rng(seed)
     best: np.ndarray | None = None
     best_len = np.inf
-    for i in range(samples):
+    if samples is None and ctx.deadline is None:
+        raise ValueError("unbounded sampling needs a deadline")
+    i = 0
+    while samples is None or i < samples:
         if i > 0 and ctx.should_stop():
             break
+        i += 1
         start = int(rng.integers(n))
         tour = sample_tour(coords, row_start, row_end, edges.indices, slot_p, start, g,
                            _rng.state_from(rng))
@@ -91,12 +99,17 @@ class Sample2Opt:
     def decode(self, heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext) -> np.ndarray:
         neigh = knn_lists(coords, self.params.k)
         n = coords.shape[0]
-        samples = self.params.samples or default_samples(n)
+        samples = self.params.samples
+        if samples is None and ctx.deadline is None:
+            samples = default_samples(n)
         tour, _ = sample_and_improve(heatmap, coords, neigh, samples, ctx, ctx.seed,
                                      or_opt=self.params.or_opt)
         return tour
 
 
-@DECODERS.register("sample2opt", params_class=Sample2OptParams, kind="decoder")
+@DECODERS.register(
+    "sample2opt", params_class=Sample2OptParams, kind="decoder",
+    stops="the time limit (drawing tours until then); without one, after `samples` "
+          "draws (default_samples(n)); an explicit `samples` ends it earlier")
 def _make(**params: object) -> Sample2Opt:
     return Sample2Opt(build_params(Sample2OptParams, "decoder_params", params))

@@ -188,7 +188,9 @@ def test_plan_and_list_solvers(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool)
     assert is_permutation(np.array(res.tour_indices), 200)
     from dttgf_core.decoders import DECODERS
 
-    assert [d.name for d in stub.ListSolvers(pb.ListSolversRequest()).decoders] == DECODERS.names()
+    listed = stub.ListSolvers(pb.ListSolversRequest()).decoders
+    assert [d.name for d in listed] == DECODERS.names()
+    assert [d.stops for d in listed] == [DECODERS.stops(n) for n in DECODERS.names()]
 
 
 def test_watch_notices_a_client_that_goes_away(stub: pb_grpc.RoutePlannerStub,

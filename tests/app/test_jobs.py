@@ -282,6 +282,9 @@ def test_readyz_and_solvers(client: TestClient, pool: WorkerPool) -> None:
 
     assert [s["name"] for s in cat["solvers"]] == SUBSOLVERS.names()
     assert [d["name"] for d in cat["decoders"]] == DECODERS.names()
+    # Every decoder says what ends it, as the registry has it.
+    assert [d["stops"] for d in cat["decoders"]] == [DECODERS.stops(n) for n in DECODERS.names()]
+    assert all(d["stops"] for d in cat["decoders"])
     pomo = next(s for s in cat["solvers"] if s["name"] == "pomo")
     assert pomo["kind"] == "one-stage" and pomo["params"]["augment"] == 8
     assert not {"checkpoint", "device", "threads"} & set(pomo["params"])

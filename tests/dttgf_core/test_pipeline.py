@@ -105,21 +105,24 @@ def test_callbacks_report_stages_and_improvements():
     assert improvements and all(np.diff(improvements) < 0)
 
 
-def test_time_limit_is_honoured():
+@pytest.mark.parametrize("decoder", DECODERS.names())
+def test_time_limit_is_honoured(decoder: str) -> None:
+    # Default params: under a deadline no decoder but greedy has a work bound of its own.
     c = np.random.default_rng(2).random((20_000, 2))
     t = time.monotonic()
-    res = solve(c, time_limit=1.5, decoder_params={"samples": 100_000})
+    res = solve(c, decoder=decoder, time_limit=1.5)
     elapsed = time.monotonic() - t
     assert is_permutation(res.tour, 20_000)
     # Stated margin: one local-search chunk plus result assembly.
     assert elapsed < 1.5 + 1.0
-    assert res.stats.time_limit_hit
+    # greedy ends at its local optimum, which may come first; the others search on.
+    assert res.stats.time_limit_hit or decoder == "greedy"
 
 
 def test_cancel_returns_best_so_far():
     rec = Recorder(stop_after=0.3)
     c = np.random.default_rng(3).random((5000, 2))
-    res = solve(c, callbacks=rec, decoder_params={"samples": 100_000})
+    res = solve(c, decoder="sample2opt", callbacks=rec, decoder_params={"samples": 100_000})
     assert res.stats.cancelled
     assert is_permutation(res.tour, 5000)
 

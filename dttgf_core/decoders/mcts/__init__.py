@@ -32,10 +32,12 @@ Decisions where the paper leaves room (the measurements behind them are in BENCH
 Stopping: the time budget is T·n seconds (``T=None``: none of its own), capped by the
 context's deadline; a cancel stops too. ``patience`` ends the search after that many
 consecutive restarts that did not improve the best tour, ``max_restarts`` after that
-many restarts in all (None: no limit). The default ``patience=20`` makes a call without a
-deadline end once the search stalls, long before T·n, so tests and small inputs stay
-fast; twenty stale restarts in a row come well before convergence, so pass
-``patience=None`` to spend the whole T·n budget as the paper does.
+many restarts in all (None: no limit). The default ``patience="auto"`` is
+:data:`AUTO_PATIENCE` stale restarts for a call without a deadline, so that such a call
+ends once the search stalls, long before T·n, and no patience at all under a deadline:
+a time limit the caller gives is a budget to use, and twenty stale restarts in a row come
+well before convergence. An integer applies in both cases; ``None`` never stops on
+staleness (the paper's whole T·n budget).
 
 Wall clock: numba cannot read the clock, so the search runs in chunks of a bounded
 amount of work (``_CHUNK_WORK``); between chunks Python checks the deadline and the
@@ -60,6 +62,7 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -78,6 +81,8 @@ _rng = lazy_module("dttgf_core._kernels.rng")
 # on one core, so deadlines and cancels are seen within that, and a search that
 # ends its restart early in a round leaves the other thread alone only briefly.
 _CHUNK_WORK = 1_000_000
+# Stale restarts that end a search without a deadline (``patience="auto"``).
+AUTO_PATIENCE = 20
 # Work charged per node for drawing a tour.
 _SAMPLE_WORK = 10
 
@@ -92,7 +97,8 @@ class MCTSParams:
     max_depth: the deepest k-opt action. candidates: candidate slots per node;
     min_candidates: pad rows up to this many with nearest neighbours; p_min:
     the smallest P of a heatmap candidate. patience: stop after this many
-    consecutive restarts without a new best (None: never). max_restarts: stop
+    consecutive restarts without a new best (None: never; "auto": AUTO_PATIENCE
+    without a deadline, never under one). max_restarts: stop
     after this many restarts (None: never). first_gain: close an action at its
     first positive gain, as Fu et al.'s code does (False: extend it while the
     open gain exceeds the best closing gain; measured worse, BENCHMARKS.md). both_ends:
@@ -109,7 +115,7 @@ class MCTSParams:
     candidates: int = 10
     min_candidates: int = 5
     p_min: float = 1e-4
-    patience: int | None = 20
+    patience: int | Literal["auto"] | None = "auto"
     max_restarts: int | None = None
     first_gain: bool = True
     both_ends: bool = True
@@ -131,9 +137,12 @@ class MCTSParams:
                              f"got {self.min_candidates}")
         if not (self.p_min >= 0 and np.isfinite(self.p_min)):
             raise ValueError(f"p_min must be a finite number >= 0, got {self.p_min}")
+        if isinstance(self.patience, str) and self.patience != "auto":
+            raise ValueError(f"patience must be an integer >= 1, 'auto' or None, "
+                             f"got {self.patience!r}")
         for name in ("patience", "max_restarts"):
             v = getattr(self, name)
-            if v is not None and v < 1:
+            if isinstance(v, int) and v < 1:
                 raise ValueError(f"{name} must be >= 1 (or None), got {v}")
 
 
@@ -271,6 +280,9 @@ class MCTS:
         if n < 4:
             return np.arange(n, dtype=np.int32)
         stop_at = np.inf if ctx.deadline is None else ctx.deadline
+        patience = p.patience
+        if patience == "auto":
+            patience = AUTO_PATIENCE if ctx.deadline is None else None
         if p.T is not None:
             stop_at = min(stop_at, t_start + p.T * n)
 
@@ -315,7 +327,7 @@ class MCTS:
                     restarts += 1
                     stale = 0 if s.improved else stale + 1
                     s.improved = False
-                    if ((p.patience is not None and stale >= p.patience)
+                    if ((patience is not None and stale >= patience)
                             or (p.max_restarts is not None and restarts >= p.max_restarts)):
                         finished = True
                         break
@@ -332,6 +344,9 @@ class MCTS:
         return best
 
 
-@DECODERS.register("mcts", params_class=MCTSParams, kind="decoder")
+@DECODERS.register(
+    "mcts", params_class=MCTSParams, kind="decoder",
+    stops="the time limit or T*n seconds, whichever comes first; without a time limit "
+          "also after 20 restarts in a row without a new best (patience \"auto\")")
 def _make(**params: object) -> MCTS:
     return MCTS(build_params(MCTSParams, "decoder_params", params))

@@ -60,6 +60,24 @@ def test_expired_deadline_still_returns_a_tour(name):
     assert is_permutation(tour, 2000)
 
 
+@pytest.mark.parametrize("name", [d for d in DECODERS.names() if d != "greedy"])
+def test_a_deadline_is_a_budget_to_use(name: str) -> None:
+    # 200 points: without a deadline each of these ends on its own work bound (kicks,
+    # samples, stale restarts) well within the second; with one, the search goes on.
+    unit = make_instance(np.random.default_rng(4).random((200, 2))).unit
+    t = time.monotonic()
+    tour = get_decoder(name).decode(distance_heatmap(unit), unit,
+                                    SearchContext(seed=1, deadline=t + 1.0))
+    assert time.monotonic() - t >= 0.95
+    assert is_permutation(tour, 200)
+
+
+@pytest.mark.parametrize("name", DECODERS.names())
+def test_every_decoder_says_what_stops_it(name: str) -> None:
+    stops = DECODERS.stops(name)
+    assert stops is not None and "time limit" in stops
+
+
 def test_unknown_decoder_lists_valid_names():
     with pytest.raises(UnknownNameError) as err:
         get_decoder("nope")

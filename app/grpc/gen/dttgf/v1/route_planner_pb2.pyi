@@ -144,14 +144,16 @@ class ListSolversRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class PluginInfo(_message.Message):
-    __slots__ = ("name", "kind", "params_json")
+    __slots__ = ("name", "kind", "params_json", "stops")
     NAME_FIELD_NUMBER: _ClassVar[int]
     KIND_FIELD_NUMBER: _ClassVar[int]
     PARAMS_JSON_FIELD_NUMBER: _ClassVar[int]
+    STOPS_FIELD_NUMBER: _ClassVar[int]
     name: str
     kind: str
     params_json: str
-    def __init__(self, name: _Optional[str] = ..., kind: _Optional[str] = ..., params_json: _Optional[str] = ...) -> None: ...
+    stops: str
+    def __init__(self, name: _Optional[str] = ..., kind: _Optional[str] = ..., params_json: _Optional[str] = ..., stops: _Optional[str] = ...) -> None: ...
 
 class ListSolversResponse(_message.Message):
     __slots__ = ("solvers", "decoders")
