@@ -120,7 +120,7 @@ def run_bench(set_name: str, *, data_dir: str | Path | None = None, count: int |
               warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
               solver_params: dict[str, Any] | None = None,
               decoder_params: dict[str, Any] | None = None,
-              progress: bool = False) -> BenchRow:
+              progress: bool = False, deterministic: bool = False) -> BenchRow:
     """Solve the first ``count`` instances of a set and summarise.
 
     ``data_dir`` (else ``$DTTGF_DATA_DIR``) is resolved by :func:`resolve_data_dir`.
@@ -134,7 +134,7 @@ def run_bench(set_name: str, *, data_dir: str | Path | None = None, count: int |
         t = time.perf_counter()
         res = solve(coords, solver=solver, decoder=decoder, warmup=warmup,
                     time_limit=time_limit, seed=seed + i, solver_params=solver_params,
-                    decoder_params=decoder_params)
+                    decoder_params=decoder_params, deterministic=deterministic)
         secs.append(time.perf_counter() - t)
         lengths.append(res.length)
         if i in ref:

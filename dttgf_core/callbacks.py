@@ -52,6 +52,10 @@ class SearchContext:
         stage: the stage name reported with improvements.
         length_scale: input units per unit-square unit, for reported lengths.
         t0: the monotonic start of the whole solve, for elapsed times.
+        work_s: deterministic mode's budget, in nominal seconds (None: not in that
+            mode). There is no deadline then; each decoder turns these seconds into a
+            work count (kicks, samples, work units) by a fixed rate parameter of its
+            own, so the same call does the same work on any machine load.
     """
 
     seed: int = 0
@@ -61,6 +65,7 @@ class SearchContext:
     length_scale: float = 1.0
     t0: float = field(default_factory=time.monotonic)
     cancelled: bool = False
+    work_s: float | None = None
 
     def time_left(self) -> float:
         return float("inf") if self.deadline is None else self.deadline - time.monotonic()

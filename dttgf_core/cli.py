@@ -72,12 +72,13 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         res = solve(coords, solver=args.solver, decoder=args.decoder, warmup=args.warmup,
                     time_limit=args.time_limit, seed=args.seed, callbacks=bar,
                     solver_params=_json_params(args.solver_params, "solver-params"),
-                    decoder_params=_json_params(args.decoder_params, "decoder-params"))
+                    decoder_params=_json_params(args.decoder_params, "decoder-params"),
+                    deterministic=args.deterministic)
     finally:
         bar.close()
     doc = {"n": int(coords.shape[0]), "tour": res.tour.tolist(), "length": res.length,
            "solver": res.solver, "decoder": res.decoder, "seed": res.seed,
-           "timings": res.timings}
+           "deterministic": res.stats.deterministic, "timings": res.timings}
     text = json.dumps(doc)
     if args.out:
         Path(args.out).write_text(text + "\n", encoding="utf-8")
@@ -97,7 +98,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                     warmup=args.warmup, time_limit=args.time_limit, seed=args.seed,
                     solver_params=_json_params(args.solver_params, "solver-params"),
                     decoder_params=_json_params(args.decoder_params, "decoder-params"),
-                    progress=not args.quiet)
+                    progress=not args.quiet, deterministic=args.deterministic)
     print(row.format())
     print(f"total {time.perf_counter() - t:.1f}s", file=sys.stderr)
     return 0
@@ -191,6 +192,9 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
         p.add_argument("--time-limit", type=float, default=None, metavar="SEC",
                        help="wall-clock budget for the whole call, used in full by every "
                             "decoder but greedy (see below; default: none)")
+        p.add_argument("--deterministic", action="store_true",
+                       help="make --time-limit a fixed work budget: the same call gives the "
+                            "same tour on any machine load (it may take more or less time)")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--solver-params", metavar="JSON", help='e.g. \'{"k": 8}\'')
         p.add_argument("--decoder-params", metavar="JSON", help='e.g. \'{"max_kicks": 5000}\'')

@@ -56,6 +56,8 @@ class SolveStats:
             edges tried and accepted; warmup_length: its best tour in input
             units (None when it did not run).
         cancelled: the callbacks asked to stop; time_limit_hit: the deadline passed.
+        deterministic: no clock decided anything (deterministic mode, or no time
+            limit): the same call gives the same tour, unless it was cancelled.
         elapsed_s: wall-clock seconds of the whole call.
     """
 
@@ -73,6 +75,7 @@ class SolveStats:
     warmup_length: float | None = None
     cancelled: bool = False
     time_limit_hit: bool = False
+    deterministic: bool = True
     elapsed_s: float = 0.0
 
 
@@ -176,7 +179,7 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
           decoder_params: dict[str, Any] | None = None,
           warmup_params: dict[str, Any] | None = None,
           sampling_params: dict[str, Any] | None = None,
-          cache: StageCache | None = None) -> SolveResult:
+          cache: StageCache | None = None, deterministic: bool = False) -> SolveResult:
     """Plan a tour with DTTGF.
 
     Args:
@@ -193,7 +196,16 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
             one pass over the start tour can take longer), and numba's
             first-call load of compiled kernels, which the time limit does not
             cover.
-        seed: the same seed gives the same tour.
+        seed: the same seed gives the same tour (under a wall-clock time limit only
+            as far as the clock allows; see ``deterministic``).
+        deterministic: turn ``time_limit`` from a deadline into a work budget, so
+            that the same call gives the same tour on any machine and any load:
+            nothing reads the clock, sub-solving and the warm-up run to their work
+            counts, and the decoder gets ``time_limit`` (less the warm-up's share when
+            it runs) as nominal seconds, which it converts to kicks, samples or work
+            units by a fixed rate parameter (``SearchContext.work_s``). The call can
+            then take more or less wall time than ``time_limit``; a cancel still
+            stops it. Without a time limit every call is deterministic already.
         callbacks: stage start/end, improvements and the cancel poll.
         cache: where the Delaunay graph and the merged heatmap are looked up
             before their stages run, and stored after (see
@@ -211,9 +223,13 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
     dec = get_decoder(decoder, **(decoder_params or {}))
     wu_params = build_params(WarmupParams, "warmup_params", warmup_params or {})
     sp = build_params(SamplingParams, "sampling_params", sampling_params or {})
-    deadline = None if time_limit is None else t0 + time_limit
+    deadline = None if time_limit is None or deterministic else t0 + time_limit
+    work_s = None
+    if deterministic and time_limit is not None:
+        warms = warmup if warmup is not None else isinstance(sub, OneStageSolver)
+        work_s = time_limit * (1.0 - WARMUP_SHARE if warms else 1.0)
     ctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb,
-                        length_scale=inst.scale, t0=t0)
+                        length_scale=inst.scale, t0=t0, work_s=work_s)
     st = _Stages(cb)
     if warmup is None:
         warmup = isinstance(sub, OneStageSolver)
@@ -234,7 +250,7 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
             warmup_length=wres.length * inst.scale if wres else None,
             cancelled=ctx.cancelled,
             time_limit_hit=deadline is not None and time.monotonic() > deadline,
-            elapsed_s=time.monotonic() - t0)
+            deterministic=deadline is None, elapsed_s=time.monotonic() - t0)
         return SolveResult(tour=tour, length=tour_length(inst.coords, tour), solver=solver,
                            decoder=decoder, seed=seed, timings=st.timings, stats=stats,
                            heatmap=hm)

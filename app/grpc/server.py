@@ -71,6 +71,7 @@ def to_plan_request(msg: pb.PlanRequest) -> PlanRequest:
         body["warmup"] = msg.warmup
     if msg.HasField("time_limit_s"):
         body["time_limit_s"] = msg.time_limit_s
+    body["deterministic"] = msg.deterministic
     body["solver_params"] = _json_obj(msg.solver_params_json, "solver_params_json")
     body["decoder_params"] = _json_obj(msg.decoder_params_json, "decoder_params_json")
     return PlanRequest(**body)
@@ -91,7 +92,8 @@ def result_msg(r: PlanResult) -> pb.PlanResult:
     return pb.PlanResult(
         job_id=r.job_id, status=_STATUS[r.status], tour_ids=[str(t) for t in r.tour],
         tour_indices=r.tour_indices, length_m=r.length_m, n_sites=r.n_sites, solver=r.solver,
-        decoder=r.decoder, seed=r.seed, warmup=r.warmup, timings=r.timings,
+        decoder=r.decoder, seed=r.seed, warmup=r.warmup, deterministic=r.deterministic,
+        timings=r.timings,
         triangulation_cache_hit=r.cache.get("triangulation", False),
         heatmap_cache_hit=r.cache.get("heatmap", False))
 

@@ -53,15 +53,27 @@ def rq_job_id(job_id: str, attempt: int) -> str:
     return job_id if attempt == 0 else f"{job_id}-retry{attempt}"
 
 
+# A deterministic job's time limit is a work budget in nominal seconds, which a loaded
+# or slower machine takes longer to do: it gets this many time limits before RQ kills it.
+DETERMINISTIC_TIMEOUT_FACTOR = 3.0
+
+
+def run_allowance(params: dict[str, Any]) -> float:
+    """Seconds a job's run may take, before any margin: its time limit, or
+    :data:`DETERMINISTIC_TIMEOUT_FACTOR` of it in deterministic mode."""
+    tl = float(params["time_limit_s"])
+    return tl * DETERMINISTIC_TIMEOUT_FACTOR if params.get("deterministic") else tl
+
+
 def enqueue(r: redis.Redis, settings: Settings, job_id: str, queue_name: str,
-            time_limit_s: float, *, attempt: int = 0) -> None:
+            params: dict[str, Any], *, attempt: int = 0) -> None:
     """Queue ``workers.jobs.plan(job_id)`` on ``queue_name``.
 
-    RQ kills the run after the job's time limit plus ``job_timeout_margin_s``
+    RQ kills the run after :func:`run_allowance` plus ``job_timeout_margin_s``
     and drops it if it waited ``pending_ttl_s`` in the queue (the job's keys
     expire then too). A retry goes to the front: its job has waited already.
     """
-    timeout = math.ceil(time_limit_s + settings.job_timeout_margin_s)
+    timeout = math.ceil(run_allowance(params) + settings.job_timeout_margin_s)
     Queue(queue_name, connection=r).enqueue_call(
         PLAN_FUNC, args=(job_id,), job_id=rq_job_id(job_id, attempt), timeout=timeout,
         result_ttl=0, failure_ttl=settings.result_ttl_s, ttl=settings.pending_ttl_s,
@@ -75,8 +87,7 @@ def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> Non
     # Queued before it is enqueued: a worker that takes it at once must not skip it.
     store.update(job_id, status="queued", progress={}, lost_worker=h.get("worker", "?"),
                  rq_job=rq_job_id(job_id, attempts))
-    enqueue(store.r, store.settings, job_id, queue_name, float(h["params"]["time_limit_s"]),
-            attempt=attempts)
+    enqueue(store.r, store.settings, job_id, queue_name, h["params"], attempt=attempts)
 
 
 # Solver parameters that pick files, devices or threads on the worker host.
@@ -125,7 +136,8 @@ class PlannerService:
         except ValueError as exc:
             raise InvalidInputError("home", str(exc)) from None
         return {"solver": req.solver, "decoder": req.decoder, "warmup": req.warmup,
-                "time_limit_s": tl, "seed": req.seed, "home": home,
+                "time_limit_s": tl, "deterministic": req.deterministic, "seed": req.seed,
+                "home": home,
                 "solver_params": req.solver_params or {},
                 "decoder_params": req.decoder_params or {}}
 
@@ -137,12 +149,12 @@ class PlannerService:
     def solve_now(self, req: PlanRequest) -> PlanResult:
         """Plan synchronously: submit to the sync queue and wait for the result.
 
-        The wait allows the job's time limit plus ``sync_wait_margin_s`` (a
+        The wait allows the job's :func:`run_allowance` plus ``sync_wait_margin_s`` (a
         worker busy with another job, kernel loading); past it the job is
         cancelled and ServiceUnavailableError raised.
         """
         job_id, params = self._submit(req, sync=True)
-        return self.wait(job_id, params["time_limit_s"] + self.settings.sync_wait_margin_s)
+        return self.wait(job_id, run_allowance(params) + self.settings.sync_wait_margin_s)
 
     def _submit(self, req: PlanRequest, *, sync: bool) -> tuple[str, dict[str, Any]]:
         params = self.validate(req, sync=sync)
@@ -165,7 +177,7 @@ class PlannerService:
                 "params": _json(params), "ids": _json(ids), "progress": _json({})})
             p.expire(job_key(job_id), ttl)
             p.execute()
-            enqueue(self.r, self.settings, job_id, queue.name, params["time_limit_s"])
+            enqueue(self.r, self.settings, job_id, queue.name, params)
         except redis.RedisError as exc:
             raise ServiceUnavailableError(f"redis: {exc}") from None
         return job_id, params

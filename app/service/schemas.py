@@ -64,6 +64,9 @@ class PlanRequest(BaseModel):
     decoder: str = defaults.DECODER
     warmup: bool | None = None
     time_limit_s: float | None = Field(None, gt=0, allow_inf_nan=False)
+    deterministic: bool = Field(
+        False, description="turn time_limit_s into a fixed work budget, so the same request "
+        "gives the same tour on any machine load (the run may take more or less time)")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     solver_params: dict[str, Any] | None = None
     decoder_params: dict[str, Any] | None = None
@@ -150,6 +153,8 @@ class PlanResult(BaseModel):
     decoder: str
     seed: int
     warmup: bool
+    deterministic: bool = Field(
+        False, description="no clock decided the tour: the same request gives it again")
     timings: dict[str, float]
     cache: dict[str, bool]
 

@@ -95,7 +95,11 @@ class LSParams:
     kicks without a new best (None: 2 n); together they bound a call without a time
     limit.
     time_budget: seconds to search when the call has no deadline (None: none
-    beyond the kick counts).
+    beyond the kick counts). kick_rate: kicks per nominal second in deterministic
+    mode (``SearchContext.work_s``), which then replaces the deadline, the stall
+    limit and ``time_budget`` (an explicit ``max_kicks`` still caps it); a fixed
+    rate of the order of this project's dev machine, so that a deterministic run
+    takes roughly its time limit there.
     """
 
     k: int = 5
@@ -111,6 +115,7 @@ class LSParams:
     time_budget: float | None = None
     stall_kicks: int | None = None
     max_kicks: int | None = None
+    kick_rate: float = 2000.0
 
     def __post_init__(self) -> None:
         if self.k < 2:
@@ -136,6 +141,8 @@ class LSParams:
             raise ValueError(f"threads must be 1 or 2, got {self.threads}")
         if self.time_budget is not None and not self.time_budget > 0:
             raise ValueError(f"time_budget must be > 0, got {self.time_budget}")
+        if not self.kick_rate > 0:
+            raise ValueError(f"kick_rate must be > 0, got {self.kick_rate}")
         for name in ("stall_kicks", "max_kicks"):
             val = getattr(self, name)
             if val is not None and val < 0:
@@ -285,7 +292,11 @@ class LS:
         t_end = None
         stall_limit = None
         max_kicks = p.max_kicks
-        if ctx.deadline is None:
+        if ctx.work_s is not None:
+            # Deterministic mode: the nominal seconds become a kick count, used in full.
+            budget = max(1, round(ctx.work_s * p.kick_rate))
+            max_kicks = budget if max_kicks is None else min(max_kicks, budget)
+        elif ctx.deadline is None:
             if p.time_budget is not None:
                 t_end = time.monotonic() + p.time_budget
             stall_limit = p.stall_kicks if p.stall_kicks is not None else 2 * n
@@ -347,6 +358,7 @@ class LS:
 @DECODERS.register(
     "ls", params_class=LSParams, kind="decoder",
     stops="the time limit; without one, max_kicks (min(10 n, 100000)) or stall_kicks (2 n) "
-          "kicks without a new best, or time_budget seconds")
+          "kicks without a new best, or time_budget seconds; in deterministic mode "
+          "time limit x kick_rate kicks")
 def _make(**params: object) -> LS:
     return LS(build_params(LSParams, "decoder_params", params))

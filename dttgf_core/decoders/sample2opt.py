@@ -39,16 +39,21 @@ def default_samples(n: int) -> int:
 @dataclass(frozen=True)
 class Sample2OptParams:
     """samples: tours drawn (None: until the deadline when there is one, else
-    :func:`default_samples`). k: neighbour-list length.
+    :func:`default_samples`). k: neighbour-list length. sample_rate: sampled and
+    improved nodes per nominal second in deterministic mode (``SearchContext.work_s``),
+    where it sets the sample count (an explicit ``samples`` still caps it).
     or_opt: add Or-opt moves to the 2-opt local search."""
 
     samples: int | None = None
     k: int = 10
     or_opt: bool = True
+    sample_rate: float = 500_000.0
 
     def __post_init__(self) -> None:
         if self.samples is not None and self.samples < 1:
             raise ValueError(f"samples must be >= 1, got {self.samples}")
+        if not self.sample_rate > 0:
+            raise ValueError(f"sample_rate must be > 0, got {self.sample_rate}")
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
 
@@ -100,7 +105,11 @@ class Sample2Opt:
         neigh = knn_lists(coords, self.params.k)
         n = coords.shape[0]
         samples = self.params.samples
-        if samples is None and ctx.deadline is None:
+        if ctx.work_s is not None:
+            # Deterministic mode: the nominal seconds become a sample count.
+            budget = max(1, round(ctx.work_s * self.params.sample_rate / n))
+            samples = budget if samples is None else min(samples, budget)
+        elif samples is None and ctx.deadline is None:
             samples = default_samples(n)
         tour, _ = sample_and_improve(heatmap, coords, neigh, samples, ctx, ctx.seed,
                                      or_opt=self.params.or_opt)
@@ -110,6 +119,7 @@ class Sample2Opt:
 @DECODERS.register(
     "sample2opt", params_class=Sample2OptParams, kind="decoder",
     stops="the time limit (drawing tours until then); without one, after `samples` "
-          "draws (default_samples(n)); an explicit `samples` ends it earlier")
+          "draws (default_samples(n)); an explicit `samples` ends it earlier; in "
+          "deterministic mode time limit x sample_rate / n draws")
 def _make(**params: object) -> Sample2Opt:
     return Sample2Opt(build_params(Sample2OptParams, "decoder_params", params))

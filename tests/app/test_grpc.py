@@ -204,3 +204,15 @@ def test_watch_notices_a_client_that_goes_away(stub: pb_grpc.RoutePlannerStub,
     call.cancel()
     assert done.wait(5)
     assert call.code() == grpc.StatusCode.CANCELLED
+
+
+def test_messages_carry_the_deterministic_mode() -> None:
+    from app.grpc.server import result_msg, to_plan_request
+    from app.service.schemas import PlanResult
+
+    assert to_plan_request(request(5, 1, deterministic=True)).deterministic
+    assert not to_plan_request(request(5, 1)).deterministic
+    res = PlanResult(job_id="j", status="succeeded", tour=[0, 1, 2], tour_indices=[0, 1, 2],
+                     length_m=3.0, n_sites=3, solver="softdist", decoder="ls", seed=0,
+                     warmup=False, deterministic=True, timings={}, cache={})
+    assert result_msg(res).deterministic

@@ -15,7 +15,7 @@ import redis
 from fastapi.testclient import TestClient
 
 from app.api.main import create_app
-from app.service.jobs import PlannerService, rq_job_id
+from app.service.jobs import DETERMINISTIC_TIMEOUT_FACTOR, PlannerService, rq_job_id
 from app.service.schemas import PlanRequest
 from app.service.store import heat_key, tri_key
 from dttgf_core.subsolvers.softdist import SoftDist
@@ -225,6 +225,28 @@ def test_lost_sync_job_is_retried_on_the_sync_queue(redis_client: redis.Redis) -
     finally:
         sync_q.empty()
         async_q.empty()
+
+
+def test_deterministic_jobs_repeat_their_tour(client: TestClient, pool: WorkerPool,
+                                              redis_client: redis.Redis) -> None:
+    from rq.job import Job
+
+    body = {"sites": planar_sites(500, 21), "time_limit_s": 0.5, "deterministic": True,
+            "seed": 4}
+    ids = [client.post("/v1/jobs", json=body).json()["job_id"] for _ in range(2)]
+    # Its time limit is a work budget: RQ allows a slower machine more time for it.
+    job = Job.fetch(ids[0], connection=redis_client)
+    assert job.timeout == math.ceil(0.5 * DETERMINISTIC_TIMEOUT_FACTOR
+                                    + make_settings().job_timeout_margin_s)
+    results = []
+    for job_id in ids:
+        assert wait_status(client, job_id, TERMINAL)["status"] == "succeeded"
+        results.append(client.get(f"/v1/jobs/{job_id}/result").json())
+    assert results[0]["tour"] == results[1]["tour"]
+    assert results[0]["deterministic"] and results[1]["deterministic"]
+    plain = client.post("/v1/jobs", json={**body, "deterministic": False}).json()["job_id"]
+    assert wait_status(client, plain, TERMINAL)["status"] == "succeeded"
+    assert not client.get(f"/v1/jobs/{plain}/result").json()["deterministic"]
 
 
 def test_redis_down_gives_503_then_recovers(tmp_path: Path) -> None:

@@ -38,7 +38,9 @@ def test_cli_solve_writes_json(tmp_path, capsys):
     assert main(["solve", str(csv), "--out", str(out), "--seed", "3", "-q"]) == 0
     doc = json.loads(out.read_text())
     assert doc["n"] == 5 and sorted(doc["tour"]) == list(range(5))
-    assert set(doc) == {"n", "tour", "length", "solver", "decoder", "seed", "timings"}
+    assert set(doc) == {"n", "tour", "length", "solver", "decoder", "seed", "deterministic",
+                        "timings"}
+    assert doc["deterministic"]  # no time limit: no clock decided the tour
     assert doc["seed"] == 3
 
 

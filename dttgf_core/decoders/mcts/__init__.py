@@ -59,6 +59,7 @@ other core is busy: the faster search waits for the slower at each round.
 
 from __future__ import annotations
 
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -105,7 +106,9 @@ class MCTSParams:
     drop either tour edge of a₁ (False: succ(a₁) only). gain_prune: stop
     extending an action once its open gain (removed minus added length) is
     <= 0, Lin–Kernighan's gain criterion; not in Fu et al., so off by default.
-    threads: parallel searches."""
+    threads: parallel searches. work_rate: work units (candidate scans plus reversal
+    swaps) per nominal second and search in deterministic mode
+    (``SearchContext.work_s``), where the budget is that many lock-step rounds."""
 
     T: float | None = 0.1
     alpha: float = 1.0
@@ -121,12 +124,15 @@ class MCTSParams:
     both_ends: bool = True
     gain_prune: bool = False
     threads: int = 2
+    work_rate: float = 2e8
 
     def __post_init__(self) -> None:
         if self.T is not None and not self.T > 0:
             raise ValueError(f"T must be > 0 (or None), got {self.T}")
         if not self.alpha >= 0:
             raise ValueError(f"alpha must be >= 0, got {self.alpha}")
+        if not self.work_rate > 0:
+            raise ValueError(f"work_rate must be > 0, got {self.work_rate}")
         if not self.beta >= 0:
             raise ValueError(f"beta must be >= 0, got {self.beta}")
         for name in ("H", "max_depth", "candidates", "min_candidates", "threads"):
@@ -285,6 +291,15 @@ class MCTS:
             patience = AUTO_PATIENCE if ctx.deadline is None else None
         if p.T is not None:
             stop_at = min(stop_at, t_start + p.T * n)
+        max_rounds: int | None = None
+        if ctx.work_s is not None:
+            # Deterministic mode: the nominal seconds (capped by T·n) become a count of
+            # lock-step rounds, used in full; no clock is read.
+            nominal = ctx.work_s if p.T is None else min(ctx.work_s, p.T * n)
+            max_rounds = max(1, math.ceil(nominal * p.work_rate / _CHUNK_WORK))
+            stop_at = np.inf
+            if p.patience == "auto":
+                patience = None
 
         def out_of_time() -> bool:
             return ctx.should_stop() or time.monotonic() >= stop_at
@@ -301,6 +316,7 @@ class MCTS:
 
         pool = ThreadPoolExecutor(max_workers=p.threads - 1) if p.threads > 1 else None
         restarts = 0
+        rounds = 0
         stale = 0
         handed = 0
         try:
@@ -336,7 +352,9 @@ class MCTS:
                         s.adopt(best)
                     else:
                         s.phase = _NEW
-                if finished or out_of_time():
+                rounds += 1
+                if finished or out_of_time() or (max_rounds is not None
+                                                 and rounds >= max_rounds):
                     break
         finally:
             if pool is not None:
@@ -347,6 +365,7 @@ class MCTS:
 @DECODERS.register(
     "mcts", params_class=MCTSParams, kind="decoder",
     stops="the time limit or T*n seconds, whichever comes first; without a time limit "
-          "also after 20 restarts in a row without a new best (patience \"auto\")")
+          "also after 20 restarts in a row without a new best (patience \"auto\"); in "
+          "deterministic mode min(time limit, T*n) x work_rate work units")
 def _make(**params: object) -> MCTS:
     return MCTS(build_params(MCTSParams, "decoder_params", params))

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1c\x64ttgf/v1/route_planner.proto\x12\x08\x64ttgf.v1\"~\n\x04Site\x12\x0f\n\x02id\x18\x01 \x01(\tH\x00\x88\x01\x01\x12\x10\n\x03lat\x18\x02 \x01(\x01H\x01\x88\x01\x01\x12\x10\n\x03lon\x18\x03 \x01(\x01H\x02\x88\x01\x01\x12\x0e\n\x01x\x18\x04 \x01(\x01H\x03\x88\x01\x01\x12\x0e\n\x01y\x18\x05 \x01(\x01H\x04\x88\x01\x01\x42\x05\n\x03_idB\x06\n\x04_latB\x06\n\x04_lonB\x04\n\x02_xB\x04\n\x02_y\"\x91\x02\n\x0bPlanRequest\x12\x1d\n\x05sites\x18\x01 \x03(\x0b\x32\x0e.dttgf.v1.Site\x12\x11\n\x07home_id\x18\x02 \x01(\tH\x00\x12\x14\n\nhome_index\x18\x03 \x01(\x05H\x00\x12\x0e\n\x06solver\x18\x04 \x01(\t\x12\x0f\n\x07\x64\x65\x63oder\x18\x05 \x01(\t\x12\x13\n\x06warmup\x18\x06 \x01(\x08H\x01\x88\x01\x01\x12\x19\n\x0ctime_limit_s\x18\x07 \x01(\x01H\x02\x88\x01\x01\x12\x0c\n\x04seed\x18\x08 \x01(\x05\x12\x1a\n\x12solver_params_json\x18\t \x01(\t\x12\x1b\n\x13\x64\x65\x63oder_params_json\x18\n \x01(\tB\x06\n\x04homeB\t\n\x07_warmupB\x0f\n\r_time_limit_s\"l\n\x08Progress\x12\r\n\x05stage\x18\x01 \x01(\t\x12\x10\n\x08\x66raction\x18\x02 \x01(\x01\x12\x1a\n\rbest_length_m\x18\x03 \x01(\x01H\x00\x88\x01\x01\x12\x11\n\telapsed_s\x18\x04 \x01(\x01\x42\x10\n\x0e_best_length_m\"\xae\x01\n\x03Job\x12\x0e\n\x06job_id\x18\x01 \x01(\t\x12#\n\x06status\x18\x02 \x01(\x0e\x32\x13.dttgf.v1.JobStatus\x12$\n\x08progress\x18\x03 \x01(\x0b\x32\x12.dttgf.v1.Progress\x12\x12\n\nerror_type\x18\x04 \x01(\t\x12\x15\n\rerror_message\x18\x05 \x01(\t\x12\x0f\n\x07n_sites\x18\x06 \x01(\x05\x12\x10\n\x08\x61ttempts\x18\x07 \x01(\x05\"\x18\n\x06JobRef\x12\x0e\n\x06job_id\x18\x01 \x01(\t\"\'\n\tJobUpdate\x12\x1a\n\x03job\x18\x01 \x01(\x0b\x32\r.dttgf.v1.Job\"\xeb\x02\n\nPlanResult\x12\x0e\n\x06job_id\x18\x01 \x01(\t\x12#\n\x06status\x18\x02 \x01(\x0e\x32\x13.dttgf.v1.JobStatus\x12\x10\n\x08tour_ids\x18\x03 \x03(\t\x12\x14\n\x0ctour_indices\x18\x04 \x03(\x05\x12\x10\n\x08length_m\x18\x05 \x01(\x01\x12\x0f\n\x07n_sites\x18\x06 \x01(\x05\x12\x0e\n\x06solver\x18\x07 \x01(\t\x12\x0f\n\x07\x64\x65\x63oder\x18\x08 \x01(\t\x12\x0c\n\x04seed\x18\t \x01(\x05\x12\x0e\n\x06warmup\x18\n \x01(\x08\x12\x32\n\x07timings\x18\x0b \x03(\x0b\x32!.dttgf.v1.PlanResult.TimingsEntry\x12\x1f\n\x17triangulation_cache_hit\x18\x0c \x01(\x08\x12\x19\n\x11heatmap_cache_hit\x18\r \x01(\x08\x1a.\n\x0cTimingsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\x14\n\x12ListSolversRequest\"L\n\nPluginInfo\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0c\n\x04kind\x18\x02 \x01(\t\x12\x13\n\x0bparams_json\x18\x03 \x01(\t\x12\r\n\x05stops\x18\x04 \x01(\t\"d\n\x13ListSolversResponse\x12%\n\x07solvers\x18\x01 \x03(\x0b\x32\x14.dttgf.v1.PluginInfo\x12&\n\x08\x64\x65\x63oders\x18\x02 \x03(\x0b\x32\x14.dttgf.v1.PluginInfo*\xa1\x01\n\tJobStatus\x12\x1a\n\x16JOB_STATUS_UNSPECIFIED\x10\x00\x12\x15\n\x11JOB_STATUS_QUEUED\x10\x01\x12\x16\n\x12JOB_STATUS_RUNNING\x10\x02\x12\x18\n\x14JOB_STATUS_SUCCEEDED\x10\x03\x12\x15\n\x11JOB_STATUS_FAILED\x10\x04\x12\x18\n\x14JOB_STATUS_CANCELLED\x10\x05\x32\x85\x03\n\x0cRoutePlanner\x12\x31\n\tSubmitJob\x12\x15.dttgf.v1.PlanRequest\x1a\r.dttgf.v1.Job\x12)\n\x06GetJob\x12\x10.dttgf.v1.JobRef\x1a\r.dttgf.v1.Job\x12\x33\n\x08WatchJob\x12\x10.dttgf.v1.JobRef\x1a\x13.dttgf.v1.JobUpdate0\x01\x12,\n\tCancelJob\x12\x10.dttgf.v1.JobRef\x1a\r.dttgf.v1.Job\x12\x33\n\tGetResult\x12\x10.dttgf.v1.JobRef\x1a\x14.dttgf.v1.PlanResult\x12\x33\n\x04Plan\x12\x15.dttgf.v1.PlanRequest\x1a\x14.dttgf.v1.PlanResult\x12J\n\x0bListSolvers\x12\x1c.dttgf.v1.ListSolversRequest\x1a\x1d.dttgf.v1.ListSolversResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1c\x64ttgf/v1/route_planner.proto\x12\x08\x64ttgf.v1\"~\n\x04Site\x12\x0f\n\x02id\x18\x01 \x01(\tH\x00\x88\x01\x01\x12\x10\n\x03lat\x18\x02 \x01(\x01H\x01\x88\x01\x01\x12\x10\n\x03lon\x18\x03 \x01(\x01H\x02\x88\x01\x01\x12\x0e\n\x01x\x18\x04 \x01(\x01H\x03\x88\x01\x01\x12\x0e\n\x01y\x18\x05 \x01(\x01H\x04\x88\x01\x01\x42\x05\n\x03_idB\x06\n\x04_latB\x06\n\x04_lonB\x04\n\x02_xB\x04\n\x02_y\"\xa8\x02\n\x0bPlanRequest\x12\x1d\n\x05sites\x18\x01 \x03(\x0b\x32\x0e.dttgf.v1.Site\x12\x11\n\x07home_id\x18\x02 \x01(\tH\x00\x12\x14\n\nhome_index\x18\x03 \x01(\x05H\x00\x12\x0e\n\x06solver\x18\x04 \x01(\t\x12\x0f\n\x07\x64\x65\x63oder\x18\x05 \x01(\t\x12\x13\n\x06warmup\x18\x06 \x01(\x08H\x01\x88\x01\x01\x12\x19\n\x0ctime_limit_s\x18\x07 \x01(\x01H\x02\x88\x01\x01\x12\x0c\n\x04seed\x18\x08 \x01(\x05\x12\x1a\n\x12solver_params_json\x18\t \x01(\t\x12\x1b\n\x13\x64\x65\x63oder_params_json\x18\n \x01(\t\x12\x15\n\rdeterministic\x18\x0b \x01(\x08\x42\x06\n\x04homeB\t\n\x07_warmupB\x0f\n\r_time_limit_s\"l\n\x08Progress\x12\r\n\x05stage\x18\x01 \x01(\t\x12\x10\n\x08\x66raction\x18\x02 \x01(\x01\x12\x1a\n\rbest_length_m\x18\x03 \x01(\x01H\x00\x88\x01\x01\x12\x11\n\telapsed_s\x18\x04 \x01(\x01\x42\x10\n\x0e_best_length_m\"\xae\x01\n\x03Job\x12\x0e\n\x06job_id\x18\x01 \x01(\t\x12#\n\x06status\x18\x02 \x01(\x0e\x32\x13.dttgf.v1.JobStatus\x12$\n\x08progress\x18\x03 \x01(\x0b\x32\x12.dttgf.v1.Progress\x12\x12\n\nerror_type\x18\x04 \x01(\t\x12\x15\n\rerror_message\x18\x05 \x01(\t\x12\x0f\n\x07n_sites\x18\x06 \x01(\x05\x12\x10\n\x08\x61ttempts\x18\x07 \x01(\x05\"\x18\n\x06JobRef\x12\x0e\n\x06job_id\x18\x01 \x01(\t\"\'\n\tJobUpdate\x12\x1a\n\x03job\x18\x01 \x01(\x0b\x32\r.dttgf.v1.Job\"\x82\x03\n\nPlanResult\x12\x0e\n\x06job_id\x18\x01 \x01(\t\x12#\n\x06status\x18\x02 \x01(\x0e\x32\x13.dttgf.v1.JobStatus\x12\x10\n\x08tour_ids\x18\x03 \x03(\t\x12\x14\n\x0ctour_indices\x18\x04 \x03(\x05\x12\x10\n\x08length_m\x18\x05 \x01(\x01\x12\x0f\n\x07n_sites\x18\x06 \x01(\x05\x12\x0e\n\x06solver\x18\x07 \x01(\t\x12\x0f\n\x07\x64\x65\x63oder\x18\x08 \x01(\t\x12\x0c\n\x04seed\x18\t \x01(\x05\x12\x0e\n\x06warmup\x18\n \x01(\x08\x12\x32\n\x07timings\x18\x0b \x03(\x0b\x32!.dttgf.v1.PlanResult.TimingsEntry\x12\x1f\n\x17triangulation_cache_hit\x18\x0c \x01(\x08\x12\x19\n\x11heatmap_cache_hit\x18\r \x01(\x08\x12\x15\n\rdeterministic\x18\x0e \x01(\x08\x1a.\n\x0cTimingsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\x14\n\x12ListSolversRequest\"L\n\nPluginInfo\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0c\n\x04kind\x18\x02 \x01(\t\x12\x13\n\x0bparams_json\x18\x03 \x01(\t\x12\r\n\x05stops\x18\x04 \x01(\t\"d\n\x13ListSolversResponse\x12%\n\x07solvers\x18\x01 \x03(\x0b\x32\x14.dttgf.v1.PluginInfo\x12&\n\x08\x64\x65\x63oders\x18\x02 \x03(\x0b\x32\x14.dttgf.v1.PluginInfo*\xa1\x01\n\tJobStatus\x12\x1a\n\x16JOB_STATUS_UNSPECIFIED\x10\x00\x12\x15\n\x11JOB_STATUS_QUEUED\x10\x01\x12\x16\n\x12JOB_STATUS_RUNNING\x10\x02\x12\x18\n\x14JOB_STATUS_SUCCEEDED\x10\x03\x12\x15\n\x11JOB_STATUS_FAILED\x10\x04\x12\x18\n\x14JOB_STATUS_CANCELLED\x10\x05\x32\x85\x03\n\x0cRoutePlanner\x12\x31\n\tSubmitJob\x12\x15.dttgf.v1.PlanRequest\x1a\r.dttgf.v1.Job\x12)\n\x06GetJob\x12\x10.dttgf.v1.JobRef\x1a\r.dttgf.v1.Job\x12\x33\n\x08WatchJob\x12\x10.dttgf.v1.JobRef\x1a\x13.dttgf.v1.JobUpdate0\x01\x12,\n\tCancelJob\x12\x10.dttgf.v1.JobRef\x1a\r.dttgf.v1.Job\x12\x33\n\tGetResult\x12\x10.dttgf.v1.JobRef\x1a\x14.dttgf.v1.PlanResult\x12\x33\n\x04Plan\x12\x15.dttgf.v1.PlanRequest\x1a\x14.dttgf.v1.PlanResult\x12J\n\x0bListSolvers\x12\x1c.dttgf.v1.ListSolversRequest\x1a\x1d.dttgf.v1.ListSolversResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,30 +33,30 @@ if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_PLANRESULT_TIMINGSENTRY']._loaded_options = None
   _globals['_PLANRESULT_TIMINGSENTRY']._serialized_options = b'8\001'
-  _globals['_JOBSTATUS']._serialized_start=1369
-  _globals['_JOBSTATUS']._serialized_end=1530
+  _globals['_JOBSTATUS']._serialized_start=1415
+  _globals['_JOBSTATUS']._serialized_end=1576
   _globals['_SITE']._serialized_start=42
   _globals['_SITE']._serialized_end=168
   _globals['_PLANREQUEST']._serialized_start=171
-  _globals['_PLANREQUEST']._serialized_end=444
-  _globals['_PROGRESS']._serialized_start=446
-  _globals['_PROGRESS']._serialized_end=554
-  _globals['_JOB']._serialized_start=557
-  _globals['_JOB']._serialized_end=731
-  _globals['_JOBREF']._serialized_start=733
-  _globals['_JOBREF']._serialized_end=757
-  _globals['_JOBUPDATE']._serialized_start=759
-  _globals['_JOBUPDATE']._serialized_end=798
-  _globals['_PLANRESULT']._serialized_start=801
-  _globals['_PLANRESULT']._serialized_end=1164
-  _globals['_PLANRESULT_TIMINGSENTRY']._serialized_start=1118
-  _globals['_PLANRESULT_TIMINGSENTRY']._serialized_end=1164
-  _globals['_LISTSOLVERSREQUEST']._serialized_start=1166
-  _globals['_LISTSOLVERSREQUEST']._serialized_end=1186
-  _globals['_PLUGININFO']._serialized_start=1188
-  _globals['_PLUGININFO']._serialized_end=1264
-  _globals['_LISTSOLVERSRESPONSE']._serialized_start=1266
-  _globals['_LISTSOLVERSRESPONSE']._serialized_end=1366
-  _globals['_ROUTEPLANNER']._serialized_start=1533
-  _globals['_ROUTEPLANNER']._serialized_end=1922
+  _globals['_PLANREQUEST']._serialized_end=467
+  _globals['_PROGRESS']._serialized_start=469
+  _globals['_PROGRESS']._serialized_end=577
+  _globals['_JOB']._serialized_start=580
+  _globals['_JOB']._serialized_end=754
+  _globals['_JOBREF']._serialized_start=756
+  _globals['_JOBREF']._serialized_end=780
+  _globals['_JOBUPDATE']._serialized_start=782
+  _globals['_JOBUPDATE']._serialized_end=821
+  _globals['_PLANRESULT']._serialized_start=824
+  _globals['_PLANRESULT']._serialized_end=1210
+  _globals['_PLANRESULT_TIMINGSENTRY']._serialized_start=1164
+  _globals['_PLANRESULT_TIMINGSENTRY']._serialized_end=1210
+  _globals['_LISTSOLVERSREQUEST']._serialized_start=1212
+  _globals['_LISTSOLVERSREQUEST']._serialized_end=1232
+  _globals['_PLUGININFO']._serialized_start=1234
+  _globals['_PLUGININFO']._serialized_end=1310
+  _globals['_LISTSOLVERSRESPONSE']._serialized_start=1312
+  _globals['_LISTSOLVERSRESPONSE']._serialized_end=1412
+  _globals['_ROUTEPLANNER']._serialized_start=1579
+  _globals['_ROUTEPLANNER']._serialized_end=1968
 # @@protoc_insertion_point(module_scope)

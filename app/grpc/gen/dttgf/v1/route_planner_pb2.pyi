@@ -37,7 +37,7 @@ class Site(_message.Message):
     def __init__(self, id: _Optional[str] = ..., lat: _Optional[float] = ..., lon: _Optional[float] = ..., x: _Optional[float] = ..., y: _Optional[float] = ...) -> None: ...
 
 class PlanRequest(_message.Message):
-    __slots__ = ("sites", "home_id", "home_index", "solver", "decoder", "warmup", "time_limit_s", "seed", "solver_params_json", "decoder_params_json")
+    __slots__ = ("sites", "home_id", "home_index", "solver", "decoder", "warmup", "time_limit_s", "seed", "solver_params_json", "decoder_params_json", "deterministic")
     SITES_FIELD_NUMBER: _ClassVar[int]
     HOME_ID_FIELD_NUMBER: _ClassVar[int]
     HOME_INDEX_FIELD_NUMBER: _ClassVar[int]
@@ -48,6 +48,7 @@ class PlanRequest(_message.Message):
     SEED_FIELD_NUMBER: _ClassVar[int]
     SOLVER_PARAMS_JSON_FIELD_NUMBER: _ClassVar[int]
     DECODER_PARAMS_JSON_FIELD_NUMBER: _ClassVar[int]
+    DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
     sites: _containers.RepeatedCompositeFieldContainer[Site]
     home_id: str
     home_index: int
@@ -58,7 +59,8 @@ class PlanRequest(_message.Message):
     seed: int
     solver_params_json: str
     decoder_params_json: str
-    def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ...) -> None: ...
+    deterministic: bool
+    def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ..., deterministic: _Optional[bool] = ...) -> None: ...
 
 class Progress(_message.Message):
     __slots__ = ("stage", "fraction", "best_length_m", "elapsed_s")
@@ -103,7 +105,7 @@ class JobUpdate(_message.Message):
     def __init__(self, job: _Optional[_Union[Job, _Mapping]] = ...) -> None: ...
 
 class PlanResult(_message.Message):
-    __slots__ = ("job_id", "status", "tour_ids", "tour_indices", "length_m", "n_sites", "solver", "decoder", "seed", "warmup", "timings", "triangulation_cache_hit", "heatmap_cache_hit")
+    __slots__ = ("job_id", "status", "tour_ids", "tour_indices", "length_m", "n_sites", "solver", "decoder", "seed", "warmup", "timings", "triangulation_cache_hit", "heatmap_cache_hit", "deterministic")
     class TimingsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -124,6 +126,7 @@ class PlanResult(_message.Message):
     TIMINGS_FIELD_NUMBER: _ClassVar[int]
     TRIANGULATION_CACHE_HIT_FIELD_NUMBER: _ClassVar[int]
     HEATMAP_CACHE_HIT_FIELD_NUMBER: _ClassVar[int]
+    DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
     job_id: str
     status: JobStatus
     tour_ids: _containers.RepeatedScalarFieldContainer[str]
@@ -137,7 +140,8 @@ class PlanResult(_message.Message):
     timings: _containers.ScalarMap[str, float]
     triangulation_cache_hit: bool
     heatmap_cache_hit: bool
-    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ...) -> None: ...
+    deterministic: bool
+    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ..., deterministic: _Optional[bool] = ...) -> None: ...
 
 class ListSolversRequest(_message.Message):
     __slots__ = ()
