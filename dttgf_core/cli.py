@@ -62,11 +62,35 @@ def _json_params(text: str | None, what: str) -> dict:
     return val
 
 
+def _load_kernels(args: argparse.Namespace) -> None:
+    """Run the chosen solver and decoder once on a tiny instance, before the clock.
+
+    The first kernel call of a process imports numba, starts its code generator and
+    loads each compiled kernel from the cache: a few tenths of a second that would
+    otherwise come out of ``--time-limit``. Without a time limit the decoders end on
+    their own work bounds, which on 64 points are reached at once.
+    """
+    import numpy as np
+
+    from dttgf_core.pipeline import solve
+
+    t = time.perf_counter()
+    solve(np.random.default_rng(0).random((64, 2)), solver=args.solver, decoder=args.decoder,
+          warmup=args.warmup, seed=args.seed,
+          solver_params=_json_params(args.solver_params, "solver-params"),
+          decoder_params=_json_params(args.decoder_params, "decoder-params"))
+    if not args.quiet:
+        print(f"kernels loaded in {time.perf_counter() - t:.2f}s (not counted in "
+              "--time-limit)", file=sys.stderr)
+
+
 def _cmd_solve(args: argparse.Namespace) -> int:
     from dttgf_core.io import read_instance
     from dttgf_core.pipeline import solve
 
     coords = read_instance(args.input, args.format, args.instance)
+    if args.time_limit is not None:
+        _load_kernels(args)
     bar = ProgressBar(args.time_limit, enabled=not args.quiet)
     try:
         res = solve(coords, solver=args.solver, decoder=args.decoder, warmup=args.warmup,
@@ -92,6 +116,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from dttgf_core.bench import run_bench
 
+    if args.time_limit is not None:
+        _load_kernels(args)
     t = time.perf_counter()
     row = run_bench(args.set, data_dir=Path(args.data) if args.data else None,
                     count=args.count, solver=args.solver, decoder=args.decoder,
@@ -190,8 +216,9 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
                        help=f"decoder: {', '.join(DECODERS.names())} (default {defaults.DECODER})")
         _bool_opt(p, "warmup", "pseudo-RL warm-up (default: on for one-stage solvers)")
         p.add_argument("--time-limit", type=float, default=None, metavar="SEC",
-                       help="wall-clock budget for the whole call, used in full by every "
-                            "decoder but greedy (see below; default: none)")
+                       help="wall-clock budget for planning, used in full by every decoder "
+                            "but greedy (see below; default: none); the first load of the "
+                            "compiled kernels comes before it")
         p.add_argument("--deterministic", action="store_true",
                        help="make --time-limit a fixed work budget: the same call gives the "
                             "same tour on any machine load (it may take more or less time)")

@@ -61,3 +61,14 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys, content, args, 
 def test_cli_missing_file(capsys):
     assert main(["solve", "/nonexistent/x.csv", "-q"]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_cli_loads_the_kernels_before_a_time_limit_starts(tmp_path, capsys):
+    _, csv, _ = write_all(tmp_path)
+    out = tmp_path / "r.json"
+    assert main(["solve", str(csv), "--out", str(out), "--time-limit", "0.2"]) == 0
+    assert "kernels loaded in" in capsys.readouterr().err
+    assert not json.loads(out.read_text())["deterministic"]
+    # Without a time limit there is nothing to protect: no extra run.
+    assert main(["solve", str(csv), "--out", str(out)]) == 0
+    assert "kernels loaded in" not in capsys.readouterr().err
