@@ -62,13 +62,18 @@ def _json_params(text: str | None, what: str) -> dict:
     return val
 
 
+# Nominal seconds of the kernel-loading run (deterministic mode: a work count).
+_LOAD_WORK_S = 0.05
+
+
 def _load_kernels(args: argparse.Namespace) -> None:
     """Run the chosen solver and decoder once on a tiny instance, before the clock.
 
     The first kernel call of a process imports numba, starts its code generator and
     loads each compiled kernel from the cache: a few tenths of a second that would
-    otherwise come out of ``--time-limit``. Without a time limit the decoders end on
-    their own work bounds, which on 64 points are reached at once.
+    otherwise come out of ``--time-limit``. It runs in deterministic mode with a
+    small nominal budget, so that its work is bounded by counts whatever the user's
+    params (e.g. ``mcts`` with a long ``T`` and no patience).
     """
     import numpy as np
 
@@ -76,7 +81,7 @@ def _load_kernels(args: argparse.Namespace) -> None:
 
     t = time.perf_counter()
     solve(np.random.default_rng(0).random((64, 2)), solver=args.solver, decoder=args.decoder,
-          warmup=args.warmup, seed=args.seed,
+          warmup=args.warmup, seed=args.seed, time_limit=_LOAD_WORK_S, deterministic=True,
           solver_params=_json_params(args.solver_params, "solver-params"),
           decoder_params=_json_params(args.decoder_params, "decoder-params"))
     if not args.quiet:
