@@ -90,7 +90,8 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None) -> i
     if not url:
         url, redis_handle = start_embedded_redis()
         print(f"dttgf: embedded Redis at {url}", file=sys.stderr)
-    env = {**os.environ, "DTTGF_REDIS_URL": url, "DTTGF_WORKERS_PER_HOST": str(workers)}
+    env = {**os.environ, "DTTGF_REDIS_URL": url, "DTTGF_WORKERS_PER_HOST": str(workers),
+           "DTTGF_GRPC_HOST": host}
     if grpc_port is not None:
         env["DTTGF_GRPC_PORT"] = str(grpc_port)
     api_cmd = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", host,

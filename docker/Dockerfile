@@ -38,7 +38,8 @@ FROM python:${PYTHON_VERSION}-slim AS runtime
 ENV PATH=/opt/venv/bin:$PATH \
     NUMBA_CACHE_DIR=/opt/numba-cache \
     PYTHONUNBUFFERED=1 \
-    DTTGF_API_HOST=0.0.0.0
+    DTTGF_API_HOST=0.0.0.0 \
+    DTTGF_GRPC_HOST=0.0.0.0
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin dttgf
 COPY --from=build /opt/venv /opt/venv
 COPY --from=build --chown=dttgf:dttgf /opt/numba-cache /opt/numba-cache

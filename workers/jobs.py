@@ -47,6 +47,7 @@ class JobCallbacks:
         self._last_pub = 0.0
         self._last_poll = 0.0
         self._cancelled = False
+        self.lost = False
 
     def _publish(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -57,9 +58,11 @@ class JobCallbacks:
         frac = _STAGE_START.get(self.stage or "", 0.0)
         if self.stage in ("warmup", "decode"):
             frac = max(frac, min(0.99, elapsed / max(self.time_limit, 1e-9)))
-        self.store.update(self.job_id, progress={
-            "stage": self.stage, "fraction": round(frac, 4),
-            "best_length_m": self.best, "elapsed_s": round(elapsed, 3)})
+        if not self.store.update(self.job_id, progress={
+                "stage": self.stage, "fraction": round(frac, 4),
+                "best_length_m": self.best, "elapsed_s": round(elapsed, 3)}):
+            # Redis lost the job (flushed, restarted empty): nobody can read the result.
+            self.lost = True
 
     def on_stage_start(self, stage: str) -> None:
         self.stage = stage
@@ -82,7 +85,7 @@ class JobCallbacks:
         if not self._cancelled and now - self._last_poll >= self.cancel_poll:
             self._last_poll = now
             self._cancelled = bool(self.r.exists(cancel_key(self.job_id)))
-        return self._cancelled
+        return self._cancelled or self.lost
 
 
 def plan(job_id: str) -> None:

@@ -25,6 +25,9 @@ class Settings(BaseSettings):
     # Service endpoints.
     api_host: str = "127.0.0.1"
     api_port: int = 8000
+    # The gRPC server binds this address only (the image sets 0.0.0.0 inside its
+    # container; `dttgf serve --host` sets it to the API's host).
+    grpc_host: str = "127.0.0.1"
     grpc_port: int = 50051
     grpc_threads: int = Field(32, ge=1)
     # 100k sites are ~4 MB as messages; leave room for results and headroom.

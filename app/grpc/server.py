@@ -200,9 +200,13 @@ class HealthReporter(threading.Thread):
 
 
 def build_server(settings: Settings | None = None, port: int | None = None,
-                 host: str = "[::]") -> tuple[grpc.Server, int, HealthReporter]:
-    """A started server bound to ``port`` (0: any free port). Returns (server, port, health)."""
+                 host: str | None = None) -> tuple[grpc.Server, int, HealthReporter]:
+    """A started server bound to ``host`` (None: ``settings.grpc_host``) and ``port``
+    (None: ``settings.grpc_port``; 0: any free port). Returns (server, port, health)."""
     settings = settings or get_settings()
+    host = settings.grpc_host if host is None else host
+    if ":" in host and not host.startswith("["):
+        host = f"[{host}]"  # an IPv6 address in host:port form
     svc = PlannerService(connect(settings), settings)
     limit = settings.grpc_max_message_bytes
     server = grpc.server(futures.ThreadPoolExecutor(max_workers=settings.grpc_threads),

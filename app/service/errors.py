@@ -15,9 +15,18 @@ class BadRequestError(DTTGFError):
 
 
 class JobNotFoundError(DTTGFError):
-    def __init__(self, job_id: str) -> None:
+    def __init__(self, job_id: str, detail: str | None = None) -> None:
         self.job_id = job_id
-        super().__init__(f"no job with id {job_id!r}")
+        super().__init__(detail or f"no job with id {job_id!r}")
+
+
+class JobLostError(JobNotFoundError):
+    """What is left of a job's state is incomplete (Redis lost its data while the job
+    lived): reported as not found, with the reason, never as a server error."""
+
+    def __init__(self, job_id: str) -> None:
+        super().__init__(job_id, f"job {job_id!r} was lost: Redis no longer holds its state "
+                                 "(restarted or flushed without persistence); submit it again")
 
 
 class ResultNotReadyError(DTTGFError):

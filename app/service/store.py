@@ -20,7 +20,7 @@ import redis
 from redis.typing import EncodableT, FieldT
 
 from app.core.config import Settings
-from app.service.errors import JobNotFoundError, ServiceUnavailableError
+from app.service.errors import JobLostError, JobNotFoundError, ServiceUnavailableError
 
 RUNNING = "dttgf:running"
 
@@ -92,6 +92,18 @@ def _decode(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
     return out
 
 
+# HSET only when the hash exists, in one step (a check then a write could race a flush).
+_HSET_EXISTING = """
+if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+redis.call('HSET', KEYS[1], unpack(ARGV))
+return 1
+"""
+
+
+def _flat(fields: Mapping[FieldT, EncodableT]) -> list[EncodableT]:
+    return [x for kv in fields.items() for x in kv]
+
+
 def _encode(fields: Mapping[str, Any]) -> dict[FieldT, EncodableT]:
     return {k: json.dumps(v) if k in JSON_FIELDS else str(v) for k, v in fields.items()}
 
@@ -105,6 +117,7 @@ class JobStore:
     def __init__(self, r: redis.Redis, settings: Settings) -> None:
         self.r = r
         self.settings = settings
+        self._hset_existing = r.register_script(_HSET_EXISTING)
 
     def get(self, job_id: str) -> dict[str, Any]:
         try:
@@ -113,26 +126,33 @@ class JobStore:
             raise ServiceUnavailableError(f"redis: {exc}") from None
         if not raw:
             raise JobNotFoundError(job_id)
-        return _decode(raw)
+        h = _decode(raw)
+        if "status" not in h or "params" not in h:
+            raise JobLostError(job_id)
+        return h
 
-    def update(self, job_id: str, **fields: Any) -> None:
-        self.r.hset(job_key(job_id), mapping=_encode(fields))
+    def update(self, job_id: str, **fields: Any) -> bool:
+        """Set fields of an existing job. Returns False, writing nothing, when the job's
+        hash is gone: a write must never bring back a job as a shell of a few fields."""
+        return bool(self._hset_existing(keys=[job_key(job_id)], args=_flat(_encode(fields))))
 
     def start(self, job_id: str, worker: str, attempts: int) -> None:
         """Mark the job running on ``worker`` (its lease is the worker's to keep)."""
+        fields: dict[FieldT, EncodableT] = {"status": "running", "started_at": str(time.time()),
+                                            "worker": worker, "attempts": str(attempts)}
         p = self.r.pipeline()
-        p.hset(job_key(job_id), mapping={"status": "running", "started_at": str(time.time()),
-                                         "worker": worker, "attempts": str(attempts)})
+        self._hset_existing(keys=[job_key(job_id)], args=_flat(fields), client=p)
         p.sadd(RUNNING, job_id)
         p.execute()
 
     def finish(self, job_id: str, status: str, **fields: Any) -> None:
-        """Move to a terminal state and start the result TTL on every key of the job."""
+        """Move to a terminal state and start the result TTL on every key of the job.
+        A job whose hash is gone stays gone (nothing is written but the clean-up)."""
         ttl = self.settings.result_ttl_s
         enc = _encode(fields)
         enc.update(status=status, finished_at=str(time.time()))
         p = self.r.pipeline()
-        p.hset(job_key(job_id), mapping=enc)
+        self._hset_existing(keys=[job_key(job_id)], args=_flat(enc), client=p)
         for key in (job_key(job_id), sites_key(job_id)):
             p.expire(key, ttl)
         p.delete(cancel_key(job_id), lease_key(job_id))

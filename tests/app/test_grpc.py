@@ -216,3 +216,29 @@ def test_messages_carry_the_deterministic_mode() -> None:
                      length_m=3.0, n_sites=3, solver="softdist", decoder="ls", seed=0,
                      warmup=False, deterministic=True, timings={}, cache={})
     assert result_msg(res).deterministic
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Local addresses (hex, as the kernel lists them) of listening TCP sockets on ``port``."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as fh:
+            for line in fh.readlines()[1:]:
+                local, state = line.split()[1], line.split()[3]
+                addr, hexport = local.split(":")
+                if state == "0A" and int(hexport, 16) == port:
+                    found.add(addr)
+    return found
+
+
+def test_grpc_listens_on_the_configured_host_only(redis_client: redis.Redis) -> None:
+    server, port, rep = build_server(make_settings(grpc_host="127.0.0.1"), port=0)
+    try:
+        # 127.0.0.1 as /proc/net/tcp writes it (little-endian), plain or IPv4-mapped in
+        # tcp6 (gRPC may open a dual-stack socket), and nothing else: no 0.0.0.0 or [::]
+        # socket that every interface would reach.
+        found = _listening_addresses(port)
+        assert found and found <= {"0100007F", "0000000000000000FFFF00000100007F"}, found
+    finally:
+        rep.stop_event.set()
+        server.stop(grace=0)

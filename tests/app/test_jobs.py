@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from app.api.main import create_app
 from app.service.jobs import DETERMINISTIC_TIMEOUT_FACTOR, PlannerService, rq_job_id
 from app.service.schemas import PlanRequest
-from app.service.store import heat_key, tri_key
+from app.service.store import RUNNING, heat_key, job_key, sites_key, tri_key
 from dttgf_core.subsolvers.softdist import SoftDist
 from tests.app.conftest import (
     WorkerPool,
@@ -247,6 +247,33 @@ def test_deterministic_jobs_repeat_their_tour(client: TestClient, pool: WorkerPo
     plain = client.post("/v1/jobs", json={**body, "deterministic": False}).json()["job_id"]
     assert wait_status(client, plain, TERMINAL)["status"] == "succeeded"
     assert not client.get(f"/v1/jobs/{plain}/result").json()["deterministic"]
+
+
+def test_a_job_whose_state_redis_lost_stays_lost(client: TestClient, pool: WorkerPool,
+                                                 redis_client: redis.Redis) -> None:
+    job_id = client.post("/v1/jobs", json={"sites": planar_sites(2000, 23),
+                                           "time_limit_s": 20}).json()["job_id"]
+    wait_status(client, job_id, {"running"})
+    # What a FLUSHALL or an empty restart does to this job while its worker runs it.
+    redis_client.delete(job_key(job_id), sites_key(job_id))
+    gone = client.get(f"/v1/jobs/{job_id}")
+    assert gone.status_code == 404 and gone.headers["content-type"].startswith(
+        "application/problem+json")
+    # The worker notices at its next progress write and stops, long before its 20 s,
+    # without bringing the job back as a shell of progress fields.
+    deadline = time.monotonic() + 10
+    while redis_client.sismember(RUNNING, job_id):
+        assert time.monotonic() < deadline, "the worker kept running a lost job"
+        time.sleep(0.05)
+    assert not redis_client.exists(job_key(job_id))
+    assert client.get(f"/v1/jobs/{job_id}").status_code == 404
+    # A shell left by an older writer is reported as lost, with the reason, not a 500.
+    redis_client.hset(job_key(job_id), mapping={"progress": "{}"})
+    try:
+        lost = client.get(f"/v1/jobs/{job_id}")
+        assert lost.status_code == 404 and "was lost" in lost.json()["detail"]
+    finally:
+        redis_client.delete(job_key(job_id))
 
 
 def test_redis_down_gives_503_then_recovers(tmp_path: Path) -> None:
