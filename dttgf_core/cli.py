@@ -62,31 +62,16 @@ def _json_params(text: str | None, what: str) -> dict:
     return val
 
 
-# Nominal seconds of the kernel-loading run (deterministic mode: a work count).
-_LOAD_WORK_S = 0.05
-
-
 def _load_kernels(args: argparse.Namespace) -> None:
-    """Run the chosen solver and decoder once on a tiny instance, before the clock.
+    """Load the chosen solver's and decoder's kernels before ``--time-limit`` starts
+    (:func:`dttgf_core.pipeline.load_kernels`)."""
+    from dttgf_core.pipeline import load_kernels
 
-    The first kernel call of a process imports numba, starts its code generator and
-    loads each compiled kernel from the cache: a few tenths of a second that would
-    otherwise come out of ``--time-limit``. It runs in deterministic mode with a
-    small nominal budget, so that its work is bounded by counts whatever the user's
-    params (e.g. ``mcts`` with a long ``T`` and no patience).
-    """
-    import numpy as np
-
-    from dttgf_core.pipeline import solve
-
-    t = time.perf_counter()
-    solve(np.random.default_rng(0).random((64, 2)), solver=args.solver, decoder=args.decoder,
-          warmup=args.warmup, seed=args.seed, time_limit=_LOAD_WORK_S, deterministic=True,
-          solver_params=_json_params(args.solver_params, "solver-params"),
-          decoder_params=_json_params(args.decoder_params, "decoder-params"))
+    secs = load_kernels(solver=args.solver, decoder=args.decoder, warmup=args.warmup,
+                        solver_params=_json_params(args.solver_params, "solver-params"),
+                        decoder_params=_json_params(args.decoder_params, "decoder-params"))
     if not args.quiet:
-        print(f"kernels loaded in {time.perf_counter() - t:.2f}s (not counted in "
-              "--time-limit)", file=sys.stderr)
+        print(f"kernels loaded in {secs:.2f}s (not counted in --time-limit)", file=sys.stderr)
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:

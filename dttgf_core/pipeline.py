@@ -224,15 +224,14 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
     wu_params = build_params(WarmupParams, "warmup_params", warmup_params or {})
     sp = build_params(SamplingParams, "sampling_params", sampling_params or {})
     deadline = None if time_limit is None or deterministic else t0 + time_limit
+    if warmup is None:
+        warmup = isinstance(sub, OneStageSolver)
     work_s = None
     if deterministic and time_limit is not None:
-        warms = warmup if warmup is not None else isinstance(sub, OneStageSolver)
-        work_s = time_limit * (1.0 - WARMUP_SHARE if warms else 1.0)
+        work_s = time_limit * (1.0 - WARMUP_SHARE if warmup else 1.0)
     ctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb,
                         length_scale=inst.scale, t0=t0, work_s=work_s)
     st = _Stages(cb)
-    if warmup is None:
-        warmup = isinstance(sub, OneStageSolver)
     unit = inst.unit
     hstats = HeatmapStats(0, 0, 0, 0)
     graph_cached = heatmap_cached = False
@@ -304,3 +303,29 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
         # The warm-up's best S+2-opt tour is a valid answer too; never return worse.
         tour = fallback
     return finish(tour, heatmap)
+
+
+# Nominal seconds of a kernel-loading run (deterministic mode: a work count).
+LOAD_WORK_S = 0.05
+
+
+def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
+                 decoder: str = defaults.DECODER, warmup: bool | None = None,
+                 solver_params: dict[str, Any] | None = None,
+                 decoder_params: dict[str, Any] | None = None) -> float:
+    """Solve ``n`` random points once so that the numba kernels this configuration
+    reaches are loaded (or compiled, on a cold cache) and learned models are in
+    memory. Returns seconds.
+
+    A process's first kernel call imports numba, starts its code generator and loads
+    the kernel from the cache; callers with a time limit (the CLI, the workers) pay
+    that here instead of inside it. The run is in deterministic mode with a budget
+    of :data:`LOAD_WORK_S` nominal seconds: no deadline can cut it before it reaches
+    a kernel, however long compiling takes, and its work is bounded by counts
+    whatever the params (e.g. ``mcts`` with a long ``T`` and no patience).
+    """
+    t = time.perf_counter()
+    solve(np.random.default_rng(0).random((n, 2)), solver=solver, decoder=decoder,
+          warmup=warmup, time_limit=LOAD_WORK_S, deterministic=True,
+          solver_params=solver_params, decoder_params=decoder_params)
+    return time.perf_counter() - t

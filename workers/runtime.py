@@ -48,20 +48,6 @@ def configure_threads(settings: Settings) -> dict[str, str]:
     return {k: os.environ[k] for k in env}
 
 
-# Bounds on the preload's decoding work: under the safety-net deadline below,
-# these decoders would otherwise search until it (a time limit is a budget to use).
-_PRELOAD_DECODER_PARAMS: dict[str, dict[str, object]] = {
-    "ls": {"max_kicks": 20},
-    "mcts": {"T": None, "max_restarts": 1},
-    "sample2opt": {"samples": 2},
-    "greedy": {},
-}
-# Only a safety net: a deadline that passes while the first kernels compile
-# (a cold cache) ends a search before it reaches the others, which the first
-# job would then compile inside its own time limit.
-_PRELOAD_TIME_LIMIT_S = 300.0
-
-
 def preload(torch_device: str = "auto") -> float:
     """Import the pipeline and call the numba kernels of every sub-solver, the
     warm-up and every decoder (with default params) once on a tiny instance, so
@@ -70,14 +56,13 @@ def preload(torch_device: str = "auto") -> float:
     Returns seconds.
 
     Each sub-solver runs once with the cheapest decoder, the warm-up once, and
-    each decoder once over ``softdist`` with its work bounded by count, not by
-    time, so that every kernel is reached however long compiling takes.
+    each decoder once over ``softdist``, through
+    :func:`dttgf_core.pipeline.load_kernels`: work bounded by counts, not by time,
+    so that every kernel is reached however long compiling takes.
     """
-    import numpy as np
-
-    import dttgf_core
     from dttgf_core.decoders import DECODERS
     from dttgf_core.errors import ModelError
+    from dttgf_core.pipeline import load_kernels
     from dttgf_core.subsolvers import SUBSOLVERS
 
     t = time.perf_counter()
@@ -91,20 +76,16 @@ def preload(torch_device: str = "auto") -> float:
     else:
         learned = True
         set_default_device(torch_device)
-    pts = np.random.default_rng(0).random((120, 2))
     for solver in SUBSOLVERS.names():
         try:
-            dttgf_core.solve(pts, solver=solver, decoder="greedy", warmup=False,
-                             time_limit=_PRELOAD_TIME_LIMIT_S,
-                             solver_params={"subgraph_size": 30})
+            load_kernels(n=120, solver=solver, decoder="greedy", warmup=False,
+                         solver_params={"subgraph_size": 30})
         except ModelError:
             if learned:
                 raise
-    dttgf_core.solve(pts, solver="insertion", decoder="greedy", warmup=True,
-                     time_limit=_PRELOAD_TIME_LIMIT_S)
+    load_kernels(n=120, solver="insertion", decoder="greedy", warmup=True)
     for decoder in DECODERS.names():
-        dttgf_core.solve(pts, decoder=decoder, time_limit=_PRELOAD_TIME_LIMIT_S,
-                         decoder_params=_PRELOAD_DECODER_PARAMS.get(decoder))
+        load_kernels(n=120, decoder=decoder)
     return time.perf_counter() - t
 
 

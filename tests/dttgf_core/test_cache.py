@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dttgf_core import MemoryCache, SolveStats, StageCache, solve
+from dttgf_core import MemoryCache, NullCallbacks, SolveStats, StageCache, solve
 from dttgf_core.cache import graph_digest, heatmap_digest
 from dttgf_core.graph import EdgeSet, Heatmap
 from dttgf_core.instance import make_instance
@@ -18,17 +18,8 @@ from tests.naive import is_permutation
 HEAT_STAGES = {"delaunay", "sampling", "subsolve", "merge"}
 
 
-class StopAtOnce:
+class StopAtOnce(NullCallbacks):
     """Callbacks that ask to stop from the first poll on."""
-
-    def on_stage_start(self, stage: str) -> None:
-        pass
-
-    def on_stage_end(self, stage: str, seconds: float) -> None:
-        pass
-
-    def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
-        pass
 
     def should_stop(self) -> bool:
         return True

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 import dttgf_core
 from dttgf_core import DECODERS, SUBSOLVERS, InvalidInputError, UnknownNameError, solve
 from dttgf_core.instance import make_instance
+from dttgf_core.pipeline import load_kernels
 from dttgf_core.subsolvers import OneStageSolver
 from tests.naive import brute_force_tour, is_permutation, tour_length
 
@@ -143,3 +144,17 @@ def test_unknown_solver_lists_valid_names():
     with pytest.raises(UnknownNameError) as err:
         solve(np.zeros((5, 2)), solver="pomo2")
     assert all(name in str(err.value) for name in SUBSOLVERS.names())
+
+
+# Params under which each decoder, given a deadline or no limit, would search for an hour.
+LONG_SEARCH: dict[str, dict[str, object]] = {
+    "ls": {"stall_kicks": 10**9, "time_budget": 3600.0},
+    "mcts": {"T": 3600.0, "patience": None},
+    "sample2opt": {"samples": 10**7},
+}
+
+
+@pytest.mark.parametrize("decoder", DECODERS.names())
+def test_loading_kernels_is_bounded_whatever_the_params(decoder: str) -> None:
+    # The CLI and the worker preload call this before any job; it must not search.
+    assert load_kernels(decoder=decoder, decoder_params=LONG_SEARCH.get(decoder)) < 60.0

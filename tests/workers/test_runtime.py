@@ -38,12 +38,3 @@ def test_the_job_context_comes_from_rq_only_inside_a_job():
     for fn in (current_connection, current_worker_name):
         with pytest.raises(RuntimeError, match="RQ"):
             fn()
-
-
-def test_the_preload_bounds_the_work_of_every_decoder():
-    # The preload decodes under a long safety-net deadline, which every decoder but
-    # greedy would use in full: each needs a work bound of its own here.
-    from dttgf_core.decoders import DECODERS
-    from workers.runtime import _PRELOAD_DECODER_PARAMS
-
-    assert sorted(_PRELOAD_DECODER_PARAMS) == DECODERS.names()
