@@ -21,13 +21,14 @@ from dttgf_core.graph import EdgeSet, Heatmap
 from dttgf_core.instance import expand_tour, make_instance, tour_length
 from dttgf_core.merging import HeatmapMerger
 from dttgf_core.params import build_params
+from dttgf_core.routing import Fleet, Plan, RoutingParams, plan_routes, routing_share
 from dttgf_core.sampling import SamplingParams, sample_subgraphs
 from dttgf_core.subsolvers import OneStageSolver, SubSolver, get_subsolver
 from dttgf_core.warmup import WarmupParams, WarmupResult, warm_up
 
 R = TypeVar("R")
 
-STAGES = ("delaunay", "sampling", "subsolve", "merge", "warmup", "decode")
+STAGES = ("delaunay", "sampling", "subsolve", "merge", "warmup", "decode", "route")
 
 # Sub-graphs solved per sub-solver call: bounds the (k, s, s) sub-heatmap
 # memory (2048 * 50 * 50 * 8 B = 41 MB) and lets a deadline or a cancel
@@ -106,6 +107,9 @@ class SolveResult:
         stats: counts and flags, see :class:`SolveStats`.
         heatmap: the final heatmap over the distinct points (unit square), or None
             when the instance was trivial.
+        plan: the routes (:class:`~dttgf_core.routing.Plan`); without a fleet, one
+            closed route from ``home`` through every site (``tour`` rotated to start
+            there). ``tour`` and ``length`` are the giant tour the routes were split from.
     """
 
     tour: np.ndarray
@@ -115,6 +119,7 @@ class SolveResult:
     seed: int
     timings: dict[str, float]
     stats: SolveStats
+    plan: Plan
     heatmap: Heatmap | None = None
 
 
@@ -179,7 +184,10 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
           decoder_params: dict[str, Any] | None = None,
           warmup_params: dict[str, Any] | None = None,
           sampling_params: dict[str, Any] | None = None,
-          cache: StageCache | None = None, deterministic: bool = False) -> SolveResult:
+          cache: StageCache | None = None, deterministic: bool = False,
+          home: int = 0, fleet: Fleet | None = None,
+          routing_params: dict[str, Any] | None = None,
+          hold_s: np.ndarray | None = None) -> SolveResult:
     """Plan a tour with DTTGF.
 
     Args:
@@ -207,6 +215,14 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
             then take more or less wall time than ``time_limit``; a cancel still
             stops it. Without a time limit every call is deterministic already.
         callbacks: stage start/end, improvements and the cancel poll.
+        home: the row of ``coords`` that routes start at unless a vehicle names its own
+            start (without a fleet: where the one closed route starts).
+        fleet: the vehicles and the objective (:class:`~dttgf_core.routing.Fleet`);
+            None is one vehicle flying one closed route. With a fleet the giant tour
+            gets ``1 - routing_share`` of the time limit and the routing stage (split,
+            inter-route moves, per-route local search) the rest.
+        routing_params: :class:`~dttgf_core.routing.RoutingParams` fields.
+        hold_s: float64 (n,) loiter seconds per site, for route durations (None: 0).
         cache: where the Delaunay graph and the merged heatmap are looked up
             before their stages run, and stored after (see
             :mod:`dttgf_core.cache`; e.g. a :class:`~dttgf_core.cache.MemoryCache`).
@@ -219,17 +235,27 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
     if time_limit is not None and not time_limit > 0:
         raise InvalidInputError("time_limit", f"must be > 0 seconds, got {time_limit}")
     inst = make_instance(coords)
+    if isinstance(home, bool) or not 0 <= int(home) < inst.n:
+        raise InvalidInputError("home", f"row {home!r} is not one of the {inst.n} sites")
+    rparams = build_params(RoutingParams, "routing_params", routing_params or {})
+    resolved = fleet.resolved(inst.n, int(home)) if fleet is not None else None
+    share = routing_share(resolved) if resolved is not None else 0.0
     sub = get_subsolver(solver, **(solver_params or {}))
     dec = get_decoder(decoder, **(decoder_params or {}))
     wu_params = build_params(WarmupParams, "warmup_params", warmup_params or {})
     sp = build_params(SamplingParams, "sampling_params", sampling_params or {})
-    deadline = None if time_limit is None or deterministic else t0 + time_limit
+    deadline: float | None = None
+    tour_deadline: float | None = None
+    if time_limit is not None and not deterministic:
+        deadline = t0 + time_limit
+        # The giant tour's own deadline leaves the routing stage its share.
+        tour_deadline = t0 + time_limit * (1.0 - share)
     if warmup is None:
         warmup = isinstance(sub, OneStageSolver)
     work_s = None
     if deterministic and time_limit is not None:
-        work_s = time_limit * (1.0 - WARMUP_SHARE if warmup else 1.0)
-    ctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb,
+        work_s = time_limit * (1.0 - share) * (1.0 - WARMUP_SHARE if warmup else 1.0)
+    ctx = SearchContext(seed=seed, deadline=tour_deadline, callbacks=cb,
                         length_scale=inst.scale, t0=t0, work_s=work_s)
     st = _Stages(cb)
     unit = inst.unit
@@ -239,6 +265,13 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
 
     def finish(unique_tour: np.ndarray, hm: Heatmap | None) -> SolveResult:
         tour = expand_tour(inst, unique_tour.astype(np.int32))
+        rctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb, stage="route",
+                             length_scale=1.0, t0=t0,
+                             work_s=None if not deterministic or time_limit is None
+                             else time_limit * share)
+        plan = st.run("route", plan_routes, inst.coords, tour, resolved, int(home), rctx,
+                      rparams, hold_s=hold_s)
+        ctx.cancelled = ctx.cancelled or rctx.cancelled
         stats = SolveStats(
             n=inst.n, n_unique=inst.n_unique, subgraphs=hstats.subgraphs,
             subgraphs_solved=hstats.subgraphs_solved, subgraph_size=hstats.subgraph_size,
@@ -252,7 +285,7 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
             deterministic=deadline is None, elapsed_s=time.monotonic() - t0)
         return SolveResult(tour=tour, length=tour_length(inst.coords, tour), solver=solver,
                            decoder=decoder, seed=seed, timings=st.timings, stats=stats,
-                           heatmap=hm)
+                           plan=plan, heatmap=hm)
 
     if inst.n_unique <= 3:
         # Every order of at most three points is the same closed tour.
