@@ -12,8 +12,10 @@ import redis
 from app.core.config import Settings, get_settings
 from app.service import codec, geo
 from app.service.cache import RedisStageCache
+from app.service.plans import check_cover, job_fleet, name_site, route_results
 from app.service.schemas import PlanResult
 from app.service.store import JobStore, as_bytes, cancel_key, sites_key
+from dttgf_core.errors import InvalidInputError
 from workers.runtime import Lease, current_connection, current_worker_name
 
 log = logging.getLogger("dttgf.worker")
@@ -21,7 +23,7 @@ log = logging.getLogger("dttgf.worker")
 # Progress fraction at the start of each stage; the decode stage then moves
 # with elapsed time against the time limit.
 _STAGE_START = {"delaunay": 0.0, "sampling": 0.03, "subsolve": 0.05, "merge": 0.25,
-                "warmup": 0.27, "decode": 0.35}
+                "warmup": 0.27, "decode": 0.35, "route": 0.7}
 
 
 def host_solver_params(settings: Any, solver: str, params: dict[str, Any]) -> dict[str, Any]:
@@ -56,7 +58,7 @@ class JobCallbacks:
         self._last_pub = now
         elapsed = now - self.t0
         frac = _STAGE_START.get(self.stage or "", 0.0)
-        if self.stage in ("warmup", "decode"):
+        if self.stage in ("warmup", "decode", "route"):
             frac = max(frac, min(0.99, elapsed / max(self.time_limit, 1e-9)))
         if not self.store.update(self.job_id, progress={
                 "stage": self.stage, "fraction": round(frac, 4),
@@ -128,28 +130,38 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
     blob = r.get(sites_key(job_id))
     if blob is None:
         raise RuntimeError("the job's sites expired before it ran")
-    raw = codec.unpack(as_bytes(blob))["coords"]
+    arrays = codec.unpack(as_bytes(blob))
+    raw = arrays["coords"]
     is_geo = h["kind"] == "geo"
     coords = geo.project(raw[:, 0], raw[:, 1]) if is_geo else raw
     n = coords.shape[0]
+    ids = h.get("ids")
+    home = int(params["home"])
+    hold = arrays.get("hold_s")
+    hold_s = None if hold is None else np.nan_to_num(np.asarray(hold, dtype=np.float64))
 
     cb = JobCallbacks(r, store, job_id, params["time_limit_s"], settings.progress_interval_s,
                       settings.cancel_poll_s)
-    res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
-                           warmup=params["warmup"], time_limit=params["time_limit_s"],
-                           deterministic=bool(params.get("deterministic", False)),
-                           seed=params["seed"], callbacks=cb,
-                           solver_params=host_solver_params(settings, params["solver"],
-                                                            params["solver_params"]),
-                           decoder_params=params["decoder_params"],
-                           cache=RedisStageCache(r, settings))
+    try:
+        res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
+                               warmup=params["warmup"], time_limit=params["time_limit_s"],
+                               deterministic=bool(params.get("deterministic", False)),
+                               seed=params["seed"], callbacks=cb,
+                               solver_params=host_solver_params(settings, params["solver"],
+                                                                params["solver_params"]),
+                               decoder_params=params["decoder_params"],
+                               cache=RedisStageCache(r, settings), home=home,
+                               fleet=job_fleet(params, ids, n), hold_s=hold_s)
+    except InvalidInputError as exc:
+        # Found only while planning: the job fails naming the site by the client's id.
+        raise name_site(exc, ids) from None
 
     tour = res.tour.astype(np.int64)
-    home = int(params["home"])
     start = int(np.flatnonzero(tour == home)[0])
     tour = np.roll(tour, -start)
     length_m = geo.geodesic_length(raw[:, 0], raw[:, 1], tour) if is_geo else res.length
-    ids = h.get("ids")
+    check_cover(res.plan, n)
+    routes, totals = route_results(res.plan, raw, is_geo, ids)
     # A cancelled solve still returns its best tour: the job keeps it as its result.
     return PlanResult(
         job_id=job_id, status="cancelled" if res.stats.cancelled else "succeeded",
@@ -157,4 +169,5 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
         length_m=float(length_m), n_sites=n, solver=res.solver, decoder=res.decoder,
         seed=res.seed, warmup=res.stats.warmup, deterministic=res.stats.deterministic,
         timings={k: round(v, 6) for k, v in res.timings.items()},
-        cache={"triangulation": res.stats.graph_cached, "heatmap": res.stats.heatmap_cached})
+        cache={"triangulation": res.stats.graph_cached, "heatmap": res.stats.heatmap_cached},
+        objective=params.get("objective", "min_total"), routes=routes, totals=totals)

@@ -4,11 +4,19 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Response, status
+from fastapi import APIRouter, Depends, Query, Response, status
 
 from app.api.deps import get_service
 from app.service.jobs import PlannerService, catalog
-from app.service.schemas import Catalog, JobView, PlanRequest, PlanResult, SubmitResponse
+from app.service.schemas import (
+    EXPORT_MEDIA_TYPES,
+    Catalog,
+    ExportFormat,
+    JobView,
+    PlanRequest,
+    PlanResult,
+    SubmitResponse,
+)
 
 router = APIRouter(prefix="/v1")
 Service = Annotated[PlannerService, Depends(get_service)]
@@ -32,11 +40,39 @@ def get_job(job_id: str, svc: Service) -> JobView:
     return svc.view(job_id)
 
 
+# The files of ?format= (beside the JSON result), for the OpenAPI document.
+_FILES: dict[str, Any] = {
+    "application/json": {"schema": {"$ref": "#/components/schemas/PlanResult"}},
+    **{mt: {"schema": {"type": "string", "format": "binary" if mt == "application/zip"
+                       else "text"}}
+       for mt in sorted({*EXPORT_MEDIA_TYPES.values(), "application/zip"} - {"application/json"})},
+}
+
+
 @router.get("/jobs/{job_id}/result", response_model=PlanResult,
-            responses={404: PROBLEM, 409: PROBLEM, 503: PROBLEM})
-def get_result(job_id: str, svc: Service) -> PlanResult:
-    """The tour, starting at home; 409 until the job has finished with a tour."""
-    return svc.result(job_id)
+            responses={200: {"description": "the result (JSON), or with format= the file "
+                             "(Content-Disposition names it)", "content": _FILES},
+                       404: PROBLEM, 409: PROBLEM, 422: PROBLEM, 503: PROBLEM})
+def get_result(
+    job_id: str, svc: Service,
+    format: Annotated[ExportFormat | None, Query(
+        description="a file instead of the JSON result: geojson (application/geo+json; "
+        "routes as LineStrings, sites as Points), qgc-plan (QGroundControl .plan, "
+        "application/json), wpl (MAVLink waypoint list QGC WPL 110, text/plain) or csv "
+        "(text/csv, one row per site in flying order). A mission format (qgc-plan, wpl) "
+        "with several routes and no route= is a zip (application/zip) with one mission "
+        "file per route. geojson, qgc-plan and wpl need lat/lon sites")] = None,
+    route: Annotated[int | None, Query(
+        ge=0, description="only this route: its 0-based index in the result's routes "
+        "(needs format)")] = None,
+) -> Any:
+    """The routes (and the tour, starting at home); 409 until the job has finished with
+    a plan. A cancelled job's result is its best plan so far."""
+    if format is None:
+        return svc.result(job_id, route=route)
+    f = svc.result_file(job_id, format, route)
+    return Response(content=f.data, media_type=f.media_type,
+                    headers={"Content-Disposition": f'attachment; filename="{f.filename}"'})
 
 
 @router.delete("/jobs/{job_id}", response_model=JobView, responses={404: PROBLEM, 503: PROBLEM})

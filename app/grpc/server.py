@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent import futures
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
@@ -26,9 +26,12 @@ from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.service.errors import field_path, grpc_code_name
 from app.service.jobs import PlannerService, catalog
-from app.service.schemas import TERMINAL, JobView, PlanRequest, PlanResult
+from app.service.schemas import TERMINAL, JobView, PlanRequest, PlanResult, RouteResult
 from app.service.store import connect
 from dttgf_core.errors import DTTGFError, InvalidInputError
+
+if TYPE_CHECKING:
+    from dttgf_core.export import Export
 
 log = logging.getLogger("dttgf.grpc")
 SERVICE_NAME = pb.DESCRIPTOR.services_by_name["RoutePlanner"].full_name
@@ -55,11 +58,15 @@ def to_plan_request(msg: pb.PlanRequest) -> PlanRequest:
     sites = []
     for s in msg.sites:
         d: dict[str, Any] = {}
-        for name in ("id", "lat", "lon", "x", "y"):
+        for name in ("id", "lat", "lon", "x", "y", "alt_m", "hold_s"):
             if s.HasField(name):
                 d[name] = getattr(s, name)
         sites.append(d)
     body: dict[str, Any] = {"sites": sites, "seed": msg.seed}
+    if msg.vehicles:
+        body["vehicles"] = [_vehicle(v) for v in msg.vehicles]
+    if msg.objective:
+        body["objective"] = msg.objective
     which = msg.WhichOneof("home")
     if which:
         body["home"] = getattr(msg, which)
@@ -77,6 +84,33 @@ def to_plan_request(msg: pb.PlanRequest) -> PlanRequest:
     return PlanRequest(**body)
 
 
+def _vehicle(v: pb.Vehicle) -> dict[str, Any]:
+    """pb.Vehicle -> the REST VehicleSpec's JSON (unset fields left out: their defaults)."""
+    d: dict[str, Any] = {}
+    for name in ("id", "count", "max_distance_m", "max_sites", "speed_m_s", "sorties"):
+        if v.HasField(name):
+            d[name] = getattr(v, name)
+    start = v.WhichOneof("start")
+    if start:
+        d["start"] = getattr(v, start)
+    end = v.WhichOneof("end")
+    if end == "open":
+        d["end"] = None if v.open else "start"
+    elif end:
+        d["end"] = getattr(v, end)
+    return d
+
+
+def route_msg(r: RouteResult) -> pb.Route:
+    msg = pb.Route(vehicle=r.vehicle, vehicle_type=r.vehicle_type, sortie=r.sortie,
+                   site_ids=[str(s) for s in r.sites], site_indices=r.site_indices,
+                   length_m=r.length_m, closed=r.closed,
+                   coordinates=[c for pair in r.coordinates for c in pair])
+    if r.duration_s is not None:
+        msg.duration_s = r.duration_s
+    return msg
+
+
 def job_msg(v: JobView) -> pb.Job:
     p = v.progress
     prog = pb.Progress(stage=p.stage or "", fraction=p.fraction, elapsed_s=p.elapsed_s)
@@ -88,14 +122,24 @@ def job_msg(v: JobView) -> pb.Job:
                   n_sites=v.n_sites or 0, attempts=v.attempts)
 
 
-def result_msg(r: PlanResult) -> pb.PlanResult:
-    return pb.PlanResult(
+def result_msg(r: PlanResult, file: Export | None = None) -> pb.PlanResult:
+    msg = pb.PlanResult(
         job_id=r.job_id, status=_STATUS[r.status], tour_ids=[str(t) for t in r.tour],
         tour_indices=r.tour_indices, length_m=r.length_m, n_sites=r.n_sites, solver=r.solver,
         decoder=r.decoder, seed=r.seed, warmup=r.warmup, deterministic=r.deterministic,
         timings=r.timings,
         triangulation_cache_hit=r.cache.get("triangulation", False),
-        heatmap_cache_hit=r.cache.get("heatmap", False))
+        heatmap_cache_hit=r.cache.get("heatmap", False),
+        routes=[route_msg(x) for x in r.routes], objective=r.objective)
+    if r.totals is not None:
+        t = r.totals
+        msg.totals.CopyFrom(pb.Totals(length_m=t.length_m, max_route_m=t.max_route_m,
+                                      max_vehicle_m=t.max_vehicle_m, n_routes=t.n_routes,
+                                      n_vehicles_used=t.n_vehicles_used))
+    if file is not None:
+        msg.file.CopyFrom(pb.File(data=file.data, media_type=file.media_type,
+                                  filename=file.filename))
+    return msg
 
 
 def _mapped(fn: Callable) -> Callable:
@@ -133,8 +177,13 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
         return job_msg(self.svc.cancel(request.job_id))
 
     @_mapped
-    def GetResult(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.PlanResult:
-        return result_msg(self.svc.result(request.job_id))
+    def GetResult(self, request: pb.ResultRequest,
+                  context: grpc.ServicerContext) -> pb.PlanResult:
+        route = request.route if request.HasField("route") else None
+        if not request.format:
+            return result_msg(self.svc.result(request.job_id, route=route))
+        file = self.svc.result_file(request.job_id, request.format, route)
+        return result_msg(self.svc.result(request.job_id), file)
 
     @_mapped
     def Plan(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.PlanResult:

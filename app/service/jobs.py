@@ -11,11 +11,13 @@ async) its job was sent to.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
+import re
 import time
 import uuid
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import redis
@@ -23,7 +25,8 @@ from rq import Queue
 
 from app.core.config import Settings
 from app.service import codec
-from app.service.errors import ResultNotReadyError, ServiceUnavailableError
+from app.service.errors import JobLostError, ResultNotReadyError, ServiceUnavailableError
+from app.service.plans import job_fleet, name_site, plan_for_export, site_arrays, site_table
 from app.service.schemas import (
     TERMINAL,
     Catalog,
@@ -37,6 +40,7 @@ from app.service.schemas import (
 from app.service.store import (
     RUNNING,
     JobStore,
+    as_bytes,
     cancel_key,
     job_key,
     sites_key,
@@ -45,7 +49,12 @@ from app.service.store import (
 from dttgf_core.errors import InvalidInputError, TooLargeError
 from dttgf_core.registry import Registry
 
+if TYPE_CHECKING:
+    from dttgf_core.export import Export
+    from dttgf_core.routing import Fleet
+
 PLAN_FUNC = "workers.jobs.plan"
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
 
 def rq_job_id(job_id: str, attempt: int) -> str:
@@ -135,11 +144,32 @@ class PlannerService:
             home = req.home_index()
         except ValueError as exc:
             raise InvalidInputError("home", str(exc)) from None
-        return {"solver": req.solver, "decoder": req.decoder, "warmup": req.warmup,
-                "time_limit_s": tl, "deterministic": req.deterministic, "seed": req.seed,
-                "home": home,
-                "solver_params": req.solver_params or {},
-                "decoder_params": req.decoder_params or {}}
+        out: dict[str, Any] = {
+            "solver": req.solver, "decoder": req.decoder, "warmup": req.warmup,
+            "time_limit_s": tl, "deterministic": req.deterministic, "seed": req.seed,
+            "home": home, "solver_params": req.solver_params or {},
+            "decoder_params": req.decoder_params or {}}
+        if req.vehicles is not None:
+            out["vehicles"] = [v.spec() for v in req.vehicles]
+            out["objective"] = req.objective
+            ids = req.site_ids()
+            fleet = job_fleet(out, ids, n)  # names vehicles[k].start etc.
+            if fleet is not None:
+                self.check_feasible(req, fleet, ids)
+        return out
+
+    @staticmethod
+    def check_feasible(req: PlanRequest, fleet: Fleet, ids: list[Any] | None) -> None:
+        """The infeasibilities found without planning (a site out of every start's range,
+        more sites than the fleet can take, ...), on the coordinates the worker plans on
+        (metres; lat/lon projected), before the job is queued. Raises InvalidInputError
+        naming the site by its row and id."""
+        from dttgf_core.routing.feasibility import check_feasible
+
+        try:
+            check_feasible(job_coords(req), fleet)
+        except InvalidInputError as exc:
+            raise name_site(exc, ids) from None
 
     # ------------------------------------------------------------ jobs
     def submit(self, req: PlanRequest, *, sync: bool = False) -> JobView:
@@ -159,17 +189,15 @@ class PlannerService:
     def _submit(self, req: PlanRequest, *, sync: bool) -> tuple[str, dict[str, Any]]:
         params = self.validate(req, sync=sync)
         job_id = uuid.uuid4().hex
-        if req.kind == "geo":
-            coords = np.array([(s.lat, s.lon) for s in req.sites], dtype=np.float64)
-        else:
-            coords = np.array([(s.x, s.y) for s in req.sites], dtype=np.float64)
-        ids = [s.id for s in req.sites] if req.sites[0].id is not None else None
+        coords = stored_coords(req)
+        extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
+        ids = req.site_ids()
         now = time.time()
         ttl = self.settings.pending_ttl_s
         queue = self.sync_queue if sync else self.queue
         try:
             p = self.r.pipeline()
-            p.set(sites_key(job_id), codec.pack(coords=coords), ex=ttl)
+            p.set(sites_key(job_id), codec.pack(coords=coords, **extras), ex=ttl)
             p.hset(job_key(job_id), mapping={
                 "status": "queued", "created_at": str(now), "n": str(len(req.sites)),
                 "kind": req.kind, "attempts": "0", "queue": queue.name,
@@ -211,13 +239,44 @@ class PlannerService:
             raise ServiceUnavailableError(f"redis: {exc}") from None
         return self.view(job_id)
 
-    def result(self, job_id: str) -> PlanResult:
-        h = self.store.get(job_id)
+    def result(self, job_id: str, *, route: int | None = None) -> PlanResult:
+        """The JSON result (``route`` is refused: it selects a route of a file)."""
+        if route is not None:
+            raise InvalidInputError("route", "selects the route of an exported file; "
+                                    "give format too")
+        return self._result(job_id, self.store.get(job_id))
+
+    @staticmethod
+    def _result(job_id: str, h: dict[str, Any]) -> PlanResult:
         res = h.get("result")
         if h["status"] not in TERMINAL or res is None:
             err = h.get("error")
             raise ResultNotReadyError(job_id, h["status"], err["message"] if err else None)
         return PlanResult(**res)
+
+    def result_file(self, job_id: str, fmt: str, route: int | None = None) -> Export:
+        """The result as a file (:data:`~app.service.schemas.EXPORT_FORMATS`), from the
+        exporters (:func:`dttgf_core.export.export`): one route (``route``: its index in
+        the result's routes) or all; a mission format with several routes is a zip."""
+        from dttgf_core.export import export
+
+        h = self.store.get(job_id)
+        res = self._result(job_id, h)
+        try:
+            blob = self.r.get(sites_key(job_id))
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        if blob is None:
+            raise JobLostError(job_id)
+        arrays = codec.unpack(as_bytes(blob))
+        ids = h.get("ids")
+        fleet = job_fleet(h["params"], ids, int(arrays["coords"].shape[0]))
+        plan = plan_for_export(res.routes, fleet, tour=res.tour_indices,
+                               tour_length=res.length_m)
+        out = export(fmt, plan, site_table(arrays, h["kind"], ids), route=route,
+                     name=f"dttgf-{job_id}")
+        # Vehicle ids are the client's text: the name must be safe in a header.
+        return dataclasses.replace(out, filename=_UNSAFE.sub("_", out.filename) or "plan")
 
     def wait(self, job_id: str, timeout_s: float) -> PlanResult:
         """Block until the job is terminal (synchronous solve)."""
@@ -269,6 +328,23 @@ def catalog() -> Catalog:
     # Host-only solver parameters are refused from clients, so not listed to them.
     return Catalog(solvers=infos(SUBSOLVERS, "unknown", HOST_SOLVER_PARAMS),
                    decoders=infos(DECODERS, "decoder", frozenset()))
+
+
+def stored_coords(req: PlanRequest) -> np.ndarray:
+    """float64 (n, 2): (lat, lon) degrees or (x, y) metres, as the job stores them."""
+    if req.kind == "geo":
+        return np.array([(s.lat, s.lon) for s in req.sites], dtype=np.float64)
+    return np.array([(s.x, s.y) for s in req.sites], dtype=np.float64)
+
+
+def job_coords(req: PlanRequest) -> np.ndarray:
+    """float64 (n, 2) metres, as the worker plans on them (lat/lon projected)."""
+    raw = stored_coords(req)
+    if req.kind != "geo":
+        return raw
+    from app.service import geo
+
+    return geo.project(raw[:, 0], raw[:, 1])
 
 
 def _json(v: Any) -> str:

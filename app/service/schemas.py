@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from dttgf_core import defaults
 
@@ -13,6 +13,23 @@ JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 TERMINAL: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
 
 SiteId = int | str
+
+# Bounds on every number a client sends, so that no request sizes a worker absurdly.
+MAX_ALT_M = 10_000.0          # metres above (or below: negative) home
+MIN_ALT_M = -1_000.0
+MAX_HOLD_S = 24 * 3600.0      # loiter seconds at one site
+MAX_VEHICLE_TYPES = 64
+MAX_VEHICLES = 1_000          # physical vehicles, over every type
+MAX_SORTIES = 10_000          # routes one vehicle may fly one after the other
+MAX_DISTANCE_M = 20_000_000.0  # half the Earth's circumference
+MAX_SPEED_M_S = 1_000.0
+
+ExportFormat = Literal["geojson", "qgc-plan", "wpl", "csv"]
+EXPORT_FORMATS: tuple[str, ...] = ("geojson", "qgc-plan", "wpl", "csv")
+# The media type of each format (a mission format with several routes is a zip).
+EXPORT_MEDIA_TYPES: dict[str, str] = {"geojson": "application/geo+json",
+                                      "qgc-plan": "application/json", "wpl": "text/plain",
+                                      "csv": "text/csv"}
 
 
 class Site(BaseModel):
@@ -25,6 +42,13 @@ class Site(BaseModel):
     lon: float | None = Field(None, ge=-180.0, le=180.0, allow_inf_nan=False)
     x: float | None = Field(None, allow_inf_nan=False)
     y: float | None = Field(None, allow_inf_nan=False)
+    alt_m: float | None = Field(
+        None, ge=MIN_ALT_M, le=MAX_ALT_M, allow_inf_nan=False,
+        description="flight altitude at this site, metres above home (exports; unset: the "
+        "exporter's default altitude)")
+    hold_s: float | None = Field(
+        None, ge=0.0, le=MAX_HOLD_S, allow_inf_nan=False,
+        description="loiter seconds at this site (route durations and mission exports)")
 
     @field_validator("id")
     @classmethod
@@ -52,14 +76,73 @@ class Site(BaseModel):
         return "geo" if self.lat is not None else "planar"
 
 
-class PlanRequest(BaseModel):
-    """A site set to plan a closed tour over."""
+SiteRef = Annotated[SiteId, Field(description="a site id, or a 0-based index when the "
+                                  "sites have no ids (or no site has that integer id)")]
+
+
+class VehicleSpec(BaseModel):
+    """One vehicle type of a fleet (read by :func:`dttgf_core.routing.spec.fleet_from_spec`).
+
+    Each of its ``count`` vehicles flies routes (sorties) one after the other, each from
+    ``start`` to ``end`` within ``max_distance_m`` and ``max_sites``.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
+    id: str | None = Field(None, min_length=1, max_length=64,
+                           description="a name for the routes (default v1, v2, ... by vehicle)")
+    count: StrictInt = Field(1, ge=1, le=MAX_VEHICLES, description="identical vehicles")
+    start: SiteRef | None = Field(None, description="where every route of this type starts "
+                                  "(default: home); a start site is a depot, not a waypoint")
+    end: SiteRef | None = Field(
+        "start", description='"start" (closed route back to its start, the default), a site '
+        "(a depot where the route ends), or null (an open path that ends at its last "
+        'waypoint). A site whose id is the string "start" cannot be named here')
+    max_distance_m: float | None = Field(
+        None, gt=0, le=MAX_DISTANCE_M, allow_inf_nan=False,
+        description="the range of one route in metres (geodesic for lat/lon sites), the "
+        "flight back included when closed")
+    max_sites: StrictInt | None = Field(
+        None, ge=1, le=1_000_000, description="the most waypoints (mission items) one route "
+        "may have, its start and end not counted")
+    speed_m_s: float | None = Field(None, gt=0, le=MAX_SPEED_M_S, allow_inf_nan=False,
+                                    description="cruise speed, for route durations")
+    sorties: Literal["auto"] | Annotated[int, Field(strict=True, ge=1, le=MAX_SORTIES)] = Field(
+        "auto", description='routes one vehicle may fly one after the other: "auto" (as many '
+        "as needed when the type has a max_distance_m or max_sites, else 1) or a cap")
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON form :func:`~dttgf_core.routing.spec.fleet_from_spec` reads (and the
+        job stores): every field, ``end`` null kept apart from ``end`` left out."""
+        return self.model_dump()
+
+
+class PlanRequest(BaseModel):
+    """A site set to plan: one closed tour from home, or the routes of a fleet."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{
+            "sites": [{"id": "base", "lat": 59.33, "lon": 18.06},
+                      {"id": "a", "lat": 59.35, "lon": 18.10, "alt_m": 60, "hold_s": 20},
+                      {"id": "b", "lat": 59.31, "lon": 18.12},
+                      {"id": "c", "lat": 59.36, "lon": 18.01, "alt_m": 45}],
+            "home": "base",
+            "vehicles": [{"id": "drone", "count": 2, "max_distance_m": 12000,
+                          "max_sites": 50, "speed_m_s": 12, "sorties": "auto"}],
+            "objective": "min_max", "time_limit_s": 5}]})
+
     sites: list[Site] = Field(..., min_length=1)
     home: SiteId | None = Field(
-        None, description="index (int) or id of the launch site; the tour starts and ends there")
+        None, description="index (int) or id of the launch site; the tour starts and ends "
+        "there, and so do the routes of every vehicle that names no start")
+    vehicles: list[VehicleSpec] | None = Field(
+        None, min_length=1, max_length=MAX_VEHICLE_TYPES,
+        description="the fleet (vehicle types); left out: one vehicle, one closed tour "
+        "from home through every site")
+    objective: Literal["min_total", "min_max"] = Field(
+        "min_total", description="with vehicles: min_total minimises the sum of route "
+        "lengths, min_max the longest vehicle workload (the sum of its sorties)")
     solver: str = defaults.SOLVER
     decoder: str = defaults.DECODER
     warmup: bool | None = None
@@ -91,9 +174,22 @@ class PlanRequest(BaseModel):
             raise ValueError("give an id to every site or to none")
         return sites
 
+    @field_validator("vehicles")
+    @classmethod
+    def _fleet_size(cls, vehicles: list[VehicleSpec] | None) -> list[VehicleSpec] | None:
+        if vehicles is not None and sum(v.count for v in vehicles) > MAX_VEHICLES:
+            raise ValueError(f"{sum(v.count for v in vehicles)} vehicles exceed the limit "
+                             f"of {MAX_VEHICLES}")
+        return vehicles
+
     @property
     def kind(self) -> str:
         return self.sites[0].kind
+
+    def site_ids(self) -> list[SiteId] | None:
+        """The sites' ids (None when they have none)."""
+        return [s.id for s in self.sites if s.id is not None] if self.sites[0].id is not None \
+            else None
 
     def home_index(self) -> int:
         """The 0-based index of the home site (0 when none is given)."""
@@ -141,13 +237,44 @@ class SubmitResponse(BaseModel):
     status: JobStatus
 
 
+class RouteResult(BaseModel):
+    """One route (sortie) of one vehicle."""
+
+    vehicle: str = Field(description="the vehicle's label: its type's id (with -k when the "
+                         "type has several vehicles), else v1, v2, ... over the fleet")
+    vehicle_type: int = Field(description="0-based index of its type in the request's vehicles")
+    sortie: int = Field(description="0-based order of this route among its vehicle's routes")
+    sites: list[SiteId] = Field(description="site ids (or indices) in flying order: the start, "
+                                "the waypoints, then the end when it is another site; a "
+                                "closed route does not repeat its start")
+    site_indices: list[int]
+    coordinates: list[list[float]] = Field(
+        description="one [lat, lon] (or [x, y] for planar sites) per entry of sites, in the "
+        "same (flying) order")
+    length_m: float = Field(description="geodesic metres for lat/lon sites (planar metres for "
+                            "x/y), the flight back included when closed")
+    duration_s: float | None = Field(None, description="length / speed_m_s plus the "
+                                     "waypoints' hold_s; null without a speed")
+    closed: bool
+
+
+class Totals(BaseModel):
+    length_m: float = Field(description="the sum of the routes' lengths")
+    max_route_m: float = Field(description="the longest route")
+    max_vehicle_m: float = Field(description="the longest vehicle workload (its sorties' sum)")
+    n_routes: int
+    n_vehicles_used: int
+
+
 class PlanResult(BaseModel):
     job_id: str
     status: JobStatus
     tour: list[SiteId] = Field(description="site ids (or indices when no ids were given), "
-                               "in visiting order, starting at home")
+                               "in visiting order, starting at home. With vehicles: the "
+                               "giant tour over every site that the routes were cut from")
     tour_indices: list[int]
-    length_m: float
+    length_m: float = Field(description="the closed length of tour (geodesic for lat/lon "
+                            "sites); with vehicles the plan's total is totals.length_m")
     n_sites: int
     solver: str
     decoder: str
@@ -157,6 +284,11 @@ class PlanResult(BaseModel):
         False, description="no clock decided the tour: the same request gives it again")
     timings: dict[str, float]
     cache: dict[str, bool]
+    objective: str = "min_total"
+    routes: list[RouteResult] = Field(
+        default_factory=list, description="the plan, ordered by vehicle then sortie: "
+        "without vehicles one closed route from home (the tour)")
+    totals: Totals | None = None
 
 
 class SolverInfo(BaseModel):

@@ -23,21 +23,51 @@ JOB_STATUS_FAILED: JobStatus
 JOB_STATUS_CANCELLED: JobStatus
 
 class Site(_message.Message):
-    __slots__ = ("id", "lat", "lon", "x", "y")
+    __slots__ = ("id", "lat", "lon", "x", "y", "alt_m", "hold_s")
     ID_FIELD_NUMBER: _ClassVar[int]
     LAT_FIELD_NUMBER: _ClassVar[int]
     LON_FIELD_NUMBER: _ClassVar[int]
     X_FIELD_NUMBER: _ClassVar[int]
     Y_FIELD_NUMBER: _ClassVar[int]
+    ALT_M_FIELD_NUMBER: _ClassVar[int]
+    HOLD_S_FIELD_NUMBER: _ClassVar[int]
     id: str
     lat: float
     lon: float
     x: float
     y: float
-    def __init__(self, id: _Optional[str] = ..., lat: _Optional[float] = ..., lon: _Optional[float] = ..., x: _Optional[float] = ..., y: _Optional[float] = ...) -> None: ...
+    alt_m: float
+    hold_s: float
+    def __init__(self, id: _Optional[str] = ..., lat: _Optional[float] = ..., lon: _Optional[float] = ..., x: _Optional[float] = ..., y: _Optional[float] = ..., alt_m: _Optional[float] = ..., hold_s: _Optional[float] = ...) -> None: ...
+
+class Vehicle(_message.Message):
+    __slots__ = ("id", "count", "start_id", "start_index", "end_id", "end_index", "open", "max_distance_m", "max_sites", "speed_m_s", "sorties")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    COUNT_FIELD_NUMBER: _ClassVar[int]
+    START_ID_FIELD_NUMBER: _ClassVar[int]
+    START_INDEX_FIELD_NUMBER: _ClassVar[int]
+    END_ID_FIELD_NUMBER: _ClassVar[int]
+    END_INDEX_FIELD_NUMBER: _ClassVar[int]
+    OPEN_FIELD_NUMBER: _ClassVar[int]
+    MAX_DISTANCE_M_FIELD_NUMBER: _ClassVar[int]
+    MAX_SITES_FIELD_NUMBER: _ClassVar[int]
+    SPEED_M_S_FIELD_NUMBER: _ClassVar[int]
+    SORTIES_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    count: int
+    start_id: str
+    start_index: int
+    end_id: str
+    end_index: int
+    open: bool
+    max_distance_m: float
+    max_sites: int
+    speed_m_s: float
+    sorties: int
+    def __init__(self, id: _Optional[str] = ..., count: _Optional[int] = ..., start_id: _Optional[str] = ..., start_index: _Optional[int] = ..., end_id: _Optional[str] = ..., end_index: _Optional[int] = ..., open: _Optional[bool] = ..., max_distance_m: _Optional[float] = ..., max_sites: _Optional[int] = ..., speed_m_s: _Optional[float] = ..., sorties: _Optional[int] = ...) -> None: ...
 
 class PlanRequest(_message.Message):
-    __slots__ = ("sites", "home_id", "home_index", "solver", "decoder", "warmup", "time_limit_s", "seed", "solver_params_json", "decoder_params_json", "deterministic")
+    __slots__ = ("sites", "home_id", "home_index", "solver", "decoder", "warmup", "time_limit_s", "seed", "solver_params_json", "decoder_params_json", "deterministic", "vehicles", "objective")
     SITES_FIELD_NUMBER: _ClassVar[int]
     HOME_ID_FIELD_NUMBER: _ClassVar[int]
     HOME_INDEX_FIELD_NUMBER: _ClassVar[int]
@@ -49,6 +79,8 @@ class PlanRequest(_message.Message):
     SOLVER_PARAMS_JSON_FIELD_NUMBER: _ClassVar[int]
     DECODER_PARAMS_JSON_FIELD_NUMBER: _ClassVar[int]
     DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
+    VEHICLES_FIELD_NUMBER: _ClassVar[int]
+    OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
     sites: _containers.RepeatedCompositeFieldContainer[Site]
     home_id: str
     home_index: int
@@ -60,7 +92,9 @@ class PlanRequest(_message.Message):
     solver_params_json: str
     decoder_params_json: str
     deterministic: bool
-    def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ..., deterministic: _Optional[bool] = ...) -> None: ...
+    vehicles: _containers.RepeatedCompositeFieldContainer[Vehicle]
+    objective: str
+    def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ..., deterministic: _Optional[bool] = ..., vehicles: _Optional[_Iterable[_Union[Vehicle, _Mapping]]] = ..., objective: _Optional[str] = ...) -> None: ...
 
 class Progress(_message.Message):
     __slots__ = ("stage", "fraction", "best_length_m", "elapsed_s")
@@ -98,6 +132,62 @@ class JobRef(_message.Message):
     job_id: str
     def __init__(self, job_id: _Optional[str] = ...) -> None: ...
 
+class ResultRequest(_message.Message):
+    __slots__ = ("job_id", "format", "route")
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    FORMAT_FIELD_NUMBER: _ClassVar[int]
+    ROUTE_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    format: str
+    route: int
+    def __init__(self, job_id: _Optional[str] = ..., format: _Optional[str] = ..., route: _Optional[int] = ...) -> None: ...
+
+class Route(_message.Message):
+    __slots__ = ("vehicle", "vehicle_type", "sortie", "site_ids", "site_indices", "length_m", "duration_s", "closed", "coordinates")
+    VEHICLE_FIELD_NUMBER: _ClassVar[int]
+    VEHICLE_TYPE_FIELD_NUMBER: _ClassVar[int]
+    SORTIE_FIELD_NUMBER: _ClassVar[int]
+    SITE_IDS_FIELD_NUMBER: _ClassVar[int]
+    SITE_INDICES_FIELD_NUMBER: _ClassVar[int]
+    LENGTH_M_FIELD_NUMBER: _ClassVar[int]
+    DURATION_S_FIELD_NUMBER: _ClassVar[int]
+    CLOSED_FIELD_NUMBER: _ClassVar[int]
+    COORDINATES_FIELD_NUMBER: _ClassVar[int]
+    vehicle: str
+    vehicle_type: int
+    sortie: int
+    site_ids: _containers.RepeatedScalarFieldContainer[str]
+    site_indices: _containers.RepeatedScalarFieldContainer[int]
+    length_m: float
+    duration_s: float
+    closed: bool
+    coordinates: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, vehicle: _Optional[str] = ..., vehicle_type: _Optional[int] = ..., sortie: _Optional[int] = ..., site_ids: _Optional[_Iterable[str]] = ..., site_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., duration_s: _Optional[float] = ..., closed: _Optional[bool] = ..., coordinates: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class Totals(_message.Message):
+    __slots__ = ("length_m", "max_route_m", "max_vehicle_m", "n_routes", "n_vehicles_used")
+    LENGTH_M_FIELD_NUMBER: _ClassVar[int]
+    MAX_ROUTE_M_FIELD_NUMBER: _ClassVar[int]
+    MAX_VEHICLE_M_FIELD_NUMBER: _ClassVar[int]
+    N_ROUTES_FIELD_NUMBER: _ClassVar[int]
+    N_VEHICLES_USED_FIELD_NUMBER: _ClassVar[int]
+    length_m: float
+    max_route_m: float
+    max_vehicle_m: float
+    n_routes: int
+    n_vehicles_used: int
+    def __init__(self, length_m: _Optional[float] = ..., max_route_m: _Optional[float] = ..., max_vehicle_m: _Optional[float] = ..., n_routes: _Optional[int] = ..., n_vehicles_used: _Optional[int] = ...) -> None: ...
+
+class File(_message.Message):
+    __slots__ = ("data", "media_type", "filename")
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    MEDIA_TYPE_FIELD_NUMBER: _ClassVar[int]
+    FILENAME_FIELD_NUMBER: _ClassVar[int]
+    data: bytes
+    media_type: str
+    filename: str
+    def __init__(self, data: _Optional[bytes] = ..., media_type: _Optional[str] = ..., filename: _Optional[str] = ...) -> None: ...
+
 class JobUpdate(_message.Message):
     __slots__ = ("job",)
     JOB_FIELD_NUMBER: _ClassVar[int]
@@ -105,7 +195,7 @@ class JobUpdate(_message.Message):
     def __init__(self, job: _Optional[_Union[Job, _Mapping]] = ...) -> None: ...
 
 class PlanResult(_message.Message):
-    __slots__ = ("job_id", "status", "tour_ids", "tour_indices", "length_m", "n_sites", "solver", "decoder", "seed", "warmup", "timings", "triangulation_cache_hit", "heatmap_cache_hit", "deterministic")
+    __slots__ = ("job_id", "status", "tour_ids", "tour_indices", "length_m", "n_sites", "solver", "decoder", "seed", "warmup", "timings", "triangulation_cache_hit", "heatmap_cache_hit", "deterministic", "routes", "totals", "objective", "file")
     class TimingsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -127,6 +217,10 @@ class PlanResult(_message.Message):
     TRIANGULATION_CACHE_HIT_FIELD_NUMBER: _ClassVar[int]
     HEATMAP_CACHE_HIT_FIELD_NUMBER: _ClassVar[int]
     DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
+    ROUTES_FIELD_NUMBER: _ClassVar[int]
+    TOTALS_FIELD_NUMBER: _ClassVar[int]
+    OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
+    FILE_FIELD_NUMBER: _ClassVar[int]
     job_id: str
     status: JobStatus
     tour_ids: _containers.RepeatedScalarFieldContainer[str]
@@ -141,7 +235,11 @@ class PlanResult(_message.Message):
     triangulation_cache_hit: bool
     heatmap_cache_hit: bool
     deterministic: bool
-    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ..., deterministic: _Optional[bool] = ...) -> None: ...
+    routes: _containers.RepeatedCompositeFieldContainer[Route]
+    totals: Totals
+    objective: str
+    file: File
+    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ..., deterministic: _Optional[bool] = ..., routes: _Optional[_Iterable[_Union[Route, _Mapping]]] = ..., totals: _Optional[_Union[Totals, _Mapping]] = ..., objective: _Optional[str] = ..., file: _Optional[_Union[File, _Mapping]] = ...) -> None: ...
 
 class ListSolversRequest(_message.Message):
     __slots__ = ()

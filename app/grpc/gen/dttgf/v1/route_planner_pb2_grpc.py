@@ -56,7 +56,7 @@ class RoutePlannerStub:
                 _registered_method=True)
         self.GetResult = channel.unary_unary(
                 '/dttgf.v1.RoutePlanner/GetResult',
-                request_serializer=dttgf_dot_v1_dot_route__planner__pb2.JobRef.SerializeToString,
+                request_serializer=dttgf_dot_v1_dot_route__planner__pb2.ResultRequest.SerializeToString,
                 response_deserializer=dttgf_dot_v1_dot_route__planner__pb2.PlanResult.FromString,
                 _registered_method=True)
         self.Plan = channel.unary_unary(
@@ -143,7 +143,7 @@ def add_RoutePlannerServicer_to_server(servicer, server):
             ),
             'GetResult': grpc.unary_unary_rpc_method_handler(
                     servicer.GetResult,
-                    request_deserializer=dttgf_dot_v1_dot_route__planner__pb2.JobRef.FromString,
+                    request_deserializer=dttgf_dot_v1_dot_route__planner__pb2.ResultRequest.FromString,
                     response_serializer=dttgf_dot_v1_dot_route__planner__pb2.PlanResult.SerializeToString,
             ),
             'Plan': grpc.unary_unary_rpc_method_handler(
@@ -290,7 +290,7 @@ class RoutePlanner:
             request,
             target,
             '/dttgf.v1.RoutePlanner/GetResult',
-            dttgf_dot_v1_dot_route__planner__pb2.JobRef.SerializeToString,
+            dttgf_dot_v1_dot_route__planner__pb2.ResultRequest.SerializeToString,
             dttgf_dot_v1_dot_route__planner__pb2.PlanResult.FromString,
             options,
             channel_credentials,

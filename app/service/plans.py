@@ -1,0 +1,175 @@
+"""Fleets, routes and exports in the service: the one place that turns a job's stored
+specs into a :class:`~dttgf_core.routing.Fleet`, a solved :class:`~dttgf_core.routing.Plan`
+into the result's routes, and a stored result back into a Plan for the exporters.
+
+Workers call :func:`job_fleet` and :func:`route_results`; the API (REST and gRPC) calls
+:func:`job_fleet` (submit-time checks) and :func:`plan_for_export` / :func:`site_table`.
+Nothing here imports numba or scipy: pyproj and the exporters are imported when used.
+
+Lengths: geographic sites are planned on an azimuthal equidistant plane centred on them
+(:func:`app.service.geo.project`). Its scale factor is exactly 1 along radials from the
+centre and above 1 across them, so every planar distance is at least the geodesic one: a
+route within ``max_distance_m`` on the plane is within it on the ellipsoid too, and the
+result reports the geodesic lengths (never longer than the planar ones the ranges were
+checked on, up to rounding).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from app.service.schemas import RouteResult, SiteId, Totals
+from dttgf_core.errors import InvalidInputError
+from dttgf_core.routing.model import Fleet, Plan, Route, single_vehicle
+from dttgf_core.routing.spec import fleet_from_spec
+
+if TYPE_CHECKING:
+    from dttgf_core.export import SiteTable
+
+_SITE_FIELD = re.compile(r"^sites\[(\d+)\]")
+
+
+def job_fleet(params: dict[str, Any], ids: Sequence[SiteId] | None, n: int) -> Fleet | None:
+    """The fleet of a job (None: the request had no vehicles), resolved against its ``n``
+    sites and home. Raises InvalidInputError naming ``vehicles[k].<field>``."""
+    specs = params.get("vehicles")
+    if not specs:
+        return None
+    fleet = fleet_from_spec(specs, params.get("objective", "min_total"), ids=ids, n=n)
+    return fleet.resolved(n, int(params["home"]))
+
+
+def name_site(exc: InvalidInputError, ids: Sequence[SiteId] | None) -> InvalidInputError:
+    """``exc`` with the site it names by row (field ``sites[ROW]``) named by its id too,
+    so that a client reads the id it sent. Other errors come back unchanged."""
+    m = _SITE_FIELD.match(exc.field)
+    if m is None or ids is None:
+        return exc
+    row = int(m.group(1))
+    if not 0 <= row < len(ids):
+        return exc
+    return InvalidInputError(exc.field, f"site {ids[row]!r}: {exc.message}")
+
+
+def site_label(ids: Sequence[SiteId] | None, rows: Sequence[int]) -> list[SiteId]:
+    return [ids[i] for i in rows] if ids is not None else [int(i) for i in rows]
+
+
+def geodesic_route_length(lat: np.ndarray, lon: np.ndarray, sites: np.ndarray,
+                          closed: bool) -> float:
+    """WGS84 length in metres of the route through ``sites`` (back to the first if closed)."""
+    from pyproj import Geod
+
+    if sites.shape[0] < 2:
+        return 0.0
+    t = np.concatenate([sites, sites[:1]]) if closed else sites
+    return float(Geod(ellps="WGS84").line_length(lon[t], lat[t]))
+
+
+def check_cover(plan: Plan, n: int) -> None:
+    """Every site is a depot (a start or end) or the waypoint of exactly one route: a
+    plan that drops or repeats a site is never delivered (RuntimeError)."""
+    depots: set[int] = set()
+    for v in plan.fleet.vehicles:
+        for row in (v.start, v.end):
+            if isinstance(row, int) and not isinstance(row, bool):
+                depots.add(row)
+    seen = np.zeros(n, dtype=np.int64)
+    for r in plan.routes:
+        depots.add(int(r.sites[0]))
+        np.add.at(seen, np.asarray(r.waypoints, dtype=np.int64), 1)
+    extra = np.zeros(n, dtype=bool)
+    extra[sorted(depots)] = True
+    bad = np.flatnonzero(np.where(extra, seen > 1, seen != 1))
+    if bad.size:
+        row = int(bad[0])
+        raise RuntimeError(f"the plan visits site row {row} {int(seen[row])} times "
+                           f"({bad.size} sites wrong); not delivered")
+
+
+def route_results(plan: Plan, raw: np.ndarray, is_geo: bool,
+                  ids: Sequence[SiteId] | None) -> tuple[list[RouteResult], Totals]:
+    """The result's routes and totals for ``plan``.
+
+    ``raw`` is the stored coordinates: (lat, lon) degrees when ``is_geo`` (lengths become
+    geodesic metres; durations move with them at the vehicle's speed), else planar metres
+    (the plan's own lengths).
+    """
+    out: list[RouteResult] = []
+    for r in plan.routes:
+        sites = np.asarray(r.sites, dtype=np.int64)
+        length = float(r.length)
+        duration = r.duration
+        if is_geo:
+            length = geodesic_route_length(raw[:, 0], raw[:, 1], sites, r.closed)
+            speed = plan.fleet.vehicles[r.vehicle_type].speed
+            if duration is not None and speed:
+                duration = float(duration) + (length - float(r.length)) / speed
+        out.append(RouteResult(
+            vehicle=plan.label(r), vehicle_type=int(r.vehicle_type), sortie=int(r.sortie),
+            sites=site_label(ids, sites.tolist()), site_indices=sites.tolist(),
+            coordinates=raw[sites].tolist(), length_m=length,
+            duration_s=None if duration is None else float(duration), closed=bool(r.closed)))
+    return out, totals(out)
+
+
+def totals(routes: Sequence[RouteResult]) -> Totals:
+    per_vehicle: dict[str, float] = {}
+    for r in routes:
+        per_vehicle[r.vehicle] = per_vehicle.get(r.vehicle, 0.0) + r.length_m
+    return Totals(length_m=float(sum(r.length_m for r in routes)),
+                  max_route_m=max((r.length_m for r in routes), default=0.0),
+                  max_vehicle_m=max(per_vehicle.values(), default=0.0),
+                  n_routes=len(routes), n_vehicles_used=len(per_vehicle))
+
+
+def plan_for_export(routes: Sequence[RouteResult], fleet: Fleet | None, *,
+                    tour: Sequence[int] = (), tour_length: float = 0.0) -> Plan:
+    """A stored result's routes as a :class:`Plan` (lengths as stored: geodesic metres
+    for lat/lon sites). A result stored before routes existed is its tour, as one
+    closed route."""
+    fleet = fleet or single_vehicle()
+    labels = fleet.vehicle_labels()
+    out = []
+    for r in routes:
+        if r.vehicle not in labels:
+            raise InvalidInputError("route", f"vehicle {r.vehicle!r} is not in the job's fleet")
+        out.append(Route(vehicle=labels.index(r.vehicle), vehicle_type=r.vehicle_type,
+                         sortie=r.sortie, sites=np.asarray(r.site_indices, dtype=np.int32),
+                         closed=r.closed, length=r.length_m, duration=r.duration_s))
+    if not routes and len(tour):
+        out.append(Route(vehicle=0, vehicle_type=0, sortie=0,
+                         sites=np.asarray(tour, dtype=np.int32), closed=True,
+                         length=float(tour_length)))
+    return Plan(routes=tuple(out), fleet=fleet, labels=tuple(labels))
+
+
+def site_table(arrays: dict[str, np.ndarray], kind: str,
+               ids: Sequence[SiteId] | None) -> SiteTable:
+    """The stored sites (codec arrays ``coords``, optional ``alt_m`` and ``hold_s``) as
+    the exporters' :class:`~dttgf_core.export.SiteTable`."""
+    from dttgf_core.export import SiteTable
+
+    return SiteTable(coords=np.asarray(arrays["coords"], dtype=np.float64),
+                     kind="geo" if kind == "geo" else "planar",
+                     ids=None if ids is None else list(ids),
+                     alt_m=_opt(arrays.get("alt_m")), hold_s=_opt(arrays.get("hold_s")))
+
+
+def _opt(a: np.ndarray | None) -> np.ndarray | None:
+    return None if a is None else np.asarray(a, dtype=np.float64)
+
+
+def site_arrays(alt_m: Sequence[float | None], hold_s: Sequence[float | None]
+                ) -> dict[str, np.ndarray]:
+    """The per-site extras to store beside the coordinates: float64 arrays, NaN where a
+    site has no value; an array only when some site has a value."""
+    out: dict[str, np.ndarray] = {}
+    for name, vals in (("alt_m", alt_m), ("hold_s", hold_s)):
+        if any(v is not None for v in vals):
+            out[name] = np.array([np.nan if v is None else v for v in vals], dtype=np.float64)
+    return out
