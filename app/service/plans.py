@@ -7,7 +7,7 @@ Workers call :func:`job_fleet` and :func:`route_results`; the API (REST and gRPC
 Nothing here imports numba or scipy: pyproj and the exporters are imported when used.
 
 Lengths: geographic sites are planned on an azimuthal equidistant plane centred on them
-(:func:`app.service.geo.project`). Its scale factor is exactly 1 along radials from the
+(:func:`dttgf_core.geo.project`). Its scale factor is exactly 1 along radials from the
 centre and above 1 across them, so every planar distance is at least the geodesic one: a
 route within ``max_distance_m`` on the plane is within it on the ellipsoid too, and the
 result reports the geodesic lengths (never longer than the planar ones the ranges were
@@ -59,17 +59,6 @@ def site_label(ids: Sequence[SiteId] | None, rows: Sequence[int]) -> list[SiteId
     return [ids[i] for i in rows] if ids is not None else [int(i) for i in rows]
 
 
-def geodesic_route_length(lat: np.ndarray, lon: np.ndarray, sites: np.ndarray,
-                          closed: bool) -> float:
-    """WGS84 length in metres of the route through ``sites`` (back to the first if closed)."""
-    from pyproj import Geod
-
-    if sites.shape[0] < 2:
-        return 0.0
-    t = np.concatenate([sites, sites[:1]]) if closed else sites
-    return float(Geod(ellps="WGS84").line_length(lon[t], lat[t]))
-
-
 def check_cover(plan: Plan, n: int) -> None:
     """Every site is a depot (a start or end) or the waypoint of exactly one route: a
     plan that drops or repeats a site is never delivered (RuntimeError)."""
@@ -96,24 +85,22 @@ def route_results(plan: Plan, raw: np.ndarray, is_geo: bool,
     """The result's routes and totals for ``plan``.
 
     ``raw`` is the stored coordinates: (lat, lon) degrees when ``is_geo`` (lengths become
-    geodesic metres; durations move with them at the vehicle's speed), else planar metres
-    (the plan's own lengths).
+    geodesic metres, durations move with them: :func:`dttgf_core.geo.geodesic_plan`),
+    else planar metres (the plan's own lengths).
     """
+    if is_geo:
+        from dttgf_core.geo import geodesic_plan
+
+        plan = geodesic_plan(plan, raw[:, 0], raw[:, 1])
     out: list[RouteResult] = []
     for r in plan.routes:
         sites = np.asarray(r.sites, dtype=np.int64)
-        length = float(r.length)
-        duration = r.duration
-        if is_geo:
-            length = geodesic_route_length(raw[:, 0], raw[:, 1], sites, r.closed)
-            speed = plan.fleet.vehicles[r.vehicle_type].speed
-            if duration is not None and speed:
-                duration = float(duration) + (length - float(r.length)) / speed
         out.append(RouteResult(
             vehicle=plan.label(r), vehicle_type=int(r.vehicle_type), sortie=int(r.sortie),
             sites=site_label(ids, sites.tolist()), site_indices=sites.tolist(),
-            coordinates=raw[sites].tolist(), length_m=length,
-            duration_s=None if duration is None else float(duration), closed=bool(r.closed)))
+            coordinates=raw[sites].tolist(), length_m=float(r.length),
+            duration_s=None if r.duration is None else float(r.duration),
+            closed=bool(r.closed)))
     return out, totals(out)
 
 
