@@ -26,7 +26,14 @@ from rq import Queue
 from app.core.config import Settings
 from app.service import codec
 from app.service.errors import JobLostError, ResultNotReadyError, ServiceUnavailableError
-from app.service.plans import job_fleet, name_site, plan_for_export, site_arrays, site_table
+from app.service.plans import (
+    check_feasible,
+    job_fleet,
+    name_site,
+    plan_for_export,
+    site_arrays,
+    site_table,
+)
 from app.service.schemas import (
     TERMINAL,
     Catalog,
@@ -164,8 +171,6 @@ class PlannerService:
         more sites than the fleet can take, ...), on the coordinates the worker plans on
         (metres; lat/lon projected), before the job is queued. Raises InvalidInputError
         naming the site by its row and id."""
-        from dttgf_core.routing.feasibility import check_feasible
-
         try:
             check_feasible(job_coords(req), fleet)
         except InvalidInputError as exc:

@@ -5,7 +5,16 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    StrictInt,
+    WithJsonSchema,
+    field_validator,
+    model_validator,
+)
 
 from dttgf_core import defaults
 
@@ -76,8 +85,27 @@ class Site(BaseModel):
         return "geo" if self.lat is not None else "planar"
 
 
-SiteRef = Annotated[SiteId, Field(description="a site id, or a 0-based index when the "
-                                  "sites have no ids (or no site has that integer id)")]
+def _site_ref(v: object) -> SiteId | None:
+    if v is None or (isinstance(v, int) and not isinstance(v, bool)):
+        return v
+    if isinstance(v, str) and v.strip():
+        return v
+    raise ValueError(f"expected a site id or a 0-based index, got {v!r}")
+
+
+def _sorties(v: object) -> int | str:
+    if v == "auto":
+        return "auto"
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_SORTIES:
+        raise ValueError(f'expected "auto" or an integer in 1..{MAX_SORTIES}, got {v!r}')
+    return v
+
+
+# One error per field (not one per member of a union), naming the field itself.
+SiteRef = Annotated[SiteId | None, PlainValidator(_site_ref), WithJsonSchema(
+    {"anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1}, {"type": "null"}]})]
+Sorties = Annotated[Literal["auto"] | int, PlainValidator(_sorties), WithJsonSchema(
+    {"anyOf": [{"const": "auto"}, {"type": "integer", "minimum": 1, "maximum": MAX_SORTIES}]})]
 
 
 class VehicleSpec(BaseModel):
@@ -92,9 +120,9 @@ class VehicleSpec(BaseModel):
     id: str | None = Field(None, min_length=1, max_length=64,
                            description="a name for the routes (default v1, v2, ... by vehicle)")
     count: StrictInt = Field(1, ge=1, le=MAX_VEHICLES, description="identical vehicles")
-    start: SiteRef | None = Field(None, description="where every route of this type starts "
+    start: SiteRef = Field(None, description="where every route of this type starts "
                                   "(default: home); a start site is a depot, not a waypoint")
-    end: SiteRef | None = Field(
+    end: SiteRef = Field(
         "start", description='"start" (closed route back to its start, the default), a site '
         "(a depot where the route ends), or null (an open path that ends at its last "
         'waypoint). A site whose id is the string "start" cannot be named here')
@@ -107,7 +135,7 @@ class VehicleSpec(BaseModel):
         "may have, its start and end not counted")
     speed_m_s: float | None = Field(None, gt=0, le=MAX_SPEED_M_S, allow_inf_nan=False,
                                     description="cruise speed, for route durations")
-    sorties: Literal["auto"] | Annotated[int, Field(strict=True, ge=1, le=MAX_SORTIES)] = Field(
+    sorties: Sorties = Field(
         "auto", description='routes one vehicle may fly one after the other: "auto" (as many '
         "as needed when the type has a max_distance_m or max_sites, else 1) or a cap")
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 import zipfile
@@ -70,7 +71,7 @@ def planar(sites: list[dict[str, Any]], ids: list[Any], closed: bool) -> float:
     by_id = {s["id"]: s for s in sites}
     path = [*ids, ids[0]] if closed else list(ids)
     return sum(math.hypot(by_id[a]["x"] - by_id[b]["x"], by_id[a]["y"] - by_id[b]["y"])
-               for a, b in zip(path, path[1:], strict=False))
+               for a, b in itertools.pairwise(path))
 
 
 def run_job(client: TestClient, body: dict[str, Any]) -> dict[str, Any]:
@@ -294,7 +295,7 @@ def test_geojson_export(client: TestClient, fleet_job: tuple[str, dict[str, Any]
 
 def test_qgc_plan_export_is_a_zip_of_missions(
         client: TestClient, fleet_job: tuple[str, dict[str, Any], dict]) -> None:
-    job_id, body, res = fleet_job
+    job_id, _, res = fleet_job
     resp = export(client, job_id, "qgc-plan")
     assert resp.headers["content-type"] == "application/zip"
     with zipfile.ZipFile(io.BytesIO(resp.content)) as z:
@@ -466,6 +467,8 @@ BAD_VEHICLES = [
     ({"id": ""}, "vehicles[0].id"),
     ({"colour": "red"}, "vehicles[0].colour"),
     ({"end": 3.5}, "vehicles[0].end"),
+    ({"start": ""}, "vehicles[0].start"),
+    ({"start": True}, "vehicles[0].start"),
 ]
 
 
@@ -473,7 +476,7 @@ BAD_VEHICLES = [
 def test_bad_vehicle_fields_are_named(parked: TestClient, vehicle: dict[str, Any],
                                       field: str) -> None:
     doc = refused(parked, {"sites": planar_sites(5, 40), "vehicles": [vehicle]})
-    assert doc["field"].startswith(field), doc
+    assert doc["field"] == field, doc
 
 
 @pytest.mark.parametrize(("body", "field"), [
