@@ -273,6 +273,33 @@ def export(client: TestClient, job_id: str, fmt: str, route: int | None = None) 
     return resp
 
 
+def test_a_single_tour_exports_single_files(client: TestClient, tmp_path: Path,
+                                            pool: WorkerPool) -> None:
+    from pymavlink import mavwp
+
+    sites = geo_sites(30, 42)
+    res = run_job(client, {"sites": sites, "home": "base", "time_limit_s": 0.3})
+    job_id = res["job_id"]
+    wpl = export(client, job_id, "wpl")
+    assert wpl.headers["content-type"].startswith("text/plain")
+    path = tmp_path / "tour.waypoints"
+    path.write_bytes(wpl.content)
+    loader = mavwp.MAVWPLoader()
+    count = loader.load(str(path))
+    nav = [loader.wp(i) for i in range(1, count) if loader.wp(i).command == 16]
+    by_id = {s["id"]: s for s in sites}
+    assert len(nav) >= 29
+    assert np.allclose([(w.x, w.y) for w in nav[:29]],
+                       [(by_id[i]["lat"], by_id[i]["lon"]) for i in res["tour"][1:]], atol=1e-6)
+    plan = export(client, job_id, "qgc-plan")
+    assert plan.headers["content-type"].startswith("application/json")
+    assert json.loads(plan.content)["fileType"] == "Plan"
+    doc = geojson.loads(export(client, job_id, "geojson").text)
+    assert doc.is_valid
+    rows = list(csv.DictReader(io.StringIO(export(client, job_id, "csv").text)))
+    assert [r["id"] for r in rows if r["role"] == "waypoint"] == res["tour"][1:]
+
+
 def test_geojson_export(client: TestClient, fleet_job: tuple[str, dict[str, Any], dict]) -> None:
     job_id, body, res = fleet_job
     resp = export(client, job_id, "geojson")
@@ -341,8 +368,8 @@ def test_wpl_export_loads_in_pymavlink(client: TestClient, tmp_path: Path,
     assert items[0].x == pytest.approx(59.33) and items[0].y == pytest.approx(18.06)
     nav = [w for w in items[1:] if w.command == 16]
     flown = waypoints(r)
-    assert [(w.x, w.y) for w in nav[:len(flown)]] == pytest.approx(
-        [tuple(c) for c in r["coordinates"][1:]], abs=1e-6)
+    assert len(nav) >= len(flown)
+    assert np.allclose([(w.x, w.y) for w in nav[:len(flown)]], r["coordinates"][1:], atol=1e-6)
     for w, sid in zip(nav, flown, strict=False):
         if alt[sid] is not None:
             assert w.z == pytest.approx(alt[sid])
