@@ -9,7 +9,6 @@ from fastapi import APIRouter, Depends, Query, Response, status
 from app.api.deps import get_service
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import (
-    EXPORT_MEDIA_TYPES,
     Catalog,
     ExportFormat,
     JobView,
@@ -17,6 +16,7 @@ from app.service.schemas import (
     PlanResult,
     SubmitResponse,
 )
+from dttgf_core.export import MEDIA_TYPES
 
 router = APIRouter(prefix="/v1")
 Service = Annotated[PlannerService, Depends(get_service)]
@@ -45,7 +45,7 @@ _FILES: dict[str, Any] = {
     "application/json": {"schema": {"$ref": "#/components/schemas/PlanResult"}},
     **{mt: {"schema": {"type": "string", "format": "binary" if mt == "application/zip"
                        else "text"}}
-       for mt in sorted({*EXPORT_MEDIA_TYPES.values(), "application/zip"} - {"application/json"})},
+       for mt in sorted({*MEDIA_TYPES.values(), "application/zip"} - {"application/json"})},
 }
 
 

@@ -260,7 +260,7 @@ class PlannerService:
         return PlanResult(**res)
 
     def result_file(self, job_id: str, fmt: str, route: int | None = None) -> Export:
-        """The result as a file (:data:`~app.service.schemas.EXPORT_FORMATS`), from the
+        """The result as a file (:data:`dttgf_core.export.FORMATS`), from the
         exporters (:func:`dttgf_core.export.export`): one route (``route``: its index in
         the result's routes) or all; a mission format with several routes is a zip."""
         from dttgf_core.export import export

@@ -119,6 +119,9 @@ def name_site(exc: InvalidInputError, ids: Sequence[SiteId] | None) -> InvalidIn
     row = int(m.group(1))
     if not 0 <= row < len(ids):
         return exc
+    said = re.compile(rf"\bsite {row}\b")
+    if said.search(exc.message):  # the library's "site 17 is ..." -> "site 'north' is ..."
+        return InvalidInputError(exc.field, said.sub(f"site {ids[row]!r}", exc.message, 1))
     return InvalidInputError(exc.field, f"site {ids[row]!r}: {exc.message}")
 
 

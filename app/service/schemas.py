@@ -33,12 +33,9 @@ MAX_SORTIES = 10_000          # routes one vehicle may fly one after the other
 MAX_DISTANCE_M = 20_000_000.0  # half the Earth's circumference
 MAX_SPEED_M_S = 1_000.0
 
+# The formats of dttgf_core.export.FORMATS, spelled out for the OpenAPI enum (a test
+# keeps them equal).
 ExportFormat = Literal["geojson", "qgc-plan", "wpl", "csv"]
-EXPORT_FORMATS: tuple[str, ...] = ("geojson", "qgc-plan", "wpl", "csv")
-# The media type of each format (a mission format with several routes is a zip).
-EXPORT_MEDIA_TYPES: dict[str, str] = {"geojson": "application/geo+json",
-                                      "qgc-plan": "application/json", "wpl": "text/plain",
-                                      "csv": "text/csv"}
 
 
 class Site(BaseModel):
