@@ -25,7 +25,7 @@ from dttgf_core.routing.model import (
 )
 
 __all__ = ["OBJECTIVES", "Fleet", "Objective", "Plan", "Route", "RoutingParams", "Vehicle",
-           "plan_routes", "routing_share", "single_vehicle"]
+           "check_feasible", "plan_routes", "routing_share", "single_vehicle"]
 
 # The share of a time limit that the routing stage gets when a fleet may need more than
 # the giant tour itself (the rest goes to the giant tour).
@@ -34,7 +34,51 @@ ROUTING_SHARE = 0.3
 
 @dataclass(frozen=True)
 class RoutingParams:
-    """Parameters of the routing stage (filled in with the fleet algorithms)."""
+    """Parameters of the routing stage (docs/decisions.md, "Fleets").
+
+    k: candidate neighbours per customer for the inter-route moves.
+    inter_moves: run the inter-route search at all; relocate, swap, two_opt_star: its
+    moves. max_evals: evaluated (customer, candidate) pairs per inter-route search
+    (None: 50 x m x k, normally never reached before a local optimum). inter_share: the
+    share of the stage's budget (deadline or ``work_s``) for the inter-route search; the
+    routes' own optimisation gets the rest. move_rate: evaluated pairs per nominal second
+    in deterministic mode (``SearchContext.work_s``). rounds: without a budget, inter and
+    intra steps alternate up to this many times while the inter step still moves
+    something. cuts: giant-tour cuts (after a depot, each direction) scored for the
+    split. penalty_iters: Lagrangian rounds for route caps (doubling; then 8 bisection
+    steps). minmax_iters: bisection steps on the min-max bound.
+    """
+
+    k: int = 8
+    inter_moves: bool = True
+    relocate: bool = True
+    swap: bool = True
+    two_opt_star: bool = True
+    max_evals: int | None = None
+    inter_share: float = 0.5
+    move_rate: float = 2_000_000.0
+    rounds: int = 3
+    cuts: int = 4
+    penalty_iters: int = 40
+    minmax_iters: int = 40
+
+    def __post_init__(self) -> None:
+        for name in ("inter_moves", "relocate", "swap", "two_opt_star"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
+                         ("minmax_iters", 1)):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int) or val < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
+        if self.max_evals is not None and (isinstance(self.max_evals, bool)
+                                           or not isinstance(self.max_evals, int)
+                                           or self.max_evals < 0):
+            raise ValueError(f"max_evals must be None or an integer >= 0, got {self.max_evals!r}")
+        if not 0.0 <= self.inter_share <= 1.0:
+            raise ValueError(f"inter_share must be in [0, 1], got {self.inter_share!r}")
+        if not self.move_rate > 0:
+            raise ValueError(f"move_rate must be > 0, got {self.move_rate!r}")
 
 
 def is_single_tour(fleet: Fleet) -> bool:
@@ -48,6 +92,14 @@ def is_single_tour(fleet: Fleet) -> bool:
 def routing_share(fleet: Fleet) -> float:
     """The share of the time limit the routing stage gets for ``fleet`` (resolved)."""
     return 0.0 if is_single_tour(fleet) else ROUTING_SHARE
+
+
+def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None) -> None:
+    """Raise InvalidInputError when ``fleet`` cannot serve every site of ``coords``
+    (see :func:`dttgf_core.routing.fleet.check_feasible`); cheap, for submit time."""
+    from dttgf_core.routing.fleet import check_feasible as _check
+
+    _check(coords, fleet, home=home)
 
 
 def plan_routes(coords: np.ndarray, tour: np.ndarray, fleet: Fleet | None, home: int,

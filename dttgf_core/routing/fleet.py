@@ -1,13 +1,489 @@
-"""Fleet planning: split, inter-route moves, per-route local search (in progress)."""
+"""Fleet planning: the giant tour into the routes of a fleet.
+
+Semantics (docs/decisions.md, "Fleets"):
+
+- *Depots* are the sites that are some vehicle's start or (fixed) end; every other site,
+  a *customer*, is a waypoint of exactly one route. A vehicle whose end is its own start
+  flies closed routes.
+- ``Route.sites`` is ``[start, waypoints..., end]`` with the end only when it is a site
+  other than the start; a closed route's length includes the flight back, an open path
+  (``end`` None) ends at its last waypoint. ``max_sites`` counts waypoints only. A route
+  without waypoints is not flown and not reported; with no customers at all the plan has
+  no routes.
+- Each physical vehicle (types expanded by ``count``, in type order) flies its sorties
+  one after the other, at most ``sortie_cap`` of them, each within its type's limits.
+  ``min_total`` minimises the sum of route lengths (vehicles may stay idle); ``min_max``
+  the longest vehicle workload (the sum of its sorties), then the total.
+- Durations: ``length / speed`` plus the waypoints' ``hold_s`` when the type has a speed.
+
+Algorithm: the customers in giant-tour order, cut where the tour leaves a depot (each
+depot's cut and both directions are scored by an uncapped split; the best that meets the
+caps is kept); the exact split (:mod:`.split`); inter-route moves (:mod:`.moves`); then
+:func:`~dttgf_core.routing.paths.optimise_route` on every route a move changed (all
+routes the first time). Without a time budget the inter and intra steps alternate until
+the inter-route search finds nothing (at most ``RoutingParams.rounds`` rounds). The result
+is never worse than the split's. A single vehicle without limits that flies one open or
+fixed-end route is the path problem itself: the giant tour cut at its best place for the
+path, then ``optimise_route`` over every site.
+
+Budget: the routing stage's ``ctx`` holds a deadline or a deterministic ``work_s``. The
+split is not budgeted (it is exact and O(m x route size)); the inter-route search gets
+``inter_share`` of what is left (deterministic: ``work_s x inter_share x move_rate``
+evaluated pairs) and the routes share the rest in proportion to their sizes.
+"""
 
 from __future__ import annotations
+
+import dataclasses
+import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dttgf_core.callbacks import SearchContext
-from dttgf_core.routing.model import Fleet, Plan
+from dttgf_core.errors import InvalidInputError
+from dttgf_core.routing.model import Fleet, Plan, Route
+from dttgf_core.routing.moves import RouteSet, inter_route_search
+from dttgf_core.routing.split import (
+    CLOSED,
+    FIXED,
+    OPEN,
+    RANGE_TOL,
+    Segments,
+    TypeArrays,
+    split_min_max,
+    split_min_total,
+)
+
+if TYPE_CHECKING:
+    from dttgf_core.routing import RoutingParams
+
+__all__ = ["check_feasible", "plan_fleet"]
+
+
+def _end_kind(start: int, end: object) -> int:
+    if end == "start" or (isinstance(end, int) and end == start):
+        return CLOSED
+    return OPEN if end is None else FIXED
+
+
+def _resolved(coords: np.ndarray, fleet: Fleet, home: int | None) -> Fleet:
+    n = coords.shape[0]
+    if home is not None:
+        return fleet.resolved(n, home)
+    if any(v.start is None for v in fleet.vehicles):
+        raise ValueError("the fleet must be resolved (Fleet.resolved) or a home given")
+    return fleet.resolved(n, 0)
+
+
+def type_arrays(coords: np.ndarray, fleet: Fleet, n_customers: int) -> TypeArrays:
+    """The resolved fleet's types as :class:`~dttgf_core.routing.split.TypeArrays`."""
+    T = len(fleet.vehicles)
+    sx, sy, ex, ey = (np.zeros(T) for _ in range(4))
+    kind = np.zeros(T, np.int32)
+    maxd = np.full(T, np.inf)
+    maxs = np.full(T, n_customers + 1, np.int64)
+    cap = np.full(T, -1, np.int64)
+    per = np.full(T, -1, np.int64)
+    for t, v in enumerate(fleet.vehicles):
+        s = int(v.start)  # type: ignore[arg-type]
+        kind[t] = _end_kind(s, v.end)
+        sx[t], sy[t] = coords[s]
+        e = int(v.end) if kind[t] == FIXED else s  # type: ignore[arg-type]
+        ex[t], ey[t] = coords[e]
+        if v.max_distance is not None:
+            maxd[t] = float(v.max_distance)
+        if v.max_sites is not None:
+            maxs[t] = min(int(v.max_sites), n_customers + 1)
+        if v.sortie_cap is not None:
+            per[t] = int(v.sortie_cap)
+            cap[t] = int(v.sortie_cap) * v.count
+    return TypeArrays(sx=sx, sy=sy, ex=ex, ey=ey, kind=kind, maxd=maxd, maxs=maxs, cap=cap,
+                      per_vehicle=per)
+
+
+def depot_rows(fleet: Fleet) -> np.ndarray:
+    """int64: the sorted rows that are some vehicle's start or fixed end (resolved fleet)."""
+    rows: set[int] = set()
+    for v in fleet.vehicles:
+        rows.add(int(v.start))  # type: ignore[arg-type]
+        if isinstance(v.end, int) and not isinstance(v.end, bool):
+            rows.add(int(v.end))
+    return np.array(sorted(rows), dtype=np.int64)
+
+
+def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None) -> None:
+    """Raise :class:`InvalidInputError` when no plan can serve every site with ``fleet``.
+
+    Checks, in order: a type whose start-to-end leg alone exceeds its range
+    (``vehicles[k]``); a site that no type can reach and come back from within its range
+    (``sites[ROW]``: a closed route needs 2 d(start, site) <= max_distance, a fixed end
+    d(start, site) + d(site, end), an open path d(start, site)); more sites than the fleet
+    can take when every type caps its sorties and waypoints (``vehicles``). Cheap (O(n x
+    types)), so the service runs it when a job is submitted.
+
+    coords: float64 (n, 2); fleet: resolved, or give ``home`` to resolve it here.
+    """
+    coords = np.asarray(coords, dtype=np.float64)
+    fleet = _resolved(coords, fleet, home)
+    n = coords.shape[0]
+    for k, v in enumerate(fleet.vehicles):
+        s = int(v.start)  # type: ignore[arg-type]
+        if _end_kind(s, v.end) == FIXED and v.max_distance is not None:
+            leg = float(np.hypot(*(coords[s] - coords[int(v.end)])))  # type: ignore[arg-type]
+            if leg > v.max_distance * (1.0 + RANGE_TOL):
+                raise InvalidInputError(
+                    f"vehicles[{k}]", f"its start (site {s}) and end (site {v.end}) are "
+                    f"{leg:.1f} apart, more than its max_distance {v.max_distance:.1f}")
+    cust = np.ones(n, bool)
+    cust[depot_rows(fleet)] = False
+    rows = np.flatnonzero(cust)
+    if rows.size == 0:
+        return
+    p = coords[rows]
+    ok = np.zeros(rows.size, bool)
+    ratio = np.full(rows.size, np.inf)
+    best_t = np.zeros(rows.size, np.int64)
+    for t, v in enumerate(fleet.vehicles):
+        s = int(v.start)  # type: ignore[arg-type]
+        kind = _end_kind(s, v.end)
+        if v.max_distance is None:
+            ok[:] = True
+            ratio[:] = 0.0
+            break
+        d = np.hypot(*(p - coords[s]).T)
+        if kind == CLOSED:
+            need = d + d
+        elif kind == FIXED:
+            need = d + np.hypot(*(p - coords[int(v.end)]).T)  # type: ignore[arg-type]
+        else:
+            need = d
+        ok |= need <= v.max_distance * (1.0 + RANGE_TOL)
+        r = need / v.max_distance
+        better = r < ratio
+        ratio[better] = r[better]
+        best_t[better] = t
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        row = int(rows[i])
+        t = int(best_t[i])
+        v = fleet.vehicles[t]
+        s = int(v.start)  # type: ignore[arg-type]
+        kind = _end_kind(s, v.end)
+        d = float(np.hypot(*(coords[row] - coords[s])))
+        maxd = float(v.max_distance)  # type: ignore[arg-type]
+        starts = sorted({int(u.start) for u in fleet.vehicles})  # type: ignore[arg-type]
+        near = float(np.hypot(*(coords[starts] - coords[row]).T).min())
+        head = f"site {row} is {near:.1f} from the nearest start"
+        if kind == CLOSED:
+            msg = (f"{head}; a route of vehicles[{t}] (max_distance {maxd:.1f}) reaches "
+                   f"at most {maxd / 2:.1f} from its start and back")
+        elif kind == FIXED:
+            via = d + float(np.hypot(*(coords[row] - coords[int(v.end)])))  # type: ignore[arg-type]
+            msg = (f"{head}; a route of vehicles[{t}] (max_distance {maxd:.1f}) through it "
+                   f"from its start to its end is at least {via:.1f}")
+        else:
+            msg = (f"{head}; an open route of vehicles[{t}] (max_distance {maxd:.1f}) reaches "
+                   f"at most {maxd:.1f} from its start, and the site is {d:.1f} from it")
+        raise InvalidInputError(f"sites[{row}]", msg)
+    caps = [(v.count, v.sortie_cap, v.max_sites) for v in fleet.vehicles]
+    if all(c is not None and s is not None for _, c, s in caps):
+        total = sum(k * int(c) * int(s) for k, c, s in caps)  # type: ignore[arg-type]
+        if total < rows.size:
+            parts = " + ".join(f"{k} x {c} x {s}" for k, c, s in caps)
+            raise InvalidInputError(
+                "vehicles", f"the fleet visits at most {total} sites (count x sorties x "
+                f"max_sites: {parts}) but {rows.size} sites need a visit")
+
+
+# -- plan assembly ---------------------------------------------------------------------------
+
+
+def _path_len(p: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(p, axis=0).T).sum()) if p.shape[0] > 1 else 0.0
+
+
+def _route_sites(fleet: Fleet, t: int, customers: np.ndarray) -> tuple[np.ndarray, int]:
+    v = fleet.vehicles[t]
+    s = int(v.start)  # type: ignore[arg-type]
+    kind = _end_kind(s, v.end)
+    parts = [np.array([s]), customers]
+    if kind == FIXED:
+        parts.append(np.array([int(v.end)]))  # type: ignore[arg-type]
+    return np.concatenate(parts).astype(np.int32), kind
+
+
+def _length(coords: np.ndarray, sites: np.ndarray, kind: int) -> float:
+    p = coords[sites]
+    if kind == CLOSED and p.shape[0] > 1:
+        p = np.vstack([p, p[:1]])
+    return _path_len(p)
+
+
+def _make_plan(coords: np.ndarray, fleet: Fleet, items: list[tuple[int, int, np.ndarray]],
+               hold_s: np.ndarray | None) -> Plan:
+    """items: (vehicle, type, full site array) in each vehicle's flying order."""
+    items = [it for it in items if it[2].shape[0] > 0]
+    items.sort(key=lambda it: it[0])  # stable: sortie order kept
+    routes: list[Route] = []
+    sortie: dict[int, int] = {}
+    for veh, t, sites in items:
+        v = fleet.vehicles[t]
+        kind = _end_kind(int(v.start), v.end)  # type: ignore[arg-type]
+        n_wp = sites.shape[0] - (1 if kind != FIXED else 2)
+        if n_wp <= 0:
+            continue
+        length = _length(coords, sites, kind)
+        duration = None
+        if v.speed is not None:
+            wp = sites[1:] if kind != FIXED else sites[1:-1]
+            hold = 0.0 if hold_s is None else float(np.asarray(hold_s, np.float64)[wp].sum())
+            duration = length / v.speed + hold
+        k = sortie.get(veh, 0)
+        sortie[veh] = k + 1
+        routes.append(Route(vehicle=veh, vehicle_type=t, sortie=k, sites=sites,
+                            closed=kind == CLOSED, length=length, duration=duration,
+                            open_path=kind == OPEN))
+    return Plan(routes=tuple(routes), fleet=fleet, labels=tuple(fleet.vehicle_labels()))
+
+
+def plan_key(plan: Plan) -> tuple[float, float]:
+    """(objective, total): what ``plan.fleet.objective`` minimises, lexicographically."""
+    if plan.fleet.objective == "min_max":
+        return plan.max_vehicle_length, plan.total_length
+    return plan.total_length, plan.total_length
+
+
+# -- sequences -------------------------------------------------------------------------------
+
+
+def _cuts(tour: np.ndarray, is_depot: np.ndarray, limit: int) -> list[tuple[int, bool]]:
+    """Candidate (offset, forward) cuts of the cyclic customer sequence: where the tour
+    leaves a depot, forward and backward (the position after the depot going backward)."""
+    dep_pos = np.flatnonzero(is_depot[tour])
+    cpos = np.cumsum(~is_depot[tour]) - 1  # customer index at or before each tour position
+    m = int(cpos[-1]) + 1
+    out: list[tuple[int, bool]] = []
+    for p in dep_pos[:max(1, limit)]:
+        fwd = int(cpos[p] + 1) % m  # first customer after the depot
+        bwd = int(cpos[p]) % m  # last customer before it: first going backward
+        for c in ((fwd, True), (bwd, False)):
+            if c not in out:
+                out.append(c)
+    return out[:max(limit, 1)]
+
+
+def _sequence(cyc: np.ndarray, cut: tuple[int, bool]) -> np.ndarray:
+    off, fwd = cut
+    return np.roll(cyc, -off) if fwd else np.roll(cyc[::-1], -(cyc.shape[0] - 1 - off))
+
+
+def _uncapped(types: TypeArrays) -> TypeArrays:
+    return dataclasses.replace(types, cap=np.full_like(types.cap, -1))
+
+
+# -- the entry point -------------------------------------------------------------------------
+
+
+def _sub_ctx(ctx: SearchContext, deadline: float | None, work_s: float | None) -> SearchContext:
+    return SearchContext(seed=ctx.seed, deadline=deadline, callbacks=ctx.callbacks,
+                         stage=ctx.stage, length_scale=ctx.length_scale, t0=ctx.t0,
+                         work_s=work_s)
+
+
+def _assign_vehicles(seg: Segments, types: TypeArrays, fleet: Fleet) -> np.ndarray:
+    """min_total: each route, in sequence order, to the least loaded vehicle of its type
+    with a sortie left (ties: the first)."""
+    first = np.concatenate([[0], np.cumsum([v.count for v in fleet.vehicles])]).astype(int)
+    load = np.zeros(fleet.n_vehicles)
+    used = np.zeros(fleet.n_vehicles, np.int64)
+    out = np.empty(seg.n_routes, np.int32)
+    for r in range(seg.n_routes):
+        t = int(seg.rtype[r])
+        per = int(types.per_vehicle[t])
+        cand = np.arange(first[t], first[t + 1])
+        if per >= 0:
+            cand = cand[used[cand] < per]
+        veh = int(cand[np.argmin(load[cand])])
+        out[r] = veh
+        load[veh] += seg.cost[r]
+        used[veh] += 1
+    return out
+
+
+def _single_path(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, cust: np.ndarray,
+                 ctx: SearchContext, hold_s: np.ndarray | None) -> Plan:
+    """One vehicle, no limits, one open or fixed-end route: the best cut of the giant tour
+    for the path, then the path optimised over every site."""
+    v = fleet.vehicles[0]
+    s = int(v.start)  # type: ignore[arg-type]
+    kind = _end_kind(s, v.end)
+    cyc = tour[cust[tour]].astype(np.int64)
+    m = cyc.shape[0]
+    p = coords[cyc]
+    legs = np.hypot(*(p - np.roll(p, -1, axis=0)).T)  # legs[i]: cyc[i] -> cyc[i+1]
+    ds = np.hypot(*(p - coords[s]).T)
+    de = np.hypot(*(p - coords[int(v.end)]).T) if kind == FIXED else np.zeros(m)  # type: ignore[arg-type]
+    # Forward from customer i to i-1: start->c_i + cycle - leg(i-1, i) + c_{i-1}->end;
+    # backward from i to i+1: start->c_i + cycle - leg(i, i+1) + c_{i+1}->end.
+    prev = np.roll(np.arange(m), 1)
+    nxt = np.roll(np.arange(m), -1)
+    fwd = ds - legs[prev] + de[prev] if m > 1 else ds + de
+    bwd = ds - legs + de[nxt] if m > 1 else ds + de
+    i_f, i_b = int(np.argmin(fwd)), int(np.argmin(bwd))
+    seq = np.roll(cyc, -i_f) if fwd[i_f] <= bwd[i_b] else np.roll(cyc[::-1], -(m - 1 - i_b))
+    from dttgf_core.routing.paths import optimise_route
+
+    sites, _ = _route_sites(fleet, 0, seq)
+    out = optimise_route(coords, sites, closed=False, fixed_end=kind == FIXED, ctx=ctx)
+    return _make_plan(coords, fleet, [(0, 0, out.astype(np.int32))], hold_s)
 
 
 def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchContext,
-               params: object, *, hold_s: np.ndarray | None = None) -> Plan:
-    raise NotImplementedError("fleet routing is being built")
+               params: RoutingParams | None = None, *, hold_s: np.ndarray | None = None
+               ) -> Plan:
+    """The routes of ``fleet`` from the giant ``tour`` (see the module docstring).
+
+    Args:
+        coords: float64 (n, 2), input units.
+        tour: int32 (n,), a closed tour over every row.
+        fleet: resolved (every ``start`` a row; :meth:`Fleet.resolved`).
+        ctx: the stage's deadline or ``work_s``, and the cancel poll.
+        params: :class:`~dttgf_core.routing.RoutingParams` (None: defaults).
+        hold_s: float64 (n,) loiter seconds per site, for durations.
+    Raises InvalidInputError when the fleet cannot serve every site.
+    """
+    from dttgf_core.routing import RoutingParams
+    from dttgf_core.routing.paths import optimise_route
+
+    prm = params if isinstance(params, RoutingParams) else RoutingParams()
+    coords = np.ascontiguousarray(coords, dtype=np.float64)
+    tour = np.asarray(tour, dtype=np.int64)
+    n = coords.shape[0]
+    if tour.shape != (n,) or not np.array_equal(np.sort(tour), np.arange(n)):
+        raise ValueError(f"tour must be a permutation of the {n} rows")
+    fleet = _resolved(coords, fleet, None)
+    check_feasible(coords, fleet)
+    is_depot = np.zeros(n, bool)
+    is_depot[depot_rows(fleet)] = True
+    cust = ~is_depot
+    m = int(cust.sum())
+    if m == 0:
+        return _make_plan(coords, fleet, [], hold_s)
+    v0 = fleet.vehicles[0]
+    if (fleet.n_vehicles == 1 and not v0.limited and v0.sortie_cap == 1):
+        kind0 = _end_kind(int(v0.start), v0.end)  # type: ignore[arg-type]
+        if kind0 != CLOSED:
+            return _single_path(coords, tour, fleet, cust, ctx, hold_s)
+    types = type_arrays(coords, fleet, m)
+    cyc = tour[cust[tour]].astype(np.int64)
+    cuts = _cuts(tour, is_depot, prm.cuts)
+    scored = []
+    free_types = _uncapped(types)
+    for c in cuts:
+        seq = _sequence(cyc, c)
+        scored.append((split_min_total(coords[seq], free_types).cost.sum(), c))
+    scored.sort(key=lambda q: q[0])
+    vtype = fleet.vehicle_type_of()
+    seg: Segments | None = None
+    first_err: InvalidInputError | None = None
+    seq = cyc
+    for _, c in scored:
+        seq = _sequence(cyc, c)
+        try:
+            if fleet.objective == "min_max":
+                seg = split_min_max(coords[seq], types, vtype, iters=prm.minmax_iters)
+            else:
+                seg = split_min_total(coords[seq], types, penalty_iters=prm.penalty_iters)
+                seg = dataclasses.replace(seg, vehicle=_assign_vehicles(seg, types, fleet))
+            break
+        except InvalidInputError as exc:
+            first_err = first_err or exc
+    if seg is None:
+        assert first_err is not None
+        raise first_err
+    xy = np.ascontiguousarray(coords[seq])
+    inv = np.full(n, -1, np.int64)  # site row -> sequence position
+    inv[seq] = np.arange(m)
+    routes = [np.arange(seg.a[r], seg.b[r], dtype=np.int64) for r in range(seg.n_routes)]
+    rt = seg.rtype
+
+    def plan_of(rr: list[np.ndarray]) -> Plan:
+        items = []
+        for r, loc in enumerate(rr):
+            sites, _ = _route_sites(fleet, int(rt[r]), seq[loc])
+            items.append((int(seg.vehicle[r]), int(rt[r]), sites))
+        return _make_plan(coords, fleet, items, hold_s)
+
+    split_plan = plan_of(routes)
+    rs = RouteSet(routes=routes,
+                  start_xy=np.stack([types.sx[rt], types.sy[rt]], axis=1),
+                  end_xy=np.stack([types.ex[rt], types.ey[rt]], axis=1),
+                  kind=types.kind[rt], maxd=types.maxd[rt], maxs=types.maxs[rt],
+                  vehicle=seg.vehicle, n_vehicles=fleet.n_vehicles)
+    ext = np.ptp(coords, axis=0).max() if n > 1 else 0.0
+    eps = 1e-10 * max(float(ext), 1e-12)
+    budgeted = ctx.deadline is not None or ctx.work_s is not None
+    rounds = 1 if budgeted else prm.rounds
+    route_sites: list[np.ndarray] = [_route_sites(fleet, int(rt[r]), seq[routes[r]])[0]
+                                     for r in range(len(routes))]
+    changed = np.ones(len(routes), bool)
+    for rnd in range(rounds):
+        if ctx.should_stop():
+            break
+        if prm.inter_moves:
+            max_evals = prm.max_evals if prm.max_evals is not None else 50 * m * prm.k
+            deadline = None
+            if ctx.work_s is not None:
+                max_evals = min(max_evals, int(ctx.work_s * prm.inter_share * prm.move_rate))
+            if ctx.deadline is not None:
+                deadline = time.monotonic() + prm.inter_share * max(0.0, ctx.time_left())
+            res = inter_route_search(xy, rs, objective=fleet.objective, k=prm.k,
+                                     switches=(prm.relocate, prm.swap, prm.two_opt_star),
+                                     max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps)
+            rs.routes = res.routes
+            changed |= res.touched
+            if rnd > 0 and res.moves == 0:
+                break
+            for r in np.flatnonzero(res.touched):
+                route_sites[r] = _route_sites(fleet, int(rt[r]), seq[rs.routes[r]])[0]
+        # Intra-route: every changed route, its share of the budget by size.
+        todo = [int(r) for r in np.flatnonzero(changed) if rs.routes[r].shape[0] > 1]
+        sizes = np.array([rs.routes[r].shape[0] for r in todo], dtype=np.float64)
+        left = float(sizes.sum())
+        work_left = None if ctx.work_s is None else ctx.work_s * (1.0 - prm.inter_share)
+        for r, size in zip(todo, sizes, strict=True):
+            if ctx.should_stop():
+                break
+            share = size / left if left > 0 else 1.0
+            dl = None
+            if ctx.deadline is not None:
+                dl = time.monotonic() + share * max(0.0, ctx.time_left())
+            ws = None if work_left is None else work_left * share
+            sub = _sub_ctx(ctx, dl, ws)
+            kind = int(types.kind[rt[r]])
+            out = optimise_route(coords, route_sites[r], closed=kind == CLOSED,
+                                 fixed_end=kind == FIXED, ctx=sub)
+            if sub.cancelled:
+                ctx.cancelled = True
+            route_sites[r] = out.astype(np.int32)
+            inner = out[1:-1] if kind == FIXED else out[1:]
+            rs.routes[r] = inv[inner]
+            left -= size
+            if work_left is not None and ws is not None:
+                work_left -= ws
+        changed[:] = False
+        if not prm.inter_moves:
+            break
+    items = [(int(seg.vehicle[r]), int(rt[r]), route_sites[r]) for r in range(len(routes))
+             if rs.routes[r].shape[0] > 0]
+    plan = _make_plan(coords, fleet, items, hold_s)
+    return split_plan if _worse(plan_key(plan), plan_key(split_plan), eps) else plan
+
+
+def _worse(a: tuple[float, float], b: tuple[float, float], eps: float) -> bool:
+    """Key a is worse than b beyond rounding (lengths summed in another order)."""
+    tol = eps + 1e-12 * abs(b[0])
+    if a[0] > b[0] + tol:
+        return True
+    return abs(a[0] - b[0]) <= tol and a[1] > b[1] + eps + 1e-12 * abs(b[1])

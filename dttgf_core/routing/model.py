@@ -174,6 +174,8 @@ class Route:
         length: in input units, the flight back included when closed.
         duration: seconds (length / speed plus the waypoints' hold times), or None
             when the vehicle type has no speed.
+        open_path: the route ends at its last waypoint (the vehicle's ``end`` is None),
+            so ``sites`` has no end site; False for closed and fixed-end routes.
     """
 
     vehicle: int
@@ -183,11 +185,16 @@ class Route:
     closed: bool
     length: float
     duration: float | None = None
+    open_path: bool = False
+
+    def __post_init__(self) -> None:
+        if self.closed and self.open_path:
+            raise ValueError("a route cannot be both closed and an open path")
 
     @property
     def waypoints(self) -> np.ndarray:
         """int32: the visited sites, without the start and a distinct end."""
-        return self.sites[1:] if self.closed else self.sites[1:-1]
+        return self.sites[1:] if self.closed or self.open_path else self.sites[1:-1]
 
 
 @dataclass(frozen=True)
