@@ -104,7 +104,7 @@ def _vehicle(v: pb.Vehicle) -> dict[str, Any]:
 def route_msg(r: RouteResult) -> pb.Route:
     msg = pb.Route(vehicle=r.vehicle, vehicle_type=r.vehicle_type, sortie=r.sortie,
                    site_ids=[str(s) for s in r.sites], site_indices=r.site_indices,
-                   length_m=r.length_m, closed=r.closed,
+                   length_m=r.length_m, closed=r.closed, open_path=r.open_path,
                    coordinates=[c for pair in r.coordinates for c in pair])
     if r.duration_s is not None:
         msg.duration_s = r.duration_s

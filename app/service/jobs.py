@@ -27,7 +27,6 @@ from app.core.config import Settings
 from app.service import codec
 from app.service.errors import JobLostError, ResultNotReadyError, ServiceUnavailableError
 from app.service.plans import (
-    check_feasible,
     job_fleet,
     name_site,
     plan_for_export,
@@ -170,7 +169,9 @@ class PlannerService:
         """The infeasibilities found without planning (a site out of every start's range,
         more sites than the fleet can take, ...), on the coordinates the worker plans on
         (metres; lat/lon projected), before the job is queued. Raises InvalidInputError
-        naming the site by its row and id."""
+        naming the site by its row and id. The library's check, which runs without numba."""
+        from dttgf_core.routing import check_feasible
+
         try:
             check_feasible(job_coords(req), fleet)
         except InvalidInputError as exc:

@@ -53,63 +53,6 @@ def depots(fleet: Fleet) -> set[int]:
     return out
 
 
-def check_feasible(coords: np.ndarray, fleet: Fleet) -> None:
-    """The infeasibilities a fleet shows without planning, on ``coords`` (n, 2) metres of a
-    resolved ``fleet``; raises InvalidInputError with the numbers.
-
-    - ``vehicles``: more waypoints than the fleet can take (every type capped by
-      ``max_sites`` and an integer ``sorties``: the sum of count x sorties x max_sites).
-    - ``sites[ROW]``: a site that no vehicle type reaches within its ``max_distance_m``:
-      there and back for a closed route, start -> site -> end for a fixed end, start ->
-      site for an open path.
-    """
-    n = coords.shape[0]
-    dep = depots(fleet)
-    todo = n - len(dep)
-    caps = [None if v.max_sites is None or v.sortie_cap is None
-            else v.count * v.sortie_cap * v.max_sites for v in fleet.vehicles]
-    if todo > 0 and all(c is not None for c in caps):
-        cap = sum(c for c in caps if c is not None)
-        if todo > cap:
-            raise InvalidInputError(
-                "vehicles", f"{todo} sites to visit exceed the fleet's capacity of {cap} "
-                "(count x sorties x max_sites over the vehicle types)")
-    if any(v.max_distance is None for v in fleet.vehicles) or todo <= 0:
-        return
-    # Per type, the shortest route through each site, over its range (<= 1 reaches it).
-    best = np.full(n, np.inf)
-    best_need = np.zeros(n)
-    best_type = np.zeros(n, dtype=np.int64)
-    for k, v in enumerate(fleet.vehicles):
-        if v.start is None or v.max_distance is None:
-            raise ValueError("check_feasible needs a resolved fleet with ranges")
-        out = np.hypot(*(coords - coords[v.start]).T)
-        if v.end == "start":
-            need = 2.0 * out
-        elif v.end is None:
-            need = out
-        else:
-            need = out + np.hypot(*(coords - coords[int(v.end)]).T)
-        ratio = need / v.max_distance
-        better = ratio < best
-        best = np.where(better, ratio, best)
-        best_need = np.where(better, need, best_need)
-        best_type = np.where(better, k, best_type)
-    best[sorted(dep)] = 0.0
-    bad = np.flatnonzero(best > 1.0)
-    if bad.size:
-        row = int(bad[np.argmax(best[bad])])
-        k = int(best_type[row])
-        v = fleet.vehicles[k]
-        how = ("there and back" if v.end == "start" else "one way" if v.end is None
-               else "to its end depot")
-        raise InvalidInputError(
-            f"sites[{row}]", f"out of range: the shortest route through it from the start "
-            f"of vehicles[{k}] ({how}) is {best_need[row]:.1f} m, more than its "
-            f"max_distance_m of {v.max_distance:g}"
-            + (f" ({bad.size} sites out of range)" if bad.size > 1 else ""))
-
-
 def name_site(exc: InvalidInputError, ids: Sequence[SiteId] | None) -> InvalidInputError:
     """``exc`` with the site it names by row (field ``sites[ROW]``) named by its id too,
     so that a client reads the id it sent. Other errors come back unchanged."""
@@ -166,7 +109,7 @@ def route_results(plan: Plan, raw: np.ndarray, is_geo: bool,
             sites=site_label(ids, sites.tolist()), site_indices=sites.tolist(),
             coordinates=raw[sites].tolist(), length_m=float(r.length),
             duration_s=None if r.duration is None else float(r.duration),
-            closed=bool(r.closed)))
+            closed=bool(r.closed), open_path=bool(r.open_path)))
     return out, totals(out)
 
 
@@ -193,7 +136,8 @@ def plan_for_export(routes: Sequence[RouteResult], fleet: Fleet | None, *,
             raise InvalidInputError("route", f"vehicle {r.vehicle!r} is not in the job's fleet")
         out.append(Route(vehicle=labels.index(r.vehicle), vehicle_type=r.vehicle_type,
                          sortie=r.sortie, sites=np.asarray(r.site_indices, dtype=np.int32),
-                         closed=r.closed, length=r.length_m, duration=r.duration_s))
+                         closed=r.closed, length=r.length_m, duration=r.duration_s,
+                         open_path=r.open_path))
     if not routes and len(tour):
         out.append(Route(vehicle=0, vehicle_type=0, sortie=0,
                          sites=np.asarray(tour, dtype=np.int32), closed=True,

@@ -280,7 +280,10 @@ class RouteResult(BaseModel):
                             "x/y), the flight back included when closed")
     duration_s: float | None = Field(None, description="length / speed_m_s plus the "
                                      "waypoints' hold_s; null without a speed")
-    closed: bool
+    closed: bool = Field(description="the route flies back to its start")
+    open_path: bool = Field(False, description="the route ends at its last waypoint (its "
+                            "vehicle's end is null); neither closed nor open_path: it ends "
+                            "at the end depot, the last entry of sites")
 
 
 class Totals(BaseModel):

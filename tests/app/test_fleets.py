@@ -86,7 +86,7 @@ def run_job(client: TestClient, body: dict[str, Any]) -> dict[str, Any]:
 
 
 def waypoints(route: dict[str, Any]) -> list[Any]:
-    return route["sites"][1:] if route["closed"] else route["sites"][1:-1]
+    return route["sites"][1:] if route["closed"] or route["open_path"] else route["sites"][1:-1]
 
 
 def assert_covers(res: dict[str, Any], sites: list[dict[str, Any]], depots: set[Any]) -> None:
@@ -172,6 +172,7 @@ def test_grpc_result_equals_rest(fleet_job: tuple[str, dict[str, Any], dict],
     assert len(msg.routes) == len(res["routes"])
     for m, r in zip(msg.routes, res["routes"], strict=True):
         assert m.vehicle == r["vehicle"] and m.sortie == r["sortie"] and m.closed
+        assert not m.open_path
         assert list(m.site_ids) == [str(x) for x in r["sites"]]
         assert list(m.site_indices) == r["site_indices"]
         assert m.length_m == r["length_m"] and m.duration_s == r["duration_s"]
@@ -213,7 +214,7 @@ def test_open_paths_from_another_start_with_a_site_cap(client: TestClient,
     assert_covers(res, sites, {"p7"})
     assert len(res["routes"]) >= 5  # 59 sites, at most 12 per route
     for r in res["routes"]:
-        assert r["sites"][0] == "p7" and not r["closed"]
+        assert r["sites"][0] == "p7" and not r["closed"] and r["open_path"]
         assert 1 <= len(r["sites"]) - 1 <= 12  # an open path: no end depot
         assert math.isclose(r["length_m"], planar(sites, r["sites"], closed=False),
                             rel_tol=1e-9)
@@ -228,7 +229,7 @@ def test_fixed_end_depot(client: TestClient, pool: WorkerPool) -> None:
     assert_covers(res, sites, {"p3", "p9"})
     (r,) = res["routes"]
     assert r["vehicle"] == "v1" and r["sites"][0] == "p3" and r["sites"][-1] == "p9"
-    assert not r["closed"]
+    assert not r["closed"] and not r["open_path"]
     length = planar(sites, r["sites"], closed=False)
     assert math.isclose(r["length_m"], length, rel_tol=1e-9)
     assert math.isclose(r["duration_s"], length / 2.0, rel_tol=1e-9)

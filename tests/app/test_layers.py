@@ -15,6 +15,19 @@ def test_api_process_does_not_import_numba_or_torch() -> None:
     code = ("import sys, app.main, app.service.jobs\n"
             "from app.service.jobs import catalog\n"
             "catalog()\n"
+            # What a fleet request and an export need in the API process.
+            "from app.service.plans import job_fleet, plan_for_export, site_table\n"
+            "from app.service.jobs import PlannerService\n"
+            "from app.service.schemas import PlanRequest\n"
+            "from dttgf_core.export import export\n"
+            "import numpy as np\n"
+            "req = PlanRequest(sites=[{'x': float(i), 'y': 0.0} for i in range(5)],\n"
+            "                  vehicles=[{'max_distance_m': 100}])\n"
+            "params = {'home': 0, 'vehicles': [v.spec() for v in req.vehicles]}\n"
+            "fleet = job_fleet(params, None, 5)\n"
+            "PlannerService.check_feasible(req, fleet, None)\n"
+            "table = site_table({'coords': np.zeros((5, 2))}, 'planar', None)\n"
+            "export('csv', plan_for_export([], fleet, tour=[0, 1, 2, 3, 4]), table)\n"
             "bad = [m for m in ('numba', 'torch', 'scipy') if m in sys.modules]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -143,7 +143,7 @@ class ResultRequest(_message.Message):
     def __init__(self, job_id: _Optional[str] = ..., format: _Optional[str] = ..., route: _Optional[int] = ...) -> None: ...
 
 class Route(_message.Message):
-    __slots__ = ("vehicle", "vehicle_type", "sortie", "site_ids", "site_indices", "length_m", "duration_s", "closed", "coordinates")
+    __slots__ = ("vehicle", "vehicle_type", "sortie", "site_ids", "site_indices", "length_m", "duration_s", "closed", "coordinates", "open_path")
     VEHICLE_FIELD_NUMBER: _ClassVar[int]
     VEHICLE_TYPE_FIELD_NUMBER: _ClassVar[int]
     SORTIE_FIELD_NUMBER: _ClassVar[int]
@@ -153,6 +153,7 @@ class Route(_message.Message):
     DURATION_S_FIELD_NUMBER: _ClassVar[int]
     CLOSED_FIELD_NUMBER: _ClassVar[int]
     COORDINATES_FIELD_NUMBER: _ClassVar[int]
+    OPEN_PATH_FIELD_NUMBER: _ClassVar[int]
     vehicle: str
     vehicle_type: int
     sortie: int
@@ -162,7 +163,8 @@ class Route(_message.Message):
     duration_s: float
     closed: bool
     coordinates: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, vehicle: _Optional[str] = ..., vehicle_type: _Optional[int] = ..., sortie: _Optional[int] = ..., site_ids: _Optional[_Iterable[str]] = ..., site_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., duration_s: _Optional[float] = ..., closed: _Optional[bool] = ..., coordinates: _Optional[_Iterable[float]] = ...) -> None: ...
+    open_path: bool
+    def __init__(self, vehicle: _Optional[str] = ..., vehicle_type: _Optional[int] = ..., sortie: _Optional[int] = ..., site_ids: _Optional[_Iterable[str]] = ..., site_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., duration_s: _Optional[float] = ..., closed: _Optional[bool] = ..., coordinates: _Optional[_Iterable[float]] = ..., open_path: _Optional[bool] = ...) -> None: ...
 
 class Totals(_message.Message):
     __slots__ = ("length_m", "max_route_m", "max_vehicle_m", "n_routes", "n_vehicles_used")
