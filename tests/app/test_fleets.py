@@ -11,6 +11,7 @@ import io
 import itertools
 import json
 import math
+import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -262,6 +263,51 @@ def test_without_vehicles_the_tour_is_the_library_s(client: TestClient,
     at = tour.index(11)
     assert res["tour_indices"] == tour[at:] + tour[:at]
     assert res["length_m"] == direct.length
+
+
+def test_infeasible_while_planning_fails_the_job_with_the_reason(client: TestClient,
+                                                                  pool: WorkerPool) -> None:
+    # Every site is in range of the centre, but one 2 km route cannot hold a 4.6 km tour:
+    # only planning finds that out (the split), so the job is accepted and then fails.
+    sites = planar_sites(30, 50)
+    sites[0] = {"id": "p0", "x": 500.0, "y": 500.0}
+    resp = client.post("/v1/jobs", json={"sites": sites, "time_limit_s": 0.5,
+                                         "vehicles": [{"max_distance_m": 2000, "sorties": 1}]})
+    assert resp.status_code == 202, resp.text
+    job_id = resp.json()["job_id"]
+    view = wait_status(client, job_id, TERMINAL)
+    assert view["status"] == "failed"
+    assert view["error"]["type"] == "InvalidInputError"
+    assert view["error"]["message"].startswith("vehicles") and "at most 1" in view["error"][
+        "message"]
+    r = client.get(f"/v1/jobs/{job_id}/result")
+    assert r.status_code == 409 and view["error"]["message"] in r.json()["detail"]
+
+
+def test_a_worker_names_the_site_it_cannot_reach_by_id(redis_client: redis.Redis,
+                                                       pool: WorkerPool) -> None:
+    from app.service.jobs import PlannerService
+    from app.service.schemas import PlanRequest
+
+    class OlderAPI(PlannerService):
+        """An API process that queued fleet jobs before the submit-time checks existed:
+        the worker must still refuse the plan and name the site."""
+
+        @staticmethod
+        def check_feasible(req: PlanRequest, fleet: Any, ids: list[Any] | None) -> None:
+            return None
+
+    svc = OlderAPI(redis_client, make_settings())
+    sites = [*planar_sites(20, 38), {"id": "far", "x": 9000.0, "y": 500.0}]
+    req = PlanRequest(sites=sites, time_limit_s=0.5, vehicles=[{"max_distance_m": 5000}])
+    job_id = svc.submit(req).job_id
+    deadline = time.monotonic() + 60
+    while (view := svc.view(job_id)).status not in TERMINAL:
+        assert time.monotonic() < deadline, view
+        time.sleep(0.05)
+    assert view.status == "failed" and view.error is not None
+    assert view.error.type == "InvalidInputError"
+    assert view.error.message.startswith("sites[20]") and "'far'" in view.error.message
 
 
 # ---------------------------------------------------------------- exports
