@@ -154,10 +154,9 @@ class PlannerService:
             "solver": req.solver, "decoder": req.decoder, "warmup": req.warmup,
             "time_limit_s": tl, "deterministic": req.deterministic, "seed": req.seed,
             "home": home, "solver_params": req.solver_params or {},
-            "decoder_params": req.decoder_params or {}}
+            "decoder_params": req.decoder_params or {}, "objective": req.objective}
         if req.vehicles is not None:
             out["vehicles"] = [v.spec() for v in req.vehicles]
-            out["objective"] = req.objective
             ids = req.site_ids()
             fleet = job_fleet(out, ids, n)  # names vehicles[k].start etc.
             if fleet is not None:

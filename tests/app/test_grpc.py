@@ -54,7 +54,7 @@ def test_submit_watch_result(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -
     updates = list(stub.WatchJob(pb.JobRef(job_id=job.job_id), timeout=60))
     assert updates[-1].job.status == pb.JOB_STATUS_SUCCEEDED
     assert len(updates) >= 2
-    res = stub.GetResult(pb.JobRef(job_id=job.job_id))
+    res = stub.GetResult(pb.ResultRequest(job_id=job.job_id))
     assert res.tour_ids[0] == "g5"
     assert is_permutation(np.array(res.tour_indices), 300) and res.length_m > 0
 
@@ -67,7 +67,7 @@ def test_cancel_during_watch(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -
         if upd.job.status == pb.JOB_STATUS_RUNNING and upd.job.progress.stage == "decode":
             stub.CancelJob(pb.JobRef(job_id=job.job_id))
     assert statuses[-1] == pb.JOB_STATUS_CANCELLED
-    res = stub.GetResult(pb.JobRef(job_id=job.job_id))
+    res = stub.GetResult(pb.ResultRequest(job_id=job.job_id))
     assert res.status == pb.JOB_STATUS_CANCELLED and len(res.tour_indices) == 3000
 
 
@@ -103,7 +103,7 @@ def test_not_found_and_not_ready(stub: pb_grpc.RoutePlannerStub, redis_client: r
             s = pb_grpc.RoutePlannerStub(ch)
             job = s.SubmitJob(request(10, 3))
             with pytest.raises(grpc.RpcError) as err:
-                s.GetResult(pb.JobRef(job_id=job.job_id))
+                s.GetResult(pb.ResultRequest(job_id=job.job_id))
             assert err.value.code() == grpc.StatusCode.FAILED_PRECONDITION
     finally:
         rep.stop_event.set()
@@ -178,7 +178,7 @@ def test_rest_and_grpc_share_jobs(stub: pb_grpc.RoutePlannerStub, client: TestCl
     rest_job = client.post("/v1/jobs", json={"sites": sites, "time_limit_s": 0.5}).json()
     done = list(stub.WatchJob(pb.JobRef(job_id=rest_job["job_id"]), timeout=60))
     assert done[-1].job.status == pb.JOB_STATUS_SUCCEEDED
-    assert stub.GetResult(pb.JobRef(job_id=rest_job["job_id"])).tour_ids[0] == "r0"
+    assert stub.GetResult(pb.ResultRequest(job_id=rest_job["job_id"])).tour_ids[0] == "r0"
     list(stub.WatchJob(pb.JobRef(job_id=job.job_id), timeout=60))
     assert client.get(f"/v1/jobs/{job.job_id}/result").json()["n_sites"] == 100
 

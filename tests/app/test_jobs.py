@@ -85,6 +85,12 @@ def test_submit_poll_result(client: TestClient, redis_client: redis.Redis,
     assert math.isclose(res["length_m"], closed_length(pts, res["tour_indices"]), rel_tol=1e-9)
     assert res["solver"] == "softdist" and res["decoder"] == "ls" and res["seed"] == 3
     assert set(res["timings"]) >= {"delaunay", "decode"}
+    # Without vehicles the plan is the tour: one closed route from home.
+    (route,) = res["routes"]
+    assert route["sites"] == res["tour"] and route["closed"]
+    # The same sum in another order: equal up to rounding.
+    assert math.isclose(route["length_m"], res["length_m"], rel_tol=1e-12)
+    assert route["coordinates"] == [[sites[i]["x"], sites[i]["y"]] for i in res["tour_indices"]]
 
 
 def test_result_is_409_until_finished(client: TestClient, pool: WorkerPool) -> None:
