@@ -201,3 +201,87 @@ def reverse_naive(tour, i: int, j: int) -> list[int]:
 def same_cycle(a, b) -> bool:
     """True iff tours a and b are the same cycle (up to rotation and direction)."""
     return tour_edges(a) == tour_edges(b)
+
+
+# -- routing: splits of a customer sequence into routes ---------------------------------------
+# A vehicle type here is a dict: start (x, y); end "start" (closed), (x, y) (fixed end) or
+# None (open path); maxd (None: no range); maxs (None: no waypoint cap).
+
+
+def route_cost(points, vtype) -> float:
+    """Length of one route of ``vtype`` flying ``points`` (a list of (x, y)) in order."""
+    sx, sy = vtype["start"]
+    path = [(sx, sy), *[(float(x), float(y)) for x, y in points]]
+    if vtype["end"] == "start":
+        path.append((sx, sy))
+    elif vtype["end"] is not None:
+        path.append(tuple(vtype["end"]))
+    return sum(math.hypot(path[k + 1][0] - path[k][0], path[k + 1][1] - path[k][1])
+               for k in range(len(path) - 1))
+
+
+def route_fits(points, vtype, tol: float = 1e-9) -> bool:
+    if vtype["maxs"] is not None and len(points) > vtype["maxs"]:
+        return False
+    return vtype["maxd"] is None or route_cost(points, vtype) <= vtype["maxd"] * (1 + tol)
+
+
+def split_naive(xy, vtypes) -> float:
+    """The least total cost of cutting the sequence ``xy`` into consecutive routes, each
+    flown by the best fitting type: O(m^2 x types) segments, each costed from scratch."""
+    m = len(xy)
+    best = [math.inf] * (m + 1)
+    best[0] = 0.0
+    for j in range(1, m + 1):
+        for i in range(j):
+            seg = [tuple(p) for p in xy[i:j]]
+            for vt in vtypes:
+                if route_fits(seg, vt):
+                    best[j] = min(best[j], best[i] + route_cost(seg, vt))
+    return best[m]
+
+
+def block_cost_naive(points, vtype, cap) -> float:
+    """The least cost of flying ``points`` in order as at most ``cap`` (None: any number)
+    consecutive routes of ``vtype``; 0 for no points, inf when impossible."""
+    m = len(points)
+    if m == 0:
+        return 0.0
+    layers = m if cap is None else min(cap, m)
+    # f[r][j]: the first j points in exactly r routes.
+    f = [[math.inf] * (m + 1) for _ in range(layers + 1)]
+    f[0][0] = 0.0
+    for r in range(1, layers + 1):
+        for j in range(1, m + 1):
+            for i in range(j):
+                seg = [tuple(p) for p in points[i:j]]
+                if f[r - 1][i] < math.inf and route_fits(seg, vtype):
+                    f[r][j] = min(f[r][j], f[r - 1][i] + route_cost(seg, vtype))
+    return min(f[r][m] for r in range(layers + 1))
+
+
+def min_max_naive(xy, vehicles) -> float:
+    """The least largest vehicle workload over every cut of the sequence into consecutive
+    blocks, one per vehicle in order (possibly empty); ``vehicles`` is a list of
+    (vtype, sortie cap or None)."""
+    m = len(xy)
+    pts = [tuple(p) for p in xy]
+    best = math.inf
+
+    def rec(v: int, i: int, worst: float) -> None:
+        nonlocal best
+        if worst >= best:
+            return
+        if i == m:
+            best = worst
+            return
+        if v == len(vehicles):
+            return
+        vt, cap = vehicles[v]
+        for j in range(i, m + 1):
+            c = block_cost_naive(pts[i:j], vt, cap)
+            if c < math.inf:
+                rec(v + 1, j, max(worst, c))
+
+    rec(0, 0, 0.0)
+    return best

@@ -149,6 +149,9 @@ def block_dp(cx, cy, P, sx, sy, ex, ey, kind, maxd, maxs, i0, bound, layers, cap
     rows = L + 1 if layers >= 1 else 1
     unr = not np.isfinite(maxd) and maxs >= m - i0
     lim = maxd * (1.0 + tol)
+    # Split costs summed in different orders are monotone in j only up to rounding; the
+    # slack keeps a block found under one bound within every bound at least its cost.
+    bnd = bound * (1.0 + 1e-10)
     M = np.full(rows, np.inf)
     Marg = np.full(rows, -1, dtype=np.int64)
     frontier = i0
@@ -199,7 +202,7 @@ def block_dp(cx, cy, P, sx, sy, ex, ey, kind, maxd, maxs, i0, bound, layers, cap
             if V[r, j] < best:
                 best = V[r, j]
                 br = r
-        if best > bound or (layers == 0 and cap >= 0 and cnt[j] > cap):
+        if best == np.inf or best > bnd or (layers == 0 and cap >= 0 and cnt[j] > cap):
             return j - 1, prev_r, prev_cost
         prev_r = br
         prev_cost = best
@@ -229,7 +232,7 @@ def block_dp(cx, cy, P, sx, sy, ex, ey, kind, maxd, maxs, i0, bound, layers, cap
                 cost = ds + inner + tail_cost(kind, sx, sy, ex, ey, cx[e - 1], cy[e - 1])
                 if cost <= lim:
                     c2 = base + cost
-                    if c2 > bound:
+                    if c2 > bnd:
                         continue
                     if layers >= 1:
                         if c2 < V[dst, e]:

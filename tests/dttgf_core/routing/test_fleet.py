@@ -1,0 +1,236 @@
+"""plan_fleet and check_feasible: valid plans for random fleets, reproducible in
+deterministic mode, clear errors for fleets that cannot serve every site."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.errors import InvalidInputError
+from dttgf_core.routing import Fleet, RoutingParams, Vehicle, check_feasible, plan_routes
+from dttgf_core.routing.fleet import plan_fleet, plan_key
+from tests import naive
+from tests.dttgf_core.routing.checks import assert_valid_plan, depots
+
+SETTINGS = settings(max_examples=50, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def fleets(draw, max_n: int = 40):
+    n = draw(st.integers(1, max_n))
+    dup = draw(st.booleans())
+    pts = draw(st.lists(st.tuples(st.integers(0, 6 if dup else 1000),
+                                  st.integers(0, 6 if dup else 1000)),
+                        min_size=n, max_size=n))
+    coords = np.array(pts, dtype=np.float64)
+    n_types = draw(st.integers(1, 2))
+    vs = []
+    for _ in range(n_types):
+        start = draw(st.integers(0, n - 1))
+        end = draw(st.sampled_from(["start", None, "fixed"]))
+        if end == "fixed":
+            end = draw(st.integers(0, n - 1))
+        d = np.hypot(*(coords - coords[start]).T)
+        e = coords[start] if end in ("start", None) else coords[end]
+        need = d + (np.hypot(*(coords - e).T) if end is not None else 0.0)
+        ranged = draw(st.booleans())
+        maxd = float(need.max()) * draw(st.floats(1.05, 4.0)) + 1.0 if ranged else None
+        vs.append(Vehicle(count=draw(st.integers(1, 3)), start=start, end=end,
+                          max_distance=maxd,
+                          max_sites=draw(st.one_of(st.none(), st.integers(1, 8))),
+                          speed=draw(st.one_of(st.none(), st.just(10.0))),
+                          sorties=draw(st.sampled_from(["auto", 1, 2, 5]))))
+    objective = draw(st.sampled_from(["min_total", "min_max"]))
+    tour = np.array(draw(st.permutations(range(n))), dtype=np.int32)
+    return coords, Fleet(tuple(vs), objective=objective), tour
+
+
+def _plan(coords, fleet, tour, **kw):
+    ctx = kw.pop("ctx", SearchContext())
+    return plan_routes(coords, tour, fleet.resolved(coords.shape[0], 0), 0, ctx,
+                       RoutingParams(**kw))
+
+
+@SETTINGS
+@given(fleets())
+def test_random_fleets_give_valid_plans(inst):
+    coords, fleet, tour = inst
+    try:
+        plan = _plan(coords, fleet, tour)
+    except InvalidInputError as exc:
+        # Only the route and waypoint caps can make these fleets infeasible.
+        assert exc.field == "vehicles"
+        assume(False)
+        return
+    assert_valid_plan(coords, fleet, plan)
+    hold = np.arange(coords.shape[0], dtype=np.float64)
+    timed = plan_routes(coords, tour, fleet, 0, SearchContext(), RoutingParams(),
+                        hold_s=hold)
+    for r in timed.routes:
+        v = fleet.vehicles[r.vehicle_type]
+        if v.speed is None:
+            assert r.duration is None
+        else:
+            assert math.isclose(r.duration, r.length / v.speed + hold[r.waypoints].sum())
+
+
+@SETTINGS
+@given(fleets(max_n=30))
+def test_moves_never_worsen_the_split(inst):
+    coords, fleet, tour = inst
+    try:
+        base = _plan(coords, fleet, tour, inter_moves=False)
+        full = _plan(coords, fleet, tour)
+    except InvalidInputError:
+        assume(False)
+        return
+    kb, kf = plan_key(base), plan_key(full)
+    assert kf[0] <= kb[0] * (1 + 1e-9) + 1e-9
+
+
+@pytest.mark.parametrize("objective", ["min_total", "min_max"])
+@pytest.mark.parametrize("end", ["start", None, 7])
+def test_deterministic_mode_is_reproducible(objective, end):
+    rng = np.random.default_rng(3)
+    coords = rng.random((400, 2)) * 5000
+    tour = rng.permutation(400).astype(np.int32)
+    fleet = Fleet((Vehicle(count=3, max_distance=16000.0, end=end),), objective=objective)
+    plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=1, work_s=0.02))
+             for _ in range(2)]
+    assert_valid_plan(coords, fleet.resolved(400, 0), plans[0])
+    assert [r.sites.tolist() for r in plans[0].routes] == \
+        [r.sites.tolist() for r in plans[1].routes]
+    assert [r.vehicle for r in plans[0].routes] == [r.vehicle for r in plans[1].routes]
+
+
+def test_min_max_balances_better_than_min_total():
+    rng = np.random.default_rng(5)
+    coords = rng.random((300, 2)) * 1000
+    tour = rng.permutation(300).astype(np.int32)
+    plans = {obj: _plan(coords, Fleet((Vehicle(count=4, max_distance=4000.0),),
+                                      objective=obj), tour)
+             for obj in ("min_total", "min_max")}
+    assert plans["min_max"].max_vehicle_length < plans["min_total"].max_vehicle_length
+    assert plans["min_total"].total_length <= plans["min_max"].total_length
+
+
+def _row(exc: InvalidInputError) -> int:
+    m = re.fullmatch(r"sites\[(\d+)\]", exc.field)
+    assert m, exc.field
+    return int(m.group(1))
+
+
+@pytest.mark.parametrize("end", ["start", None, 1])
+def test_a_site_out_of_reach_is_named(end):
+    coords = np.array([[0.0, 0.0], [100.0, 0.0], [10.0, 0.0], [0.0, 3000.0], [20.0, 5.0]])
+    fleet = Fleet((Vehicle(start=0, end=end, max_distance=2000.0),))
+    with pytest.raises(InvalidInputError) as info:
+        check_feasible(coords, fleet, home=0)
+    assert _row(info.value) == 3
+    assert "2000.0" in info.value.message and "3000.0" in info.value.message
+    # The same error from planning itself.
+    with pytest.raises(InvalidInputError) as info2:
+        plan_routes(coords, np.arange(5, dtype=np.int32), fleet.resolved(5, 0), 0,
+                    SearchContext(), RoutingParams())
+    assert info2.value.field == "sites[3]"
+
+
+def test_reach_counts_any_vehicle_type():
+    coords = np.array([[0.0, 0.0], [0.0, 3000.0], [0.0, 2900.0], [10.0, 0.0]])
+    # Site 2 is out of the first type's reach but the second type starts beside it.
+    fleet = Fleet((Vehicle(start=0, max_distance=2000.0), Vehicle(start=1, max_distance=500.0)))
+    check_feasible(coords, fleet)
+    plan = plan_routes(coords, np.arange(4, dtype=np.int32), fleet, 0, SearchContext(),
+                       RoutingParams())
+    assert_valid_plan(coords, fleet, plan)
+    assert {int(r.sites[0]) for r in plan.routes} == {0, 1}
+
+
+def test_capacity_and_end_leg_errors():
+    coords = np.random.default_rng(0).random((12, 2)) * 100
+    with pytest.raises(InvalidInputError) as info:
+        check_feasible(coords, Fleet((Vehicle(count=2, max_sites=2, sorties=2),)), home=0)
+    assert info.value.field == "vehicles" and "11" in info.value.message
+    coords[5] = [5000.0, 0.0]
+    with pytest.raises(InvalidInputError) as info:
+        check_feasible(coords, Fleet((Vehicle(start=0, end=5, max_distance=1000.0),)))
+    assert info.value.field == "vehicles[0]"
+    with pytest.raises(InvalidInputError) as info:
+        check_feasible(coords, Fleet((Vehicle(start=0, end=12),)))
+    assert info.value.field == "vehicles[0].end"
+
+
+def test_too_few_sorties_for_the_range_is_an_error():
+    rng = np.random.default_rng(1)
+    coords = rng.random((60, 2)) * 1000
+    coords[0] = [500.0, 500.0]
+    fleet = Fleet((Vehicle(count=1, sorties=2, max_distance=1500.0),))
+    check_feasible(coords, fleet, home=0)  # every site is in reach on its own
+    with pytest.raises(InvalidInputError) as info:
+        _plan(coords, fleet, rng.permutation(60).astype(np.int32))
+    assert info.value.field == "vehicles"
+    assert re.search(r"at least \d+ routes", info.value.message)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+@pytest.mark.parametrize("end", ["start", None, "last"])
+def test_tiny_and_all_depot_instances(n, end):
+    coords = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])[:n]
+    e = n - 1 if end == "last" else end
+    fleet = Fleet((Vehicle(count=2, start=0, end=e, max_distance=10.0),))
+    plan = _plan(coords, fleet, np.arange(n, dtype=np.int32))
+    assert_valid_plan(coords, fleet, plan)
+    # Every site a depot: nothing to fly.
+    allp = Fleet(tuple(Vehicle(start=i, max_distance=10.0) for i in range(n)))
+    assert _plan(coords, allp, np.arange(n, dtype=np.int32)).routes == ()
+
+
+def test_duplicate_points_everywhere():
+    coords = np.zeros((50, 2))
+    coords[25:] = 1.0
+    fleet = Fleet((Vehicle(count=2, max_sites=7, end=None),), objective="min_max")
+    plan = _plan(coords, fleet, np.arange(50, dtype=np.int32))
+    assert_valid_plan(coords, fleet.resolved(50, 0), plan)
+
+
+@pytest.mark.parametrize("end", [None, 17])
+def test_single_vehicle_path_over_every_site(end):
+    rng = np.random.default_rng(2)
+    coords = rng.random((200, 2))
+    tour = rng.permutation(200).astype(np.int32)
+    fleet = Fleet((Vehicle(start=3, end=end),))
+    plan = _plan(coords, fleet, tour)
+    assert_valid_plan(coords, fleet.resolved(200, 0), plan)
+    (route,) = plan.routes
+    assert len(route.sites) == 200
+    # The path beats the giant tour cut right after the start.
+    at = int(np.flatnonzero(tour == 3)[0])
+    rolled = np.roll(tour, -at)
+    cut = [int(x) for x in rolled if x not in depots(fleet.resolved(200, 0))]
+    naive_len = naive.route_cost([tuple(coords[i]) for i in cut],
+                                 {"start": tuple(coords[3]), "end": None if end is None
+                                  else tuple(coords[end]), "maxd": None, "maxs": None})
+    assert route.length < naive_len
+
+
+def test_routing_params_validate():
+    with pytest.raises(ValueError):
+        RoutingParams(k=0)
+    with pytest.raises(ValueError):
+        RoutingParams(inter_share=1.5)
+    with pytest.raises(ValueError):
+        RoutingParams(relocate=1)  # type: ignore[arg-type]
+
+
+def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
+    coords = np.zeros((4, 2))
+    with pytest.raises(ValueError):
+        plan_fleet(coords, np.array([0, 1, 1, 2], np.int32),
+                   Fleet((Vehicle(count=2),)).resolved(4, 0), SearchContext())

@@ -1,0 +1,110 @@
+"""The inter-route search: it keeps every customer once, every limit, and never worsens
+its objective."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.routing.moves import RouteSet, inter_route_search
+from dttgf_core.routing.split import CLOSED, FIXED, OPEN
+from tests import naive
+
+SETTINGS = settings(max_examples=80, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+def _vtype(rs: RouteSet, r: int) -> dict:
+    kind = int(rs.kind[r])
+    end = "start" if kind == CLOSED else (tuple(rs.end_xy[r]) if kind == FIXED else None)
+    return {"start": tuple(rs.start_xy[r]), "end": end,
+            "maxd": None if not np.isfinite(rs.maxd[r]) else float(rs.maxd[r]),
+            "maxs": int(rs.maxs[r])}
+
+
+def _lengths(xy: np.ndarray, rs: RouteSet, routes: list[np.ndarray]) -> np.ndarray:
+    return np.array([naive.route_cost([tuple(xy[i]) for i in seq], _vtype(rs, r))
+                     if len(seq) else 0.0 for r, seq in enumerate(routes)])
+
+
+@st.composite
+def route_sets(draw):
+    m = draw(st.integers(2, 30))
+    R = draw(st.integers(2, 6))
+    xy = np.array(draw(st.lists(st.tuples(st.integers(0, 30), st.integers(0, 30)),
+                                min_size=m, max_size=m)), dtype=np.float64)
+    cut = sorted(draw(st.lists(st.integers(0, m), min_size=R - 1, max_size=R - 1)))
+    bounds = [0, *cut, m]
+    routes = [np.arange(bounds[r], bounds[r + 1], dtype=np.int64) for r in range(R)]
+    depots = np.array(draw(st.lists(st.tuples(st.integers(0, 30), st.integers(0, 30)),
+                                    min_size=2, max_size=2)), dtype=np.float64)
+    kind = np.array(draw(st.lists(st.sampled_from([CLOSED, FIXED, OPEN]), min_size=R,
+                                  max_size=R)), dtype=np.int32)
+    start = depots[draw(st.lists(st.integers(0, 1), min_size=R, max_size=R))]
+    end = np.where((kind == CLOSED)[:, None], start,
+                   depots[draw(st.lists(st.integers(0, 1), min_size=R, max_size=R))])
+    n_veh = draw(st.integers(1, R))
+    vehicle = np.array(draw(st.lists(st.integers(0, n_veh - 1), min_size=R, max_size=R)),
+                       dtype=np.int32)
+    rs = RouteSet(routes=routes, start_xy=start, end_xy=end, kind=kind,
+                  maxd=np.full(R, np.inf), maxs=np.full(R, m + 1, np.int64),
+                  vehicle=vehicle, n_vehicles=n_veh)
+    # Limits that the starting routes meet, some of them tight.
+    lengths = _lengths(xy, rs, routes)
+    slack = draw(st.lists(st.sampled_from([None, 1.0, 1.2, 2.0]), min_size=R, max_size=R))
+    rs.maxd = np.array([np.inf if s is None else max(lengths[r], 1.0) * s
+                        for r, s in enumerate(slack)])
+    caps = draw(st.lists(st.sampled_from([None, 0, 1, 3]), min_size=R, max_size=R))
+    rs.maxs = np.array([m + 1 if c is None else len(routes[r]) + c
+                        for r, c in enumerate(caps)], dtype=np.int64)
+    return xy, rs
+
+
+@SETTINGS
+@given(route_sets(), st.sampled_from(["min_total", "min_max"]),
+       st.tuples(st.booleans(), st.booleans(), st.booleans()))
+def test_inter_route_search_keeps_routes_valid_and_improves(inst, objective, switches):
+    xy, rs = inst
+    assume(any(switches))
+    m = xy.shape[0]
+    before = _lengths(xy, rs, rs.routes)
+    res = inter_route_search(xy, rs, objective=objective, k=5, switches=switches,
+                             max_evals=10**7, deadline=None, ctx=SearchContext(), eps=1e-9)
+    assert res.local_optimum
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
+    after = _lengths(xy, rs, res.routes)
+    for r, seq in enumerate(res.routes):
+        assert len(seq) <= rs.maxs[r]
+        assert after[r] <= rs.maxd[r] * (1 + 1e-9)
+        if not res.touched[r]:
+            assert np.array_equal(seq, rs.routes[r])
+    w0 = np.bincount(rs.vehicle, weights=before, minlength=rs.n_vehicles)
+    w1 = np.bincount(rs.vehicle, weights=after, minlength=rs.n_vehicles)
+    if objective == "min_total":
+        assert after.sum() <= before.sum() + 1e-9
+        if res.moves:
+            assert after.sum() < before.sum()
+    else:
+        assert w1.max() <= w0.max() + 1e-9
+        if res.moves:
+            assert (w1.max() < w0.max() - 1e-12) or after.sum() < before.sum()
+
+
+def test_relocate_moves_a_customer_to_the_route_it_belongs_to():
+    # Two closed routes from (0, 0); customer 2 sits next to route 1's customers.
+    xy = np.array([[10.0, 0.0], [11.0, 0.0], [0.0, 10.0], [0.0, 11.0]])
+    rs = RouteSet(routes=[np.array([0, 1, 2]), np.array([3])],
+                  start_xy=np.zeros((2, 2)), end_xy=np.zeros((2, 2)),
+                  kind=np.array([CLOSED, CLOSED], np.int32), maxd=np.full(2, np.inf),
+                  maxs=np.full(2, 10, np.int64), vehicle=np.array([0, 1], np.int32),
+                  n_vehicles=2)
+    res = inter_route_search(xy, rs, objective="min_total", k=3,
+                             switches=(True, False, False), max_evals=1000, deadline=None,
+                             ctx=SearchContext(), eps=1e-9)
+    assert sorted(res.routes[0].tolist()) == [0, 1]
+    assert sorted(res.routes[1].tolist()) == [2, 3]
+    assert math.isclose(_lengths(xy, rs, res.routes).sum(), 22.0 + 22.0)
