@@ -61,6 +61,13 @@ if TYPE_CHECKING:
 __all__ = ["check_feasible", "plan_fleet"]
 
 
+def _row(x: object) -> int:
+    """A resolved start or fixed end: a site row."""
+    if isinstance(x, bool) or not isinstance(x, int | np.integer):
+        raise ValueError(f"expected a site row, got {x!r} (is the fleet resolved?)")
+    return int(x)
+
+
 def _end_kind(start: int, end: object) -> int:
     if end == "start" or (isinstance(end, int) and end == start):
         return CLOSED
@@ -86,10 +93,10 @@ def type_arrays(coords: np.ndarray, fleet: Fleet, n_customers: int) -> TypeArray
     cap = np.full(T, -1, np.int64)
     per = np.full(T, -1, np.int64)
     for t, v in enumerate(fleet.vehicles):
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         kind[t] = _end_kind(s, v.end)
         sx[t], sy[t] = coords[s]
-        e = int(v.end) if kind[t] == FIXED else s  # type: ignore[arg-type]
+        e = _row(v.end) if kind[t] == FIXED else s
         ex[t], ey[t] = coords[e]
         if v.max_distance is not None:
             maxd[t] = float(v.max_distance)
@@ -106,7 +113,7 @@ def depot_rows(fleet: Fleet) -> np.ndarray:
     """int64: the sorted rows that are some vehicle's start or fixed end (resolved fleet)."""
     rows: set[int] = set()
     for v in fleet.vehicles:
-        rows.add(int(v.start))  # type: ignore[arg-type]
+        rows.add(_row(v.start))
         if isinstance(v.end, int) and not isinstance(v.end, bool):
             rows.add(int(v.end))
     return np.array(sorted(rows), dtype=np.int64)
@@ -128,9 +135,9 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
     fleet = _resolved(coords, fleet, home)
     n = coords.shape[0]
     for k, v in enumerate(fleet.vehicles):
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         if _end_kind(s, v.end) == FIXED and v.max_distance is not None:
-            leg = float(np.hypot(*(coords[s] - coords[int(v.end)])))  # type: ignore[arg-type]
+            leg = float(np.hypot(*(coords[s] - coords[_row(v.end)])))
             if leg > v.max_distance * (1.0 + RANGE_TOL):
                 raise InvalidInputError(
                     f"vehicles[{k}]", f"its start (site {s}) and end (site {v.end}) are "
@@ -145,7 +152,7 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
     ratio = np.full(rows.size, np.inf)
     best_t = np.zeros(rows.size, np.int64)
     for t, v in enumerate(fleet.vehicles):
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         kind = _end_kind(s, v.end)
         if v.max_distance is None:
             ok[:] = True
@@ -155,7 +162,7 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
         if kind == CLOSED:
             need = d + d
         elif kind == FIXED:
-            need = d + np.hypot(*(p - coords[int(v.end)]).T)  # type: ignore[arg-type]
+            need = d + np.hypot(*(p - coords[_row(v.end)]).T)
         else:
             need = d
         ok |= need <= v.max_distance * (1.0 + RANGE_TOL)
@@ -168,18 +175,18 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
         row = int(rows[i])
         t = int(best_t[i])
         v = fleet.vehicles[t]
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         kind = _end_kind(s, v.end)
         d = float(np.hypot(*(coords[row] - coords[s])))
-        maxd = float(v.max_distance)  # type: ignore[arg-type]
-        starts = sorted({int(u.start) for u in fleet.vehicles})  # type: ignore[arg-type]
+        maxd = float(v.max_distance or 0.0)
+        starts = sorted({_row(u.start) for u in fleet.vehicles})
         near = float(np.hypot(*(coords[starts] - coords[row]).T).min())
         head = f"site {row} is {near:.1f} from the nearest start"
         if kind == CLOSED:
             msg = (f"{head}; a route of vehicles[{t}] (max_distance {maxd:.1f}) reaches "
                    f"at most {maxd / 2:.1f} from its start and back")
         elif kind == FIXED:
-            via = d + float(np.hypot(*(coords[row] - coords[int(v.end)])))  # type: ignore[arg-type]
+            via = d + float(np.hypot(*(coords[row] - coords[_row(v.end)])))
             msg = (f"{head}; a route of vehicles[{t}] (max_distance {maxd:.1f}) through it "
                    f"from its start to its end is at least {via:.1f}")
         else:
@@ -187,10 +194,11 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
                    f"at most {maxd:.1f} from its start, and the site is {d:.1f} from it")
         raise InvalidInputError(f"sites[{row}]", msg)
     caps = [(v.count, v.sortie_cap, v.max_sites) for v in fleet.vehicles]
-    if all(c is not None and s is not None for _, c, s in caps):
-        total = sum(k * int(c) * int(s) for k, c, s in caps)  # type: ignore[arg-type]
+    finite = [(k, c, s) for k, c, s in caps if c is not None and s is not None]
+    if len(finite) == len(caps):
+        total = sum(k * c * s for k, c, s in finite)
         if total < rows.size:
-            parts = " + ".join(f"{k} x {c} x {s}" for k, c, s in caps)
+            parts = " + ".join(f"{k} x {c} x {s}" for k, c, s in finite)
             raise InvalidInputError(
                 "vehicles", f"the fleet visits at most {total} sites (count x sorties x "
                 f"max_sites: {parts}) but {rows.size} sites need a visit")
@@ -205,11 +213,11 @@ def _path_len(p: np.ndarray) -> float:
 
 def _route_sites(fleet: Fleet, t: int, customers: np.ndarray) -> tuple[np.ndarray, int]:
     v = fleet.vehicles[t]
-    s = int(v.start)  # type: ignore[arg-type]
+    s = _row(v.start)
     kind = _end_kind(s, v.end)
     parts = [np.array([s]), customers]
     if kind == FIXED:
-        parts.append(np.array([int(v.end)]))  # type: ignore[arg-type]
+        parts.append(np.array([_row(v.end)]))
     return np.concatenate(parts).astype(np.int32), kind
 
 
@@ -229,7 +237,7 @@ def _make_plan(coords: np.ndarray, fleet: Fleet, items: list[tuple[int, int, np.
     sortie: dict[int, int] = {}
     for veh, t, sites in items:
         v = fleet.vehicles[t]
-        kind = _end_kind(int(v.start), v.end)  # type: ignore[arg-type]
+        kind = _end_kind(_row(v.start), v.end)
         n_wp = sites.shape[0] - (1 if kind != FIXED else 2)
         if n_wp <= 0:
             continue
@@ -316,14 +324,14 @@ def _single_path(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, cust: np.nd
     """One vehicle, no limits, one open or fixed-end route: the best cut of the giant tour
     for the path, then the path optimised over every site."""
     v = fleet.vehicles[0]
-    s = int(v.start)  # type: ignore[arg-type]
+    s = _row(v.start)
     kind = _end_kind(s, v.end)
     cyc = tour[cust[tour]].astype(np.int64)
     m = cyc.shape[0]
     p = coords[cyc]
     legs = np.hypot(*(p - np.roll(p, -1, axis=0)).T)  # legs[i]: cyc[i] -> cyc[i+1]
     ds = np.hypot(*(p - coords[s]).T)
-    de = np.hypot(*(p - coords[int(v.end)]).T) if kind == FIXED else np.zeros(m)  # type: ignore[arg-type]
+    de = np.hypot(*(p - coords[_row(v.end)]).T) if kind == FIXED else np.zeros(m)
     # Forward from customer i to i-1: start->c_i + cycle - leg(i-1, i) + c_{i-1}->end;
     # backward from i to i+1: start->c_i + cycle - leg(i, i+1) + c_{i+1}->end.
     prev = np.roll(np.arange(m), 1)
@@ -372,7 +380,7 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
         return _make_plan(coords, fleet, [], hold_s)
     v0 = fleet.vehicles[0]
     if (fleet.n_vehicles == 1 and not v0.limited and v0.sortie_cap == 1):
-        kind0 = _end_kind(int(v0.start), v0.end)  # type: ignore[arg-type]
+        kind0 = _end_kind(_row(v0.start), v0.end)
         if kind0 != CLOSED:
             return _single_path(coords, tour, fleet, cust, ctx, hold_s)
     types = type_arrays(coords, fleet, m)
@@ -445,8 +453,8 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
             changed |= res.touched
             if rnd > 0 and res.moves == 0:
                 break
-            for r in np.flatnonzero(res.touched):
-                route_sites[r] = _route_sites(fleet, int(rt[r]), seq[rs.routes[r]])[0]
+            for rr in np.flatnonzero(res.touched).tolist():
+                route_sites[rr] = _route_sites(fleet, int(rt[rr]), seq[rs.routes[rr]])[0]
         # Intra-route: every changed route, its share of the budget by size.
         todo = [int(r) for r in np.flatnonzero(changed) if rs.routes[r].shape[0] > 1]
         sizes = np.array([rs.routes[r].shape[0] for r in todo], dtype=np.float64)

@@ -18,8 +18,8 @@ def end_kind(v) -> int:
 
 
 def depots(fleet: Fleet) -> set[int]:
-    out = {int(v.start) for v in fleet.vehicles}
-    out |= {int(v.end) for v in fleet.vehicles if isinstance(v.end, int)}
+    out = {v.start for v in fleet.vehicles if v.start is not None}
+    out |= {v.end for v in fleet.vehicles if isinstance(v.end, int)}
     return out
 
 

@@ -78,6 +78,7 @@ def test_random_fleets_give_valid_plans(inst):
         if v.speed is None:
             assert r.duration is None
         else:
+            assert r.duration is not None
             assert math.isclose(r.duration, r.length / v.speed + hold[r.waypoints].sum())
 
 

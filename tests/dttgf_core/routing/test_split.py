@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Literal
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -110,7 +111,7 @@ def test_route_cap_is_met_or_reported(inst, cap):
 def test_min_max_split_equals_brute_force(inst, k, per):
     coords, fleet, m = inst
     v = fleet.vehicles[0]
-    sorties = "auto" if per is None else per
+    sorties: int | Literal["auto"] = "auto" if per is None else per
     # With neither limit nor cap a vehicle flies one route ("auto" -> 1).
     fleet = Fleet((Vehicle(count=k, start=v.start, end=v.end, max_distance=v.max_distance,
                            max_sites=v.max_sites, sorties=sorties),), objective="min_max")
