@@ -20,16 +20,18 @@ Algorithm: the customers in giant-tour order, cut where the tour leaves a depot 
 depot's cut and both directions are scored by an uncapped split; the best that meets the
 caps is kept); the exact split (:mod:`.split`); inter-route moves (:mod:`.moves`); then
 :func:`~dttgf_core.routing.paths.optimise_route` on every route a move changed (all
-routes the first time). Without a time budget the inter and intra steps alternate until
-the inter-route search finds nothing (at most ``RoutingParams.rounds`` rounds). The result
-is never worse than the split's. A single vehicle without limits that flies one open or
-fixed-end route is the path problem itself: the giant tour cut at its best place for the
-path, then ``optimise_route`` over every site.
+routes the first time), in up to ``RoutingParams.rounds`` rounds of inter then intra steps.
+The result is never worse than the split's. A single vehicle without limits that flies
+one open or fixed-end route is the path problem itself: the giant tour cut at its best
+place for the path, then ``optimise_route`` over every site.
 
-Budget: the routing stage's ``ctx`` holds a deadline or a deterministic ``work_s``. The
-split is not budgeted (it is exact and O(m x route size)); the inter-route search gets
-``inter_share`` of what is left (deterministic: ``work_s x inter_share x move_rate``
-evaluated pairs) and the routes share the rest in proportion to their sizes.
+Budget: the routing stage's ``ctx`` holds a deadline, a deterministic ``work_s``, or
+neither. The split is not budgeted (it is exact and O(m x route size)). Round r of R gets
+1/(R - r) of what is left; in it the inter-route search gets ``inter_share`` (in
+deterministic mode as ``work x inter_share x move_rate`` evaluated pairs) and the changed
+routes share the rest in proportion to their sizes. When a round's inter-route search
+finds nothing, everything left goes to optimising every route once more. Without a budget
+the rounds stop there, and each step at its own work counts.
 """
 
 from __future__ import annotations
@@ -362,7 +364,6 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
     Raises InvalidInputError when the fleet cannot serve every site.
     """
     from dttgf_core.routing import RoutingParams
-    from dttgf_core.routing.paths import optimise_route
 
     prm = params if isinstance(params, RoutingParams) else RoutingParams()
     coords = np.ascontiguousarray(coords, dtype=np.float64)
@@ -431,62 +432,88 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
                   vehicle=seg.vehicle, n_vehicles=fleet.n_vehicles)
     ext = np.ptp(coords, axis=0).max() if n > 1 else 0.0
     eps = 1e-10 * max(float(ext), 1e-12)
-    budgeted = ctx.deadline is not None or ctx.work_s is not None
-    rounds = 1 if budgeted else prm.rounds
+    rounds = prm.rounds if prm.inter_moves else 1
     route_sites: list[np.ndarray] = [_route_sites(fleet, int(rt[r]), seq[routes[r]])[0]
                                      for r in range(len(routes))]
     changed = np.ones(len(routes), bool)
+    work_total = ctx.work_s
+    last = False
     for rnd in range(rounds):
         if ctx.should_stop():
             break
+        # This round's share of what is left: 1/3, then 1/2, then all (rounds = 3).
+        frac = 1.0 / (rounds - rnd)
+        round_end = None if ctx.deadline is None else \
+            time.monotonic() + frac * max(0.0, ctx.time_left())
+        round_work = None if work_total is None else work_total * frac
         if prm.inter_moves:
             max_evals = prm.max_evals if prm.max_evals is not None else 50 * m * prm.k
             deadline = None
-            if ctx.work_s is not None:
-                max_evals = min(max_evals, int(ctx.work_s * prm.inter_share * prm.move_rate))
-            if ctx.deadline is not None:
-                deadline = time.monotonic() + prm.inter_share * max(0.0, ctx.time_left())
+            if round_work is not None:
+                max_evals = min(max_evals, int(round_work * prm.inter_share * prm.move_rate))
+            if round_end is not None:
+                deadline = time.monotonic() + prm.inter_share * max(
+                    0.0, round_end - time.monotonic())
             res = inter_route_search(xy, rs, objective=fleet.objective, k=prm.k,
                                      switches=(prm.relocate, prm.swap, prm.two_opt_star),
                                      max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps)
             rs.routes = res.routes
             changed |= res.touched
-            if rnd > 0 and res.moves == 0:
-                break
             for rr in np.flatnonzero(res.touched).tolist():
                 route_sites[rr] = _route_sites(fleet, int(rt[rr]), seq[rs.routes[rr]])[0]
-        # Intra-route: every changed route, its share of the budget by size.
-        todo = [int(r) for r in np.flatnonzero(changed) if rs.routes[r].shape[0] > 1]
-        sizes = np.array([rs.routes[r].shape[0] for r in todo], dtype=np.float64)
-        left = float(sizes.sum())
-        work_left = None if ctx.work_s is None else ctx.work_s * (1.0 - prm.inter_share)
-        for r, size in zip(todo, sizes, strict=True):
-            if ctx.should_stop():
-                break
-            share = size / left if left > 0 else 1.0
-            dl = None
-            if ctx.deadline is not None:
-                dl = time.monotonic() + share * max(0.0, ctx.time_left())
-            ws = None if work_left is None else work_left * share
-            sub = _sub_ctx(ctx, dl, ws)
-            kind = int(types.kind[rt[r]])
-            out = optimise_route(coords, route_sites[r], closed=kind == CLOSED,
-                                 fixed_end=kind == FIXED, ctx=sub)
-            if sub.cancelled:
-                ctx.cancelled = True
-            route_sites[r] = out.astype(np.int32)
-            inner = out[1:-1] if kind == FIXED else out[1:]
-            rs.routes[r] = inv[inner]
-            left -= size
-            if work_left is not None and ws is not None:
-                work_left -= ws
+            if rnd > 0 and res.moves == 0:
+                # The routes stand: without a budget stop; with one, spend all that is
+                # left on the routes themselves.
+                if round_end is None and round_work is None:
+                    break
+                last = True
+                changed[:] = True
+                round_end = ctx.deadline
+                round_work = work_total
+        intra_work = None if round_work is None else round_work * (
+            1.0 if last else 1.0 - prm.inter_share)
+        if work_total is not None and round_work is not None:
+            work_total -= round_work
+        _optimise_routes(coords, ctx, rs, route_sites, changed, types.kind[rt], inv,
+                         round_end, intra_work)
         changed[:] = False
-        if not prm.inter_moves:
+        if last:
             break
     items = [(int(seg.vehicle[r]), int(rt[r]), route_sites[r]) for r in range(len(routes))
              if rs.routes[r].shape[0] > 0]
     plan = _make_plan(coords, fleet, items, hold_s)
     return split_plan if _worse(plan_key(plan), plan_key(split_plan), eps) else plan
+
+
+def _optimise_routes(coords: np.ndarray, ctx: SearchContext, rs: RouteSet,
+                     route_sites: list[np.ndarray], changed: np.ndarray, kinds: np.ndarray,
+                     inv: np.ndarray, until: float | None, work_s: float | None) -> None:
+    """optimise_route on every changed route (in place), each with its share of the time
+    up to ``until`` or of ``work_s`` by its size."""
+    from dttgf_core.routing.paths import optimise_route
+
+    todo = [int(r) for r in np.flatnonzero(changed) if rs.routes[r].shape[0] > 1]
+    sizes = [float(rs.routes[r].shape[0]) for r in todo]
+    left = float(sum(sizes))
+    work_left = work_s
+    for r, size in zip(todo, sizes, strict=True):
+        if ctx.should_stop():
+            break
+        share = size / left if left > 0 else 1.0
+        dl = None if until is None else time.monotonic() + share * max(
+            0.0, until - time.monotonic())
+        ws = None if work_left is None else work_left * share
+        sub = _sub_ctx(ctx, dl, ws)
+        kind = int(kinds[r])
+        out = optimise_route(coords, route_sites[r], closed=kind == CLOSED,
+                             fixed_end=kind == FIXED, ctx=sub)
+        if sub.cancelled:
+            ctx.cancelled = True
+        route_sites[r] = out.astype(np.int32)
+        rs.routes[r] = inv[out[1:-1] if kind == FIXED else out[1:]]
+        left -= size
+        if work_left is not None and ws is not None:
+            work_left -= ws
 
 
 def _worse(a: tuple[float, float], b: tuple[float, float], eps: float) -> bool:
