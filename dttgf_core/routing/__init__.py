@@ -47,6 +47,12 @@ class RoutingParams:
     something. cuts: giant-tour cuts (after a depot, each direction) scored for the
     split. penalty_iters: Lagrangian rounds for route caps (doubling; then 8 bisection
     steps). minmax_iters: bisection steps on the min-max bound.
+    perturb: before the per-route optimisation, iterate split + inter-route search on the
+    current routes concatenated and perturbed (``perturb_moves`` random short reversals),
+    keeping improvements; perturb_share: its share of the budget; perturb_rate: customer
+    visits per nominal second in deterministic mode (an iteration visits every customer
+    once); perturb_iters: an iteration cap (None: the budget decides; without a budget
+    min(100, 10^6 / m)).
     """
 
     k: int = 8
@@ -61,13 +67,18 @@ class RoutingParams:
     cuts: int = 4
     penalty_iters: int = 40
     minmax_iters: int = 40
+    perturb: bool = True
+    perturb_share: float = 0.8
+    perturb_rate: float = 50_000.0
+    perturb_iters: int | None = None
+    perturb_moves: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("inter_moves", "relocate", "swap", "two_opt_star"):
+        for name in ("inter_moves", "relocate", "swap", "two_opt_star", "perturb"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
-                         ("minmax_iters", 1)):
+                         ("minmax_iters", 1), ("perturb_moves", 1)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
@@ -75,6 +86,15 @@ class RoutingParams:
                                            or not isinstance(self.max_evals, int)
                                            or self.max_evals < 0):
             raise ValueError(f"max_evals must be None or an integer >= 0, got {self.max_evals!r}")
+        if self.perturb_iters is not None and (isinstance(self.perturb_iters, bool)
+                                               or not isinstance(self.perturb_iters, int)
+                                               or self.perturb_iters < 0):
+            raise ValueError(f"perturb_iters must be None or an integer >= 0, "
+                             f"got {self.perturb_iters!r}")
+        if not 0.0 <= self.perturb_share < 1.0:
+            raise ValueError(f"perturb_share must be in [0, 1), got {self.perturb_share!r}")
+        if not self.perturb_rate > 0:
+            raise ValueError(f"perturb_rate must be > 0, got {self.perturb_rate!r}")
         if not 0.0 <= self.inter_share <= 1.0:
             raise ValueError(f"inter_share must be in [0, 1], got {self.inter_share!r}")
         if not self.move_rate > 0:

@@ -416,27 +416,23 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
     inv[seq] = np.arange(m)
     routes = [np.arange(seg.a[r], seg.b[r], dtype=np.int64) for r in range(seg.n_routes)]
     rt = seg.rtype
-
-    def plan_of(rr: list[np.ndarray]) -> Plan:
-        items = []
-        for r, loc in enumerate(rr):
-            sites, _ = _route_sites(fleet, int(rt[r]), seq[loc])
-            items.append((int(seg.vehicle[r]), int(rt[r]), sites))
-        return _make_plan(coords, fleet, items, hold_s)
-
-    split_plan = plan_of(routes)
-    rs = RouteSet(routes=routes,
-                  start_xy=np.stack([types.sx[rt], types.sy[rt]], axis=1),
-                  end_xy=np.stack([types.ex[rt], types.ey[rt]], axis=1),
-                  kind=types.kind[rt], maxd=types.maxd[rt], maxs=types.maxs[rt],
-                  vehicle=seg.vehicle, n_vehicles=fleet.n_vehicles)
+    split_plan = _make_plan(coords, fleet, [
+        (int(seg.vehicle[r]), int(rt[r]), _route_sites(fleet, int(rt[r]), seq[loc])[0])
+        for r, loc in enumerate(routes)], hold_s)
     ext = np.ptp(coords, axis=0).max() if n > 1 else 0.0
     eps = 1e-10 * max(float(ext), 1e-12)
+    if prm.perturb and prm.inter_moves and seg.n_routes > 1:
+        seg, routes, ctx_left = _perturb_search(xy, seg, routes, types, fleet, vtype, ctx,
+                                                prm, eps)
+        rt = seg.rtype
+    else:
+        ctx_left = ctx.work_s
+    rs = _route_set(routes, seg, types, fleet)
     rounds = prm.rounds if prm.inter_moves else 1
     route_sites: list[np.ndarray] = [_route_sites(fleet, int(rt[r]), seq[routes[r]])[0]
                                      for r in range(len(routes))]
     changed = np.ones(len(routes), bool)
-    work_total = ctx.work_s
+    work_total = ctx_left
     last = False
     for rnd in range(rounds):
         if ctx.should_stop():
@@ -483,6 +479,111 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
              if rs.routes[r].shape[0] > 0]
     plan = _make_plan(coords, fleet, items, hold_s)
     return split_plan if _worse(plan_key(plan), plan_key(split_plan), eps) else plan
+
+
+def _route_set(routes: list[np.ndarray], seg: Segments, types: TypeArrays,
+               fleet: Fleet) -> RouteSet:
+    rt = seg.rtype
+    return RouteSet(routes=routes, start_xy=np.stack([types.sx[rt], types.sy[rt]], axis=1),
+                    end_xy=np.stack([types.ex[rt], types.ey[rt]], axis=1),
+                    kind=types.kind[rt], maxd=types.maxd[rt], maxs=types.maxs[rt],
+                    vehicle=seg.vehicle, n_vehicles=fleet.n_vehicles)
+
+
+def _perturb_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
+                    types: TypeArrays, fleet: Fleet, vtype: np.ndarray, ctx: SearchContext,
+                    prm: RoutingParams, eps: float
+                    ) -> tuple[Segments, list[np.ndarray], float | None]:
+    """Iterated split + inter-route search (Prins 2004's giant tour from a solution): the
+    current routes, ordered by type and by the angle of their centroid around their
+    start, concatenated, lightly perturbed (``perturb_moves`` random reversals of 2-12
+    positions), split again and improved by the inter-route search; kept when better.
+    Unperturbed, the split can rebuild the current routes, so a round never loses them.
+
+    Runs ``perturb_share`` of the budget (deterministic: ``perturb_rate`` customer
+    visits per nominal second, one visit per customer per iteration), or
+    ``perturb_iters`` iterations without one. Returns the best (segments, routes) and the
+    deterministic work left for the later steps (None when not in that mode).
+    """
+    m = xy.shape[0]
+    rng = np.random.default_rng(ctx.seed)
+    iters = prm.perturb_iters
+    deadline = None
+    work_left = ctx.work_s
+    if ctx.deadline is not None:
+        deadline = time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
+    elif ctx.work_s is not None:
+        budget = int(ctx.work_s * prm.perturb_share * prm.perturb_rate / max(m, 1))
+        iters = budget if iters is None else min(iters, budget)
+        work_left = ctx.work_s * (1.0 - prm.perturb_share)
+    elif iters is None:
+        iters = max(1, min(100, 1_000_000 // max(m, 1)))
+
+    def improve(sg: Segments, rr: list[np.ndarray], until: float | None
+                ) -> tuple[tuple[float, float], list[np.ndarray]]:
+        res = inter_route_search(xy, _route_set(rr, sg, types, fleet),
+                                 objective=fleet.objective, k=prm.k,
+                                 switches=(prm.relocate, prm.swap, prm.two_opt_star),
+                                 max_evals=50 * m * prm.k, deadline=until, ctx=ctx, eps=eps)
+        lens = _local_lengths(xy, res.routes, sg, types)
+        w = np.bincount(sg.vehicle, weights=lens, minlength=fleet.n_vehicles)
+        tot = float(lens.sum())
+        return (float(w.max()) if fleet.objective == "min_max" else tot, tot), res.routes
+
+    cur_key, cur = improve(seg, routes, deadline)
+    cur_seg = seg
+    it = 0
+    while not ctx.should_stop():
+        if iters is not None and it >= iters:
+            break
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        it += 1
+        live = [r for r in range(len(cur)) if cur[r].shape[0] > 0]
+        ang = []
+        for r in live:
+            t = int(cur_seg.rtype[r])
+            c = xy[cur[r]].mean(axis=0)
+            ang.append((t, float(np.arctan2(c[1] - types.sy[t], c[0] - types.sx[t]))))
+        order = np.concatenate([cur[live[i]] for i in sorted(range(len(live)),
+                                                             key=lambda i: ang[i])])
+        for _ in range(prm.perturb_moves):
+            i = int(rng.integers(0, max(m - 1, 1)))
+            ln = int(rng.integers(2, 13))
+            order[i:i + ln] = order[i:i + ln][::-1].copy()
+        try:
+            if fleet.objective == "min_max":
+                sg = split_min_max(xy[order], types, vtype, iters=prm.minmax_iters)
+            else:
+                sg = split_min_total(xy[order], types, penalty_iters=prm.penalty_iters)
+                sg = dataclasses.replace(sg, vehicle=_assign_vehicles(sg, types, fleet))
+        except InvalidInputError:
+            continue
+        rr = [order[sg.a[r]:sg.b[r]] for r in range(sg.n_routes)]
+        key, rr = improve(sg, rr, deadline)
+        if _worse(cur_key, key, eps):
+            cur_key, cur, cur_seg = key, rr, sg
+    keep = [r for r in range(len(cur)) if cur[r].shape[0] > 0]
+    out = Segments(a=cur_seg.a[keep], b=cur_seg.b[keep], rtype=cur_seg.rtype[keep],
+                   vehicle=cur_seg.vehicle[keep], cost=cur_seg.cost[keep])
+    return out, [cur[r] for r in keep], work_left
+
+
+def _local_lengths(xy: np.ndarray, routes: list[np.ndarray], seg: Segments,
+                   types: TypeArrays) -> np.ndarray:
+    """float64 (R,): the lengths of routes of local customers (0 when empty)."""
+    out = np.zeros(len(routes))
+    for r, q in enumerate(routes):
+        if q.shape[0] == 0:
+            continue
+        t = int(seg.rtype[r])
+        p = [np.array([[types.sx[t], types.sy[t]]]), xy[q]]
+        if types.kind[t] == CLOSED:
+            p.append(p[0])
+        elif types.kind[t] == FIXED:
+            p.append(np.array([[types.ex[t], types.ey[t]]]))
+        out[r] = _path_len(np.vstack(p))
+    return out
 
 
 def _optimise_routes(coords: np.ndarray, ctx: SearchContext, rs: RouteSet,
