@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from dttgf_core import defaults
-from dttgf_core.errors import DTTGFError
+from dttgf_core.errors import DTTGFError, InvalidInputError
+
+if TYPE_CHECKING:
+    from dttgf_core.io import SiteTable
+    from dttgf_core.routing import Plan
 
 
 class ProgressBar:
@@ -74,11 +80,94 @@ def _load_kernels(args: argparse.Namespace) -> None:
         print(f"kernels loaded in {secs:.2f}s (not counted in --time-limit)", file=sys.stderr)
 
 
-def _cmd_solve(args: argparse.Namespace) -> int:
-    from dttgf_core.io import read_instance
-    from dttgf_core.pipeline import solve
+def _site_ref(text: str) -> int | str:
+    """A site named on the command line: an integer when it reads as one (an id, else a
+    0-based row, as in ``--vehicles``), else an id."""
+    t = text.strip()
+    try:
+        return int(t)
+    except ValueError:
+        return t
 
-    coords = read_instance(args.input, args.format, args.instance)
+
+def _vehicles(text: str) -> tuple[Any, Any]:
+    """``--vehicles``: a JSON list of vehicles, or an object with ``vehicles`` (and
+    ``objective``); ``@FILE`` reads the JSON from FILE."""
+    if text.startswith("@"):
+        try:
+            text = Path(text[1:]).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise InvalidInputError("--vehicles", f"cannot read {text[1:]}: "
+                                    f"{exc.strerror}") from None
+    try:
+        val = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError("--vehicles", f"not JSON: {exc}") from None
+    if isinstance(val, dict):
+        extra = set(val) - {"vehicles", "objective"}
+        if extra:
+            raise InvalidInputError("--vehicles", f"unknown keys {sorted(extra)}; expected "
+                                    "'vehicles' and 'objective'")
+        return val.get("vehicles"), val.get("objective")
+    return val, None
+
+
+def _route_doc(plan: Plan, sites: SiteTable) -> list[dict[str, Any]]:
+    return [{"vehicle": plan.label(r), "sortie": r.sortie,
+             "sites": [sites.label(int(i)) for i in r.sites], "closed": r.closed,
+             "length": r.length, "duration_s": r.duration} for r in plan.routes]
+
+
+def _write_export(path: Path, plan: Plan, sites: SiteTable, alt_m: float) -> list[Path]:
+    """Write ``--export``; a mission format for several routes becomes one file per route
+    beside ``path``, named ``<stem>-<vehicle>-<sortie><suffix>`` (what a ground station
+    opens directly, unlike a zip)."""
+    import zipfile
+
+    from dttgf_core.export import export, format_for_suffix
+
+    out = export(format_for_suffix(path.suffix), plan, sites, default_alt_m=alt_m,
+                 name=path.stem)
+    if out.media_type != "application/zip":
+        path.write_bytes(out.data)
+        return [path]
+    written = []
+    with zipfile.ZipFile(io.BytesIO(out.data)) as zf:
+        for member in zf.namelist():
+            target = path.parent / member
+            target.write_bytes(zf.read(member))
+            written.append(target)
+    return written
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from dttgf_core.io import read_sites
+    from dttgf_core.pipeline import solve
+    from dttgf_core.routing.spec import fleet_from_spec, site_row
+
+    sites = read_sites(args.input, args.format, args.instance)
+    geo = sites.kind == "geo"
+    if geo:
+        from dttgf_core.geo import geodesic_plan, project, route_length
+
+        # Solve on a local metric plane, so --vehicles distances are metres.
+        coords = project(sites.lat, sites.lon)
+    else:
+        coords = sites.coords
+    home = 0 if args.home is None else site_row(_site_ref(args.home), sites.ids, sites.n,
+                                                 "--home")
+    fleet = None
+    if args.vehicles is not None:
+        vehicles, objective = _vehicles(args.vehicles)
+        fleet = fleet_from_spec(vehicles, args.objective or objective or "min_total",
+                                ids=sites.ids, n=sites.n)
+    elif args.objective is not None:
+        raise InvalidInputError("--objective", "needs --vehicles")
+    if args.export is not None:
+        from dttgf_core.export import format_for_suffix
+
+        # A bad suffix fails before the solve, not after it.
+        format_for_suffix(Path(args.export).suffix)
     if args.time_limit is not None:
         _load_kernels(args)
     bar = ProgressBar(args.time_limit, enabled=not args.quiet)
@@ -87,17 +176,31 @@ def _cmd_solve(args: argparse.Namespace) -> int:
                     time_limit=args.time_limit, seed=args.seed, callbacks=bar,
                     solver_params=_json_params(args.solver_params, "solver-params"),
                     decoder_params=_json_params(args.decoder_params, "decoder-params"),
-                    deterministic=args.deterministic)
+                    deterministic=args.deterministic, home=home, fleet=fleet,
+                    hold_s=sites.holds())
     finally:
         bar.close()
-    doc = {"n": int(coords.shape[0]), "tour": res.tour.tolist(), "length": res.length,
+    plan = res.plan
+    length = res.length
+    if geo:
+        plan = geodesic_plan(plan, sites.lat, sites.lon)
+        length = route_length(sites.lat, sites.lon, res.tour, closed=True)
+    doc = {"n": sites.n, "tour": res.tour.tolist(), "length": length,
            "solver": res.solver, "decoder": res.decoder, "seed": res.seed,
-           "deterministic": res.stats.deterministic, "timings": res.timings}
+           "deterministic": res.stats.deterministic, "timings": res.timings,
+           # Geographic sites: every length in geodesic metres; planar: input units.
+           "kind": sites.kind, "unit": "m" if geo else "input",
+           "routes": _route_doc(plan, sites),
+           "totals": {"length": plan.total_length, "max_route": plan.max_route_length,
+                      "max_vehicle": plan.max_vehicle_length, "n_routes": plan.n_routes}}
+    if args.export is not None:
+        for path in _write_export(Path(args.export), plan, sites, args.alt_m):
+            print(f"wrote {path}", file=sys.stderr)
     text = json.dumps(doc)
     if args.out:
         Path(args.out).write_text(text + "\n", encoding="utf-8")
-        print(f"wrote {args.out}: n={doc['n']} length={res.length:.6g} "
-              f"in {sum(res.timings.values()):.2f}s", file=sys.stderr)
+        print(f"wrote {args.out}: n={doc['n']} length={length:.6g} "
+              f"routes={plan.n_routes} in {sum(res.timings.values()):.2f}s", file=sys.stderr)
     else:
         print(text)
     return 0
@@ -189,6 +292,7 @@ Extend = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
 def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
     """The ``dttgf`` parser; ``extend(subparsers)`` may add commands (the service's)."""
     from dttgf_core.decoders import DECODERS
+    from dttgf_core.export import DEFAULT_ALT_M
     from dttgf_core.nn.config import TRAIN_CONFIGS
     from dttgf_core.subsolvers import SUBSOLVERS
 
@@ -219,10 +323,28 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
 
     s = sub.add_parser("solve", help="plan a tour for one instance", epilog=stops,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    s.add_argument("input", help="a .tsp (TSPLIB EUC_2D), .csv (x,y) or Fu-format file")
-    s.add_argument("--format", choices=["auto", "tsplib", "csv", "fu"], default="auto")
+    s.add_argument("input", help="a .tsp (TSPLIB EUC_2D), .csv (lat,lon[,id][,alt_m][,hold_s] "
+                                 "or x,y[,id]...), .geojson (Point features) or Fu-format file")
+    s.add_argument("--format", choices=["auto", "tsplib", "csv", "fu", "geojson"],
+                   default="auto")
     s.add_argument("--instance", type=int, default=0, help="0-based line of a Fu file")
     s.add_argument("--out", metavar="FILE.json", help="write the result here (default stdout)")
+    s.add_argument("--home", metavar="ID",
+                   help="the site routes start at: an id, else a 0-based row (default row 0)")
+    s.add_argument("--vehicles", metavar="JSON",
+                   help='the fleet: a JSON list of vehicles or @FILE, e.g. \'[{"id": "uav", '
+                        '"count": 2, "max_distance_m": 8000, "end": "start"}]\' (distances '
+                        "in metres for lat/lon sites, input units for x/y)")
+    s.add_argument("--objective", choices=["min_total", "min_max"],
+                   help="with --vehicles: minimise the total length (default) or the "
+                        "longest vehicle workload")
+    s.add_argument("--export", metavar="FILE",
+                   help="also write the routes as .geojson, .plan (QGroundControl), "
+                        ".waypoints (QGC WPL 110) or .csv; a mission format with several "
+                        "routes writes FILE-<vehicle>-<sortie>.<ext> per route")
+    s.add_argument("--alt-m", type=float, default=DEFAULT_ALT_M, metavar="M",
+                   help="mission altitude above home of sites without alt_m "
+                        f"(default {DEFAULT_ALT_M:g})")
     common(s)
     s.set_defaults(func=_cmd_solve)
 

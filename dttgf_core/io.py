@@ -367,10 +367,14 @@ def read_geojson_sites(path: Path) -> SiteTable:
     import geojson
 
     with _open_text(path) as fh:
-        try:
-            doc = geojson.load(fh)
-        except (json.JSONDecodeError, ValueError) as exc:
-            raise InvalidInputError(path.name, f"not JSON: {exc}") from None
+        text = fh.read()
+    try:
+        doc = geojson.loads(text)
+        # The positions from json itself: geojson's reader rounds them to 6 decimals
+        # (about 0.1 m).
+        raw = json.loads(text)
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise InvalidInputError(path.name, f"not JSON: {exc}") from None
     if not isinstance(doc, geojson.FeatureCollection):
         kind = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
         raise InvalidInputError(path.name, f"expected a GeoJSON FeatureCollection of "
@@ -393,7 +397,7 @@ def read_geojson_sites(path: Path) -> SiteTable:
             raise InvalidInputError(where, f"expected a Point geometry, got {got!r}")
         if not geom.is_valid:
             raise InvalidInputError(where, f"invalid Point: {geom.errors()}")
-        pos = geom["coordinates"]
+        pos = raw["features"][k]["geometry"]["coordinates"]
         lon = _json_number(pos[0], where, "longitude")
         lat = _json_number(pos[1], where, "latitude")
         if math.isnan(lon) or math.isnan(lat):
