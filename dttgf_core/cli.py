@@ -16,7 +16,7 @@ from dttgf_core.errors import DTTGFError, InvalidInputError
 
 if TYPE_CHECKING:
     from dttgf_core.io import SiteTable
-    from dttgf_core.routing import Plan
+    from dttgf_core.routing import Plan, Route
 
 
 class ProgressBar:
@@ -113,9 +113,15 @@ def _vehicles(text: str) -> tuple[Any, Any]:
 
 
 def _route_doc(plan: Plan, sites: SiteTable) -> list[dict[str, Any]]:
+    """Each route: its sites (ids, else rows) in flying order, and its ``end`` in the
+    words of ``--vehicles``: "start" (closed), the end site, or null (open path)."""
+    def end(r: Route) -> object:
+        return "start" if r.closed else None if r.open_path else sites.label(int(r.sites[-1]))
+
     return [{"vehicle": plan.label(r), "sortie": r.sortie,
              "sites": [sites.label(int(i)) for i in r.sites], "closed": r.closed,
-             "length": r.length, "duration_s": r.duration} for r in plan.routes]
+             "end": end(r), "length": r.length, "duration_s": r.duration}
+            for r in plan.routes]
 
 
 def _write_export(path: Path, plan: Plan, sites: SiteTable, alt_m: float) -> list[Path]:

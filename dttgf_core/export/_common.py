@@ -71,16 +71,10 @@ class RouteView:
         return None if self.end is None else sites.label(self.end)
 
 
-def _end_kind(plan: Plan, k: int, r: Route) -> EndKind:
+def _end_kind(r: Route) -> EndKind:
     if r.closed:
         return "closed"
-    # A route that does not close is an open path or a fixed end; only its vehicle type
-    # knows which, since both list their last site last.
-    types = plan.fleet.vehicles
-    if not 0 <= r.vehicle_type < len(types):
-        raise InvalidInputError("plan", f"route {k} has vehicle type {r.vehicle_type}, "
-                                f"but the fleet has {len(types)} types")
-    return "open" if types[r.vehicle_type].end is None else "fixed"
+    return "open" if r.open_path else "fixed"
 
 
 def route_views(plan: Plan, sites: SiteTable, route: int | None) -> list[RouteView]:
@@ -104,7 +98,7 @@ def route_views(plan: Plan, sites: SiteTable, route: int | None) -> list[RouteVi
         if rows.min() < 0 or rows.max() >= sites.n:
             raise InvalidInputError("sites", f"route {k} visits row {int(rows.max())}, but "
                                     f"there are {sites.n} sites")
-        kind = _end_kind(plan, k, r)
+        kind = _end_kind(r)
         fixed = kind == "fixed" and rows.shape[0] >= 2
         types = plan.fleet.vehicles
         speed = types[r.vehicle_type].speed if 0 <= r.vehicle_type < len(types) else None

@@ -60,7 +60,7 @@ def make_plan(sites: SiteTable, end: str, n_routes: int, rng: np.random.Generato
         hold = float(sum(sites.hold(int(r)) for r in part))
         duration = None if speed is None else length / speed + hold
         routes.append(Route(vehicle=k, vehicle_type=0, sortie=0, sites=rows, closed=closed,
-                            length=length, duration=duration))
+                            length=length, duration=duration, open_path=end == "open"))
     return Plan(routes=tuple(routes), fleet=fleet)
 
 

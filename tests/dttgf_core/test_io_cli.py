@@ -282,3 +282,50 @@ def test_cli_planar_sites_cannot_export_a_mission(tmp_path, capsys):
     assert main(["solve", str(csv), "-q", "--export", str(tmp_path / "m.csv")]) == 0
     rows = list(csvmod.DictReader(io.StringIO((tmp_path / "m.csv").read_text())))
     assert {"x", "y"} <= set(rows[0]) and len(rows) == len(PTS) + 1
+
+
+def test_cli_fleet_open_paths_export_one_mission_per_route(tmp_path):
+    dest = tmp_path / "m.waypoints"
+    out = tmp_path / "r.json"
+    fleet = '[{"id": "uav", "count": 2, "end": null, "speed_m_s": 10}]'
+    assert main(["solve", str(geo_csv(tmp_path)), "-q", "--out", str(out), "--vehicles", fleet,
+                 "--objective", "min_max", "--export", str(dest)]) == 0
+    doc = json.loads(out.read_text())
+    ids = ["base", 7, "b", "c", "d", "e"]
+    routes = doc["routes"]
+    assert doc["totals"]["n_routes"] == len(routes) >= 1
+    assert all(r["sites"][0] == "base" and r["end"] is None and not r["closed"]
+               for r in routes)
+    visited = sorted(str(i) for r in routes for i in r["sites"][1:])
+    assert visited == sorted(str(i) for i in ids[1:])  # every waypoint exactly once
+    for r in routes:
+        rows = np.array([ids.index(i) for i in r["sites"]])
+        length = route_length(GEO[:, 0], GEO[:, 1], rows, closed=False)
+        assert r["length"] == pytest.approx(length)
+        hold = sum({7: 5.0, "d": 10.0}.get(i, 0.0) for i in r["sites"][1:])
+        assert r["duration_s"] == pytest.approx(length / 10 + hold)
+        # One mission per route beside --export: home, takeoff, waypoints; no RTL.
+        loader = mavwp.MAVWPLoader()
+        n = loader.load(str(tmp_path / f"m-{r['vehicle']}-{r['sortie']}.waypoints"))
+        assert [loader.wp(i).command for i in range(n)] == [16, 22, *[16] * (len(rows) - 1)]
+        assert np.allclose([[loader.wp(i).x, loader.wp(i).y] for i in range(2, n)],
+                           GEO[rows[1:]], atol=1e-6)
+    assert doc["totals"]["max_vehicle"] == pytest.approx(max(r["length"] for r in routes))
+
+
+def test_cli_fleet_from_a_file_with_a_fixed_end(tmp_path):
+    spec = tmp_path / "fleet.json"
+    spec.write_text(json.dumps({"vehicles": [{"id": "a", "end": "e", "max_sites": 3}],
+                                "objective": "min_total"}))
+    dest = tmp_path / "m.geojson"
+    out = tmp_path / "r.json"
+    assert main(["solve", str(geo_csv(tmp_path)), "-q", "--out", str(out), "--vehicles",
+                 f"@{spec}", "--export", str(dest)]) == 0
+    routes = json.loads(out.read_text())["routes"]
+    assert all(r["sites"][0] == "base" and r["sites"][-1] == "e" and r["end"] == "e"
+               and len(r["sites"]) - 2 <= 3 for r in routes)
+    obj = geojson.loads(dest.read_text())
+    assert obj.is_valid
+    ends = [f["properties"]["id"] for f in json.loads(dest.read_text())["features"]
+            if f["properties"]["kind"] == "site" and f["properties"]["role"] == "end"]
+    assert ends == ["e"] * len(routes)
