@@ -10,11 +10,12 @@ import numpy as np
 import redis
 
 from app.core.config import Settings, get_settings
-from app.service import codec, geo
+from app.service import codec
 from app.service.cache import RedisStageCache
 from app.service.plans import check_cover, job_fleet, name_site, route_results
 from app.service.schemas import PlanResult
 from app.service.store import JobStore, as_bytes, cancel_key, sites_key
+from dttgf_core import geo
 from dttgf_core.errors import InvalidInputError
 from workers.runtime import Lease, current_connection, current_worker_name
 

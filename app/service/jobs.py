@@ -347,7 +347,7 @@ def job_coords(req: PlanRequest) -> np.ndarray:
     raw = stored_coords(req)
     if req.kind != "geo":
         return raw
-    from app.service import geo
+    from dttgf_core import geo
 
     return geo.project(raw[:, 0], raw[:, 1])
 
