@@ -569,6 +569,21 @@ def test_bad_fleet_requests_are_named(parked: TestClient, body: dict[str, Any],
 
 # ---------------------------------------------------------------- gRPC messages
 
+def test_grpc_plans_a_fleet(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -> None:
+    pts = np.random.default_rng(43).random((40, 2)) * 1000
+    msg = pb.PlanRequest(sites=[pb.Site(id=f"g{i}", x=float(x), y=float(y))
+                                for i, (x, y) in enumerate(pts)], time_limit_s=0.5)
+    msg.vehicles.add(id="quad", count=3, start_id="g4", open=True, max_sites=8)
+    res = stub.Plan(msg, timeout=60)
+    flown = [w for r in res.routes for w in r.site_ids[1:]]
+    assert sorted(flown) == sorted(f"g{i}" for i in range(40) if i != 4)
+    assert all(r.site_ids[0] == "g4" and r.open_path and not r.closed and
+               len(r.site_ids) <= 9 for r in res.routes)
+    assert {r.vehicle for r in res.routes} <= {"quad-1", "quad-2", "quad-3"}
+    assert res.totals.n_routes == len(res.routes) >= 5
+    assert res.totals.length_m == pytest.approx(sum(r.length_m for r in res.routes), rel=1e-12)
+
+
 def test_grpc_vehicles_map_to_the_rest_schema() -> None:
     msg = pb.PlanRequest(sites=[pb.Site(id=f"g{i}", x=float(i), y=float(i % 2), alt_m=30.0,
                                         hold_s=2.0) for i in range(6)], home_id="g1",
