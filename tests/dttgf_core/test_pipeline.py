@@ -101,7 +101,8 @@ def test_callbacks_report_stages_and_improvements():
     solve(np.random.default_rng(1).random((500, 2)), solver="insertion", callbacks=rec)
     starts = [e[1] for e in rec.events if e[0] == "start"]
     ends = [e[1] for e in rec.events if e[0] == "end"]
-    assert starts == ends == ["delaunay", "sampling", "subsolve", "merge", "warmup", "decode"]
+    assert starts == ends == ["delaunay", "sampling", "subsolve", "merge", "warmup", "decode",
+                              "route"]
     improvements = [e[2] for e in rec.events if e[0] == "improve" and e[1] == "decode"]
     assert improvements and all(np.diff(improvements) < 0)
 
