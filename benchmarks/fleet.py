@@ -35,11 +35,14 @@ within the limit in float, lengths recomputed from the sites.
   mTSP (elkai's raw ``solve_problem`` takes ``SALESMEN`` and ``MTSP_OBJECTIVE = MINMAX``)
   vs OR-Tools (global span cost on the distance dimension). The longest route of each.
 - **open-path** (one vehicle from s to e, s nearest (0.1, 0.1), e nearest (0.9, 0.9)):
-  dttgf vs LKH-3 on the same path problem, a dummy node at 0 from s and e and far from
-  everything else, as an explicit (n+1)^2 upper-row integer matrix (``--lkh-form
-  dummy``), or the equivalent tour with the edge (s, e) fixed on coordinates
-  (``fixed-edge``); ``auto``: dummy up to ``--dummy-max-n``. elkai's raw interface
-  takes ``TIME_LIMIT``, so LKH-3 gets the time directly (``RUNS = 1``); both walls shown.
+  dttgf vs LKH-3 on the same path problem: a dummy node at 0 from s and e and far from
+  everything else, as an explicit (n+1)^2 integer matrix (elkai 2.0.1 reads only
+  FULL_MATRIX and crashes on a FIXED_EDGES_SECTION). elkai's raw interface takes
+  LKH-3's parameters, so LKH-3 gets the time directly (``RUNS = 1``, ``TIME_LIMIT`` and
+  ``TOTAL_TIME_LIMIT``, rather than a number of runs); both walls shown. The
+  matrix's text (0.8 GB at n = 10,000) is elkai's interface, not LKH-3's work, so this
+  table's default clock is ``search``: LKH-3's time limits are all of T, and the text's
+  seconds are a column of their own.
 - **big**: dttgf only, n = 100,000 uniform, a limit for about 500 sorties: the routing
   stage's seconds (``timings["route"]``), the whole call, routes, peak RSS.
 
@@ -315,31 +318,26 @@ def table_open_path(args: argparse.Namespace) -> None:
         s, e = nearest_site(coords, (0.1, 0.1)), nearest_site(coords, (0.9, 0.9))
         T = budget_for(n, args.time)
         f = R.coords_file(coords, f"{dist}-{n}-{seed}")
-        forms = ([args.lkh_form] if args.lkh_form != "auto"
-                 else ["dummy" if n <= args.dummy_max_n else "fixed-edge"])
-        if args.lkh_form == "both":
-            forms = ["dummy", "fixed-edge"]
         row = {"dist": dist, "n": n, "seed": seed, "start": s, "end": e}
-        base = {"coords": str(f), "mode": "path", "start": s, "end": e, "time_s": T}
+        req = {"coords": str(f), "mode": "path", "start": s, "end": e, "time_s": T}
+        check = {"start": s, "end": e, "max_routes": 1}
         recs: dict[str, dict[str, Any]] = {}
         for sv in solvers:
-            for form in forms if sv == "lkh-path" else [""]:
-                key = f"{sv}:{form}" if form else sv
-                recs[key] = R.run(sv, dict(base, form=form), coords,
-                                  {"start": s, "end": e, "max_routes": 1},
-                                  dict(row, form=form or None))
-        ours = recs.get("dttgf")
-        for key, rec in recs.items():
-            if key == "dttgf":
+            gb = 9 * (n + 1) ** 2 / 2**30
+            if sv == "lkh-path" and gb > args.lkh_max_gb:
+                recs[sv] = R.emit(dict(row, solver=sv, time_s=T, status="skipped",
+                                       note=f"matrix text ~{gb:.1f} GB"))
                 continue
-            lines.append(f"| {dist} | {n} | {T:g} | {cell(ours)} | {cell(rec)} "
-                         f"({key.split(':', 1)[-1]}) | {ratio(ours, rec)} |")
-        if not any(k != "dttgf" for k in recs):
-            lines.append(f"| {dist} | {n} | {T:g} | {cell(ours)} | - | - |")
+            recs[sv] = R.run(sv, req, coords, check, row)
+        ours, lkh = recs.get("dttgf"), recs.get("lkh-path")
+        lines.append(f"| {dist} | {n} | {T:g} | {cell(ours)} | {cell(lkh)} | "
+                     f"{lkh.get('setup_s', float('nan')) if lkh else float('nan'):.1f} | "
+                     f"{ratio(ours, lkh)} |")
     print(f"\n{R.meta['date']} commit {R.meta['commit']} {R.meta['machine']['cpu']} "
           f"({R.meta['machine']['cpus']} CPUs), clock={args.clock}")
-    print("| set | n | T s | dttgf length | LKH-3 length (form) | dttgf vs LKH-3 |")
-    print("|---|---|---|---|---|---|")
+    print("| set | n | T s | dttgf length | LKH-3 length (dummy node) | LKH-3 matrix text s | "
+          "dttgf vs LKH-3 |")
+    print("|---|---|---|---|---|---|---|")
     print("\n".join(lines))
 
 
@@ -387,7 +385,9 @@ def main(argv: list[str] | None = None) -> None:
     common.add_argument("--time", type=float, default=None,
                         help="seconds per run (default: by size, DEFAULT_TIME)")
     common.add_argument("--solvers", type=lambda s: s.split(","), default=None)
-    common.add_argument("--clock", choices=("whole", "search"), default="whole")
+    common.add_argument("--clock", choices=("whole", "search"), default="whole",
+                        help="whole: an anchor's search gets T less its model building; "
+                             "search: all of T (open-path's default)")
     common.add_argument("--kill-factor", type=float, default=3.0)
     common.add_argument("--late-factor", type=float, default=1.5)
     common.add_argument("--ortools-python", default=sys.executable)
@@ -403,10 +403,9 @@ def main(argv: list[str] | None = None) -> None:
     p.set_defaults(func=table_min_max)
     p = sub.add_parser("open-path", parents=[common])
     p.add_argument("--sizes", type=ints, default=[1000, 10000])
-    p.add_argument("--lkh-form", choices=("auto", "dummy", "fixed-edge", "both"),
-                   default="auto")
-    p.add_argument("--dummy-max-n", type=int, default=10000)
-    p.set_defaults(func=table_open_path)
+    p.add_argument("--lkh-max-gb", type=float, default=4.0,
+                   help="skip LKH-3 when its matrix text would be larger")
+    p.set_defaults(func=table_open_path, clock="search")
     p = sub.add_parser("big", parents=[common])
     p.add_argument("--n", type=int, default=100_000)
     p.add_argument("--routes", type=ints, default=[500])

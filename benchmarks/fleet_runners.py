@@ -130,8 +130,10 @@ def _euc2d_problem(pts: np.ndarray, extra: str = "") -> str:
 
 
 def _lkh_params(n: int, seed: int, time_limit: float, extra: str = "") -> str:
+    # TIME_LIMIT alone leaves out LKH-3's preprocessing (1.0 s -> 3.4 s wall for an mTSP
+    # at n = 1000); with TOTAL_TIME_LIMIT too the same run took 1.5 s.
     p = (f"RUNS = 1\nSEED = {seed + 1}\nTIME_LIMIT = {time_limit:.3f}\n"
-         "PROBLEM_FILE = :stdin:\nTRACE_LEVEL = 0\n")
+         f"TOTAL_TIME_LIMIT = {time_limit:.3f}\nPROBLEM_FILE = :stdin:\nTRACE_LEVEL = 0\n")
     if n > 5000:
         p += "CANDIDATE_SET_TYPE = DELAUNAY\nINITIAL_PERIOD = 100\nMAX_CANDIDATES = 5\n"
     return p + extra
@@ -180,21 +182,26 @@ def path_from_cycle(cycle: np.ndarray, s: int, e: int) -> tuple[list[int], bool]
 
 def dummy_path_problem(coords: np.ndarray, s: int, e: int, scale: float) -> str:
     """LKH-3 problem text: the n sites plus a dummy node n + 1 at distance 0 from s and e
-    and ``4 x`` the largest distance from every other site, as an explicit upper-row
-    integer matrix (distances x ``scale``, rounded)."""
+    and ``4 x`` the largest distance from every other site, as an explicit full integer
+    matrix (distances x ``scale``, rounded). elkai 2.0.1 reads no other explicit format,
+    and its reader crashes on a FIXED_EDGES_SECTION or DEPOT_SECTION (segfault), so the
+    dummy node is the only way to fix the ends. Text of (n + 1)^2 numbers: about 8 bytes
+    each (0.8 GB at n = 10,000)."""
     n = coords.shape[0]
     pts = coords * scale
     span = float(np.hypot(*(pts.max(axis=0) - pts.min(axis=0))))
     big = int(4 * math.ceil(span)) + 1
-    lines = [f"TYPE : TSP\nDIMENSION : {n + 1}\nEDGE_WEIGHT_TYPE : EXPLICIT\n"
-             "EDGE_WEIGHT_FORMAT : UPPER_ROW\nEDGE_WEIGHT_SECTION\n"]
+    dummy = np.full(n + 1, big, dtype=np.int64)
+    dummy[[s, e, n]] = 0
+    parts = [f"TYPE : TSP\nDIMENSION : {n + 1}\nEDGE_WEIGHT_TYPE : EXPLICIT\n"
+             "EDGE_WEIGHT_FORMAT : FULL_MATRIX\nEDGE_WEIGHT_SECTION\n"]
     for i in range(n):
-        d = pts[i + 1:] - pts[i]
+        d = pts - pts[i]
         row = np.round(np.sqrt((d * d).sum(axis=1))).astype(np.int64).tolist()
-        row.append(0 if i in (s, e) else big)
-        lines.append(" ".join(map(str, row)) + "\n")
-    lines.append("EOF\n")
-    return "".join(lines)
+        row.append(int(dummy[i]))
+        parts.append(" ".join(map(str, row)) + "\n")
+    parts.append(" ".join(map(str, dummy.tolist())) + "\nEOF\n")
+    return "".join(parts)
 
 
 def run_lkh_path(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
@@ -202,29 +209,17 @@ def run_lkh_path(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     n = coords.shape[0]
-    s, e, scale = int(req["start"]), int(req["end"]), float(req["scale"])
-    form = req.get("form", "dummy")
-    if form == "dummy":
-        problem = dummy_path_problem(coords, s, e, scale)
-    elif form == "fixed-edge":
-        pts = np.round(coords * scale).astype(np.int64)
-        problem = _euc2d_problem(pts, f"FIXED_EDGES_SECTION\n{s + 1} {e + 1}\n-1\n")
-    else:
-        raise ValueError(f"unknown form {form!r}")
+    s, e = int(req["start"]), int(req["end"])
+    problem = dummy_path_problem(coords, s, e, float(req["scale"]))
     setup = time.perf_counter() - t0
-    params = _lkh_params(n + (form == "dummy"), int(req.get("seed", 0)), _budget(req, setup))
+    params = _lkh_params(n + 1, int(req.get("seed", 0)), _budget(req, setup))
     tour = np.asarray(_elkai.solve_problem(params, problem), dtype=np.int64) - 1
     del problem
-    if form == "dummy":
-        at = int(np.flatnonzero(tour == n)[0])
-        nb = {int(tour[at - 1]), int(tour[(at + 1) % tour.size])}
-        tour = np.delete(tour, at)
-        way, _ = path_from_cycle(tour, s, e)
-        ok = nb == {s, e}
-    else:
-        way, ok = path_from_cycle(tour, s, e)
+    at = int(np.flatnonzero(tour == n)[0])
+    ends = {int(tour[at - 1]), int(tour[(at + 1) % tour.size])}
+    way, _ = path_from_cycle(np.delete(tour, at), s, e)
     return {"routes": [way], "setup_s": setup, "wall_s": time.perf_counter() - t0,
-            "form": form, "ends_fixed": ok}
+            "ends_fixed": ends == {s, e}}
 
 
 RUNNERS = {"dttgf": run_dttgf, "pyvrp": run_pyvrp, "lkh-mtsp": run_lkh_mtsp,
