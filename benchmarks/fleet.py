@@ -130,7 +130,7 @@ class Runner:
         self.table = table
         self.tmp = Path(tempfile.mkdtemp(prefix="fleet-bench-"))
         self.out = Path(args.results) / f"fleet_{table}.jsonl"
-        self.meta = {"date": str(datetime.date.today()), "commit": commit(),
+        self.meta: dict[str, Any] = {"date": str(datetime.date.today()), "commit": commit(),
                      "machine": machine(), "argv": sys.argv[1:]}
 
     def coords_file(self, coords: np.ndarray, name: str) -> Path:

@@ -226,7 +226,7 @@ def ceil_distance_matrix(coords: np.ndarray, scale: float, *,
     """int (n, n): Euclidean distances x ``scale``, rounded up (so that an integer route
     within an integer limit ``floor(limit * scale)`` is within the limit in float)."""
     n = coords.shape[0]
-    out = np.empty((n, n), dtype=dtype)
+    out: np.ndarray = np.empty((n, n), dtype=dtype)
     for i in range(0, n, block):
         blk = coords[i:i + block, None, :] - coords[None, :, :]
         out[i:i + block] = np.ceil(np.sqrt((blk * blk).sum(-1)) * scale)

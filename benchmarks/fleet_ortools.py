@@ -24,6 +24,7 @@ time taken off when ``clock`` is ``whole``). Output: waypoints per vehicle, or
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import resource
@@ -38,7 +39,9 @@ SPAN_COEF = 100
 
 
 def solve(coords: np.ndarray, req: dict[str, Any]) -> dict[str, Any]:
-    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+    # Imported by name: ortools has no type stubs, and may live only in another venv.
+    pywrapcp = importlib.import_module("ortools.constraint_solver.pywrapcp")
+    enums = importlib.import_module("ortools.constraint_solver.routing_enums_pb2")
 
     t0 = time.perf_counter()
     n = coords.shape[0]
@@ -72,9 +75,9 @@ def solve(coords: np.ndarray, req: dict[str, Any]) -> dict[str, Any]:
     if req.get("clock", "whole") == "whole":
         budget = max(budget - setup, 0.01)
     params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.first_solution_strategy = enums.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+        enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
     params.time_limit.seconds = int(budget)
     params.time_limit.nanos = int((budget - int(budget)) * 1e9)
     sol = routing.SolveWithParameters(params)

@@ -11,6 +11,9 @@ from model building to answer (dttgf: the ``solve`` call, after loading kernels 
 small instance outside the clock); ``setup_s`` the part of it spent building the model.
 With ``clock`` ``whole`` an anchor's search limit is ``time_s`` less its setup, so its
 whole call takes about ``time_s``, as dttgf's ``time_limit`` covers the whole call.
+
+One run per process is also a must for elkai 2.0.1: it keeps LKH-3's global state between
+calls, and a TSP after an mTSP in the same process crashes (segfault).
 """
 
 from __future__ import annotations
@@ -87,14 +90,17 @@ def pyvrp_data(coords: np.ndarray, depot: int, vehicles: int, max_distance: floa
     from pyvrp import Client, Depot, Location, ProblemData, VehicleType
 
     n = coords.shape[0]
-    sites = np.concatenate([[depot], np.delete(np.arange(n), depot)])
+    sites = np.insert(np.delete(np.arange(n), depot), 0, depot)
     pts = coords[sites]
     dist = ceil_distance_matrix(pts, scale)
     locs = [Location(x=round(x * scale), y=round(y * scale)) for x, y in pts.tolist()]
     vt = VehicleType(num_available=vehicles, max_distance=math.floor(max_distance * scale))
+    # pyvrp's stubs type the matrices as ndarray[int] (a shape of int): any int64 array.
+    distances: list[Any] = [dist]
+    durations: list[Any] = [np.zeros_like(dist)]
     data = ProblemData(locations=locs, clients=[Client(location=i) for i in range(1, n)],
                        depots=[Depot(location=0)], vehicle_types=[vt],
-                       distance_matrices=[dist], duration_matrices=[np.zeros_like(dist)])
+                       distance_matrices=distances, duration_matrices=durations)
     return data, sites[1:]
 
 
@@ -146,8 +152,8 @@ def mtsp_routes(tour: list[int], n: int, sites: np.ndarray) -> list[list[int]]:
     t = np.where(t >= n, 0, t)
     at = np.flatnonzero(t == 0)
     t = np.roll(t, -int(at[0]))
-    at = [*np.flatnonzero(t == 0).tolist(), t.size]
-    return [sites[t[a + 1:b]].tolist() for a, b in itertools.pairwise(at)]
+    cuts = [*np.flatnonzero(t == 0).tolist(), t.size]
+    return [sites[t[a + 1:b]].tolist() for a, b in itertools.pairwise(cuts)]
 
 
 def run_lkh_mtsp(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
@@ -157,7 +163,7 @@ def run_lkh_mtsp(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
     n = coords.shape[0]
     depot, k = int(req["depot"]), int(req["vehicles"])
     # The depot is node 1: a DEPOT_SECTION crashes elkai's LKH-3 (segfault, 2.0.1).
-    sites = np.concatenate([[depot], np.delete(np.arange(n), depot)])
+    sites = np.insert(np.delete(np.arange(n), depot), 0, depot)
     pts = np.round(coords[sites] * float(req["scale"])).astype(np.int64)
     problem = _euc2d_problem(pts)
     setup = time.perf_counter() - t0
