@@ -133,6 +133,26 @@ class Runner:
         self.meta: dict[str, Any] = {"date": str(datetime.date.today()), "commit": commit(),
                      "machine": machine(), "argv": sys.argv[1:]}
 
+    def prime(self, mode: str) -> None:
+        """Run dttgf once, untimed and unrecorded, so that numba compiles (or loads) every
+        kernel of ``mode`` into its on-disk cache before the first timed run: a cold
+        cache cost the first smoke run's routing stage 8 s, more than the warm-up on a
+        small instance inside each run reaches."""
+        c = make_instance("uniform", 400, 12345)
+        depot = central_site(c)
+        req = {"coords": str(self.coords_file(c, "prime")), "mode": mode, "depot": depot,
+               "vehicles": 3, "start": 0, "end": 1, "time_s": 1.0, "solver": "dttgf",
+               "max_distance": 1.3 * 2 * float(np.hypot(*(c - c[depot]).T).max())}
+        for r in ({"max_distance": req["max_distance"] * 4}, {}):
+            rfile = self.tmp / "req-prime.json"
+            rfile.write_text(json.dumps(dict(req, **r)))
+            subprocess.run([sys.executable, "-m", "benchmarks.fleet_runners", str(rfile)],
+                           capture_output=True, cwd=ROOT, env=self.env(), timeout=900)
+
+    def env(self) -> dict[str, str]:
+        return dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+
     def coords_file(self, coords: np.ndarray, name: str) -> Path:
         p = self.tmp / f"{name}.npy"
         if not p.exists():
@@ -150,8 +170,7 @@ class Runner:
                    str(rfile)]
         else:
             cmd = [sys.executable, "-m", "benchmarks.fleet_runners", str(rfile)]
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+        env = self.env()
         T = float(req["time_s"])
         kill = self.args.kill_factor * T + 60.0
         rec: dict[str, Any] = dict(row, solver=solver, time_s=T)
@@ -239,6 +258,8 @@ def instances(args: argparse.Namespace, sizes: list[int]) -> list[tuple[str, int
 def table_min_total(args: argparse.Namespace) -> None:
     R = Runner(args, "min_total")
     solvers = args.solvers or ["dttgf", "pyvrp", "ortools"]
+    if "dttgf" in solvers:
+        R.prime("min_total")
     lines = []
     for dist, n, seed, coords in instances(args, args.sizes):
         depot = central_site(coords)
@@ -283,6 +304,8 @@ def table_min_total(args: argparse.Namespace) -> None:
 def table_min_max(args: argparse.Namespace) -> None:
     R = Runner(args, "min_max")
     solvers = args.solvers or ["dttgf", "lkh-mtsp", "ortools"]
+    if "dttgf" in solvers:
+        R.prime("min_max")
     lines = []
     for dist, n, seed, coords in instances(args, args.sizes):
         depot = central_site(coords)
@@ -313,6 +336,8 @@ def table_min_max(args: argparse.Namespace) -> None:
 def table_open_path(args: argparse.Namespace) -> None:
     R = Runner(args, "open_path")
     solvers = args.solvers or ["dttgf", "lkh-path"]
+    if "dttgf" in solvers:
+        R.prime("path")
     lines = []
     for dist, n, seed, coords in instances(args, args.sizes):
         s, e = nearest_site(coords, (0.1, 0.1)), nearest_site(coords, (0.9, 0.9))
@@ -331,7 +356,7 @@ def table_open_path(args: argparse.Namespace) -> None:
             recs[sv] = R.run(sv, req, coords, check, row)
         ours, lkh = recs.get("dttgf"), recs.get("lkh-path")
         lines.append(f"| {dist} | {n} | {T:g} | {cell(ours)} | {cell(lkh)} | "
-                     f"{lkh.get('setup_s', float('nan')) if lkh else float('nan'):.1f} | "
+                     f"{lkh.get('setup_s', float('nan')) if lkh else float('nan'):.2f} | "
                      f"{ratio(ours, lkh)} |")
     print(f"\n{R.meta['date']} commit {R.meta['commit']} {R.meta['machine']['cpu']} "
           f"({R.meta['machine']['cpus']} CPUs), clock={args.clock}")
@@ -343,6 +368,7 @@ def table_open_path(args: argparse.Namespace) -> None:
 
 def table_big(args: argparse.Namespace) -> None:
     R = Runner(args, "big")
+    R.prime("min_total")
     lines = []
     for dist in args.dists:
         coords = make_instance(dist, args.n, args.seed)
@@ -360,7 +386,7 @@ def table_big(args: argparse.Namespace) -> None:
         lines.append(f"| {dist} | {args.n} | {lim.limit:.4f} ({lim.factor:.2f}) | {T:g} | "
                      f"{rec['status']} | {rec.get('routes', '-')} | "
                      f"{rec.get('total', float('nan')):.3f} | "
-                     f"{tm.get('route', float('nan')):.1f} | "
+                     f"{tm.get('route', float('nan')):.3f} | "
                      f"{rec.get('wall_s', float('nan')):.1f} | "
                      f"{rec.get('peak_rss_mb', float('nan')):.0f} |")
     print(f"\n{R.meta['date']} commit {R.meta['commit']} {R.meta['machine']['cpu']} "
@@ -379,13 +405,16 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="table", required=True)
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--dists", type=lambda s: s.split(","), default=list(DISTS))
+    # Defaults that differ by table are None here and resolved below: set_defaults on a
+    # sub-parser would change the shared parent's action for every table.
+    common.add_argument("--dists", type=lambda s: s.split(","), default=None,
+                        help="default: uniform,clustered (big: uniform)")
     common.add_argument("--seed", type=int, default=0)
     common.add_argument("--instances", type=int, default=1)
     common.add_argument("--time", type=float, default=None,
                         help="seconds per run (default: by size, DEFAULT_TIME)")
     common.add_argument("--solvers", type=lambda s: s.split(","), default=None)
-    common.add_argument("--clock", choices=("whole", "search"), default="whole",
+    common.add_argument("--clock", choices=("whole", "search"), default=None,
                         help="whole: an anchor's search gets T less its model building; "
                              "search: all of T (open-path's default)")
     common.add_argument("--kill-factor", type=float, default=3.0)
@@ -405,12 +434,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sizes", type=ints, default=[1000, 10000])
     p.add_argument("--lkh-max-gb", type=float, default=4.0,
                    help="skip LKH-3 when its matrix text would be larger")
-    p.set_defaults(func=table_open_path, clock="search")
+    p.set_defaults(func=table_open_path)
     p = sub.add_parser("big", parents=[common])
     p.add_argument("--n", type=int, default=100_000)
     p.add_argument("--routes", type=ints, default=[500])
-    p.set_defaults(func=table_big, dists=["uniform"])
+    p.set_defaults(func=table_big)
     args = ap.parse_args(argv)
+    if args.dists is None:
+        args.dists = ["uniform"] if args.table == "big" else list(DISTS)
+    if args.clock is None:
+        args.clock = "search" if args.table == "open-path" else "whole"
     args.func(args)
 
 
