@@ -39,7 +39,9 @@ within the limit in float, lengths recomputed from the sites.
   everything else, as an explicit (n+1)^2 integer matrix (elkai 2.0.1 reads only
   FULL_MATRIX and crashes on a FIXED_EDGES_SECTION). elkai's raw interface takes
   LKH-3's parameters, so LKH-3 gets the time directly (``RUNS = 1``, ``TIME_LIMIT`` and
-  ``TOTAL_TIME_LIMIT``, rather than a number of runs); both walls shown. The
+  ``TOTAL_TIME_LIMIT``, rather than a number of runs); both walls shown. When reading the
+  matrix and the ascent take longer than T, the total limit leaves LKH-3 no tour ("none");
+  ``--lkh-no-total-limit`` lets it finish and shows how long it took. The
   matrix's text (0.8 GB at n = 10,000) is elkai's interface, not LKH-3's work, so this
   table's default clock is ``search``: LKH-3's time limits are all of T, and the text's
   seconds are a column of their own.
@@ -162,7 +164,7 @@ class Runner:
     def run(self, solver: str, req: dict[str, Any], coords: np.ndarray,
             check: dict[str, Any], row: dict[str, Any]) -> dict[str, Any]:
         req = dict(req, solver=solver, scale=SCALE, clock=self.args.clock,
-                   seed=row.get("seed", 0))
+                   seed=row.get("seed", 0), lkh_total_limit=not self.args.lkh_no_total_limit)
         rfile = self.tmp / f"req-{solver}.json"
         rfile.write_text(json.dumps(req))
         if solver == "ortools":
@@ -192,7 +194,7 @@ class Runner:
         rec.update({k: v for k, v in out.items() if k != "error"})
         if routes is None:
             rec.update(status="error" if "error" in out else "none",
-                       note=out.get("error", "no solution returned"))
+                       note=out.get("error", out.get("note", "no solution returned")))
             return self.emit(rec)
         c = check_routes(coords, routes, **check)
         rec.update(total=c.total, longest=c.longest, routes=c.n_routes,
@@ -236,7 +238,7 @@ def cell(rec: dict[str, Any] | None, key: str = "total") -> str:
     if st in ("ok", "late", "infeasible") and key in rec:
         s = f"{rec[key]:.4f} ({rec['routes']} r, {rec.get('wall_s', rec['proc_s']):.1f} s)"
         return s if st == "ok" else f"{s} **{st}**"
-    return f"{st}" + (f" ({rec['note'][:60]})" if rec.get("note") and st != "none" else "")
+    return f"{st}" + (f" ({rec['note'][:60]})" if rec.get("note") else "")
 
 
 def ratio(a: dict[str, Any] | None, b: dict[str, Any] | None, key: str = "total") -> str:
@@ -420,6 +422,9 @@ def main(argv: list[str] | None = None) -> None:
     common.add_argument("--kill-factor", type=float, default=3.0)
     common.add_argument("--late-factor", type=float, default=1.5)
     common.add_argument("--ortools-python", default=sys.executable)
+    common.add_argument("--lkh-no-total-limit", action="store_true",
+                        help="LKH-3 gets TIME_LIMIT only (its search), not TOTAL_TIME_LIMIT "
+                             "too, so it answers however long its preprocessing takes")
     common.add_argument("--results", default=str(RESULTS))
     p = sub.add_parser("min-total", parents=[common])
     p.add_argument("--sizes", type=ints, default=[200, 1000, 5000, 20000])

@@ -128,6 +128,9 @@ def run_pyvrp(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
 
 # --- LKH-3 through elkai -----------------------------------------------------------------
 
+NO_TOUR = "no tour: TOTAL_TIME_LIMIT ended before LKH-3's first tour"
+
+
 def _euc2d_problem(pts: np.ndarray, extra: str = "") -> str:
     head = (f"TYPE : TSP\nDIMENSION : {pts.shape[0]}\nEDGE_WEIGHT_TYPE : EUC_2D\n"
             "NODE_COORD_SECTION\n")
@@ -135,13 +138,20 @@ def _euc2d_problem(pts: np.ndarray, extra: str = "") -> str:
         + extra + "EOF\n"
 
 
-def _lkh_params(n: int, seed: int, time_limit: float, extra: str = "") -> str:
+def _lkh_params(n: int, seed: int, time_limit: float, extra: str = "", *,
+                total: bool = True, coords: bool = True) -> str:
     # TIME_LIMIT alone leaves out LKH-3's preprocessing (1.0 s -> 3.4 s wall for an mTSP
-    # at n = 1000); with TOTAL_TIME_LIMIT too the same run took 1.5 s.
+    # at n = 1000); with TOTAL_TIME_LIMIT too the same run took 1.5 s. A total limit that
+    # ends before the first tour makes elkai return an empty tour (no answer).
     p = (f"RUNS = 1\nSEED = {seed + 1}\nTIME_LIMIT = {time_limit:.3f}\n"
-         f"TOTAL_TIME_LIMIT = {time_limit:.3f}\nPROBLEM_FILE = :stdin:\nTRACE_LEVEL = 0\n")
+         "PROBLEM_FILE = :stdin:\nTRACE_LEVEL = 0\n")
+    if total:
+        p += f"TOTAL_TIME_LIMIT = {time_limit:.3f}\n"
     if n > 5000:
-        p += "CANDIDATE_SET_TYPE = DELAUNAY\nINITIAL_PERIOD = 100\nMAX_CANDIDATES = 5\n"
+        # As benchmarks/anchors.py (the reference runs); Delaunay candidates need coordinates.
+        p += "INITIAL_PERIOD = 100\nMAX_CANDIDATES = 5\n"
+        if coords:
+            p += "CANDIDATE_SET_TYPE = DELAUNAY\n"
     return p + extra
 
 
@@ -168,10 +178,13 @@ def run_lkh_mtsp(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
     problem = _euc2d_problem(pts)
     setup = time.perf_counter() - t0
     params = _lkh_params(n, int(req.get("seed", 0)), _budget(req, setup),
-                         f"SALESMEN = {k}\nMTSP_OBJECTIVE = MINMAX\n")
+                         f"SALESMEN = {k}\nMTSP_OBJECTIVE = MINMAX\n",
+                         total=bool(req.get("lkh_total_limit", True)))
     tour = _elkai.solve_problem(params, problem)
-    return {"routes": mtsp_routes(tour, n, sites), "setup_s": setup,
-            "wall_s": time.perf_counter() - t0}
+    wall = time.perf_counter() - t0
+    if not tour:
+        return {"routes": None, "setup_s": setup, "wall_s": wall, "note": NO_TOUR}
+    return {"routes": mtsp_routes(tour, n, sites), "setup_s": setup, "wall_s": wall}
 
 
 def path_from_cycle(cycle: np.ndarray, s: int, e: int) -> tuple[list[int], bool]:
@@ -218,9 +231,13 @@ def run_lkh_path(req: dict[str, Any], coords: np.ndarray) -> dict[str, Any]:
     s, e = int(req["start"]), int(req["end"])
     problem = dummy_path_problem(coords, s, e, float(req["scale"]))
     setup = time.perf_counter() - t0
-    params = _lkh_params(n + 1, int(req.get("seed", 0)), _budget(req, setup))
+    params = _lkh_params(n + 1, int(req.get("seed", 0)), _budget(req, setup),
+                         total=bool(req.get("lkh_total_limit", True)), coords=False)
     tour = np.asarray(_elkai.solve_problem(params, problem), dtype=np.int64) - 1
     del problem
+    if tour.size == 0:
+        return {"routes": None, "setup_s": setup, "wall_s": time.perf_counter() - t0,
+                "note": NO_TOUR}
     at = int(np.flatnonzero(tour == n)[0])
     ends = {int(tour[at - 1]), int(tour[(at + 1) % tour.size])}
     way, _ = path_from_cycle(np.delete(tour, at), s, e)
