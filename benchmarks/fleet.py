@@ -6,14 +6,24 @@ run to ``benchmarks/results/fleet_<table>.jsonl``. Run from the repository root 
 :mod:`benchmarks.fleet_ortools`), named by ``--ortools-python`` (default: this
 interpreter, which works where ortools happens to import):
 
-    python -m benchmarks.fleet min-total [--sizes 200,1000,5000,20000] [--routes 2,10,30,100]
-    python -m benchmarks.fleet min-max   [--sizes 1000] [--ks 2,5,10,20]
-    python -m benchmarks.fleet open-path [--sizes 1000,10000]
-    python -m benchmarks.fleet big       [--n 100000] [--routes 500] [--time 600]
+    python -m benchmarks.fleet min-total --ortools-python ~/.venvs/ortools/bin/python
+    python -m benchmarks.fleet min-max   --ortools-python ~/.venvs/ortools/bin/python
+    python -m benchmarks.fleet open-path --lkh-no-total-limit
+    python -m benchmarks.fleet big
+
+Rough wall time with the defaults (one instance per set): min-total 2 sets x 4 sizes
+(200, 1000, 5000, 20000) x up to 4 limits (targets 2, 10, 30, 100 routes; duplicates at
+the reachability floor dropped) x 3 solvers at T = 10 / 30 / 60 / 120 s: about 2.5 h, most
+of it at 20,000 (OR-Tools' Python callback is killed at 3 T + 60 s); split it with
+``--sizes``. min-max 2 sets x n = 1000 x k = 2, 5, 10, 20 x 3 solvers at 30 s: about
+15 min. open-path 2 sets x n = 1000 (10 s), 10,000 (60 s; LKH-3's matrix text ~20 s, its
+preprocessing about a minute, ~3 GB): about 10 min. big: one run of 600 s plus loading.
 
 Common: ``--dists uniform,clustered`` (:mod:`benchmarks.fleet_instances`), ``--instances``
 (seeds ``--seed`` ..), ``--time`` (one budget for every size; default per size, see
-``DEFAULT_TIME``), ``--solvers`` (a subset of the table's), ``--clock whole|search``.
+``DEFAULT_TIME``), ``--solvers`` (a subset of the table's), ``--clock whole|search``;
+min-total ``--sizes``, ``--routes`` (target route counts), ``--pyvrp-max-gb``; min-max
+``--sizes``, ``--ks``; open-path ``--sizes``; big ``--n``, ``--routes``.
 
 Each solver runs in its own subprocess, one after the other on the same instance, with
 the same wall time ``T``: dttgf's ``time_limit`` (its whole ``solve`` call; kernels are
@@ -45,8 +55,10 @@ within the limit in float, lengths recomputed from the sites.
   matrix's text (0.8 GB at n = 10,000) is elkai's interface, not LKH-3's work, so this
   table's default clock is ``search``: LKH-3's time limits are all of T, and the text's
   seconds are a column of their own.
-- **big**: dttgf only, n = 100,000 uniform, a limit for about 500 sorties: the routing
-  stage's seconds (``timings["route"]``), the whole call, routes, peak RSS.
+- **big**: dttgf only, n = 100,000 uniform, a limit for about 500 sorties, T = 600 s (the
+  service allows jobs up to ``max_time_limit_s``, 3600 s by default): the routing stage's
+  own seconds (``timings["route"]``, the split's cost), the whole call, routes, peak RSS
+  of the solving process (``ru_maxrss``).
 
 Leaving vehicles out changes nothing: the single-tour rows are re-checked by the
 existing commands (``python benchmarks/anchors.py --set tsp1000 --budget 2 --count 16``
@@ -132,6 +144,7 @@ class Runner:
         self.table = table
         self.tmp = Path(tempfile.mkdtemp(prefix="fleet-bench-"))
         self.out = Path(args.results) / f"fleet_{table}.jsonl"
+        self.records: list[dict[str, Any]] = []
         self.meta: dict[str, Any] = {"date": str(datetime.date.today()), "commit": commit(),
                      "machine": machine(), "argv": sys.argv[1:]}
 
@@ -184,6 +197,9 @@ class Runner:
             rec.update(status="timeout", proc_s=time.perf_counter() - t,
                        note=f"killed after {kill:.0f} s")
             return self.emit(rec)
+        except OSError as exc:  # e.g. a wrong --ortools-python
+            rec.update(status="error", proc_s=0.0, note=f"{cmd[0]}: {exc}")
+            return self.emit(rec)
         rec["proc_s"] = time.perf_counter() - t
         try:
             out = json.loads(p.stdout.strip().splitlines()[-1])
@@ -212,6 +228,7 @@ class Runner:
 
     def emit(self, rec: dict[str, Any]) -> dict[str, Any]:
         rec = dict(self.meta, table=self.table, **rec)
+        self.records.append(rec)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         with self.out.open("a") as f:
             f.write(json.dumps(rec) + "\n")
@@ -221,6 +238,24 @@ class Runner:
               f"wall={rec.get('wall_s', rec.get('proc_s', 0.0)):.1f}s "
               f"{rec.get('note', '')[:200]}", flush=True)
         return rec
+
+
+    def summary(self) -> str:
+        """Per solver: the sizes at which every run answered in time (status ok), and
+        the others with their statuses."""
+        out = []
+        for sv in dict.fromkeys(r["solver"] for r in self.records):
+            by_n: dict[int, set[str]] = {}
+            for r in self.records:
+                if r["solver"] == sv:
+                    by_n.setdefault(int(r["n"]), set()).add(r["status"])
+            good = [n for n, st in sorted(by_n.items()) if st == {"ok"}]
+            bad = [f"{n} ({', '.join(sorted(st - {'ok'}))})"
+                   for n, st in sorted(by_n.items()) if st != {"ok"}]
+            out.append(f"- {LABEL.get(sv, sv)}: answered in time at n = "
+                       f"{', '.join(map(str, good)) or 'none'}"
+                       + (f"; not always at n = {'; '.join(bad)}" if bad else ""))
+        return "\n".join(out)
 
 
 def vehicle_max(c: Check, vehicles: list[int]) -> float:
@@ -301,6 +336,7 @@ def table_min_total(args: argparse.Namespace) -> None:
           "OR-Tools total | dttgf vs PyVRP | dttgf vs OR-Tools |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(lines))
+    print(R.summary())
 
 
 def table_min_max(args: argparse.Namespace) -> None:
@@ -333,6 +369,7 @@ def table_min_max(args: argparse.Namespace) -> None:
           "dttgf vs LKH-3 | dttgf vs OR-Tools | totals (dttgf / LKH-3 / OR-Tools) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(lines))
+    print(R.summary())
 
 
 def table_open_path(args: argparse.Namespace) -> None:
@@ -366,6 +403,7 @@ def table_open_path(args: argparse.Namespace) -> None:
           "dttgf vs LKH-3 |")
     print("|---|---|---|---|---|---|---|")
     print("\n".join(lines))
+    print(R.summary())
 
 
 def table_big(args: argparse.Namespace) -> None:
@@ -397,6 +435,7 @@ def table_big(args: argparse.Namespace) -> None:
           "whole call s | peak RSS MB |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(lines))
+    print(R.summary())
 
 
 def ints(s: str) -> list[int]:

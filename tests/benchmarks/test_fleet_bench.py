@@ -300,3 +300,32 @@ def test_budget_for_picks_the_nearest_size() -> None:
     assert fleet.budget_for(200, None) == fleet.DEFAULT_TIME[200]
     assert fleet.budget_for(900, None) == fleet.DEFAULT_TIME[1000]
     assert fleet.budget_for(900, 3.0) == 3.0
+
+
+def test_summary_says_where_each_solver_stops_answering(tmp_path: Path) -> None:
+    import argparse
+
+    R = fleet.Runner(argparse.Namespace(results=str(tmp_path)), "t")
+    for sv, n, st in [("dttgf", 200, "ok"), ("dttgf", 5000, "ok"), ("pyvrp", 200, "ok"),
+                      ("pyvrp", 5000, "ok"), ("pyvrp", 5000, "late"),
+                      ("pyvrp", 20000, "skipped")]:
+        R.emit({"solver": sv, "n": n, "status": st})
+    assert R.summary().splitlines() == [
+        "- dttgf: answered in time at n = 200, 5000",
+        "- PyVRP: answered in time at n = 200; not always at n = 5000 (late); "
+        "20000 (skipped)"]
+    assert len((tmp_path / "fleet_t.jsonl").read_text().splitlines()) == 6
+
+
+def test_a_missing_anchor_interpreter_is_an_error_row(tmp_path: Path) -> None:
+    import argparse
+
+    args = argparse.Namespace(results=str(tmp_path), ortools_python=str(tmp_path / "nope"),
+                              clock="whole", kill_factor=1.0, late_factor=1.5,
+                              lkh_no_total_limit=False)
+    R = fleet.Runner(args, "t")
+    c = uniform(10, 0)
+    rec = R.run("ortools", {"coords": str(R.coords_file(c, "c")), "mode": "min_max",
+                            "depot": 0, "vehicles": 2, "time_s": 0.1}, c, {"start": 0},
+                {"n": 10})
+    assert rec["status"] == "error" and "nope" in rec["note"]
