@@ -155,10 +155,11 @@ class Runner:
         small instance inside each run reaches."""
         c = make_instance("uniform", 400, 12345)
         depot = central_site(c)
+        limit = 1.3 * 2 * float(np.hypot(*(c - c[depot]).T).max())
         req = {"coords": str(self.coords_file(c, "prime")), "mode": mode, "depot": depot,
                "vehicles": 3, "start": 0, "end": 1, "time_s": 1.0, "solver": "dttgf",
-               "max_distance": 1.3 * 2 * float(np.hypot(*(c - c[depot]).T).max())}
-        for r in ({"max_distance": req["max_distance"] * 4}, {}):
+               "max_distance": limit}
+        for r in ({"max_distance": limit * 4}, {}):
             rfile = self.tmp / "req-prime.json"
             rfile.write_text(json.dumps(dict(req, **r)))
             subprocess.run([sys.executable, "-m", "benchmarks.fleet_runners", str(rfile)],
