@@ -20,16 +20,18 @@ Algorithm: the customers in giant-tour order, cut where the tour leaves a depot 
 depot's cut and both directions are scored by an uncapped split; the best that meets the
 caps is kept); the exact split (:mod:`.split`); inter-route moves (:mod:`.moves`); then
 :func:`~dttgf_core.routing.paths.optimise_route` on every route a move changed (all
-routes the first time). Without a time budget the inter and intra steps alternate until
-the inter-route search finds nothing (at most ``RoutingParams.rounds`` rounds). The result
-is never worse than the split's. A single vehicle without limits that flies one open or
-fixed-end route is the path problem itself: the giant tour cut at its best place for the
-path, then ``optimise_route`` over every site.
+routes the first time), in up to ``RoutingParams.rounds`` rounds of inter then intra steps.
+The result is never worse than the split's. A single vehicle without limits that flies
+one open or fixed-end route is the path problem itself: the giant tour cut at its best
+place for the path, then ``optimise_route`` over every site.
 
-Budget: the routing stage's ``ctx`` holds a deadline or a deterministic ``work_s``. The
-split is not budgeted (it is exact and O(m x route size)); the inter-route search gets
-``inter_share`` of what is left (deterministic: ``work_s x inter_share x move_rate``
-evaluated pairs) and the routes share the rest in proportion to their sizes.
+Budget: the routing stage's ``ctx`` holds a deadline, a deterministic ``work_s``, or
+neither. The split is not budgeted (it is exact and O(m x route size)). Round r of R gets
+1/(R - r) of what is left; in it the inter-route search gets ``inter_share`` (in
+deterministic mode as ``work x inter_share x move_rate`` evaluated pairs) and the changed
+routes share the rest in proportion to their sizes. When a round's inter-route search
+finds nothing, everything left goes to optimising every route once more. Without a budget
+the rounds stop there, and each step at its own work counts.
 """
 
 from __future__ import annotations
@@ -61,6 +63,13 @@ if TYPE_CHECKING:
 __all__ = ["check_feasible", "plan_fleet"]
 
 
+def _row(x: object) -> int:
+    """A resolved start or fixed end: a site row."""
+    if isinstance(x, bool) or not isinstance(x, int | np.integer):
+        raise ValueError(f"expected a site row, got {x!r} (is the fleet resolved?)")
+    return int(x)
+
+
 def _end_kind(start: int, end: object) -> int:
     if end == "start" or (isinstance(end, int) and end == start):
         return CLOSED
@@ -86,10 +95,10 @@ def type_arrays(coords: np.ndarray, fleet: Fleet, n_customers: int) -> TypeArray
     cap = np.full(T, -1, np.int64)
     per = np.full(T, -1, np.int64)
     for t, v in enumerate(fleet.vehicles):
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         kind[t] = _end_kind(s, v.end)
         sx[t], sy[t] = coords[s]
-        e = int(v.end) if kind[t] == FIXED else s  # type: ignore[arg-type]
+        e = _row(v.end) if kind[t] == FIXED else s
         ex[t], ey[t] = coords[e]
         if v.max_distance is not None:
             maxd[t] = float(v.max_distance)
@@ -106,7 +115,7 @@ def depot_rows(fleet: Fleet) -> np.ndarray:
     """int64: the sorted rows that are some vehicle's start or fixed end (resolved fleet)."""
     rows: set[int] = set()
     for v in fleet.vehicles:
-        rows.add(int(v.start))  # type: ignore[arg-type]
+        rows.add(_row(v.start))
         if isinstance(v.end, int) and not isinstance(v.end, bool):
             rows.add(int(v.end))
     return np.array(sorted(rows), dtype=np.int64)
@@ -128,9 +137,9 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
     fleet = _resolved(coords, fleet, home)
     n = coords.shape[0]
     for k, v in enumerate(fleet.vehicles):
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         if _end_kind(s, v.end) == FIXED and v.max_distance is not None:
-            leg = float(np.hypot(*(coords[s] - coords[int(v.end)])))  # type: ignore[arg-type]
+            leg = float(np.hypot(*(coords[s] - coords[_row(v.end)])))
             if leg > v.max_distance * (1.0 + RANGE_TOL):
                 raise InvalidInputError(
                     f"vehicles[{k}]", f"its start (site {s}) and end (site {v.end}) are "
@@ -145,7 +154,7 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
     ratio = np.full(rows.size, np.inf)
     best_t = np.zeros(rows.size, np.int64)
     for t, v in enumerate(fleet.vehicles):
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         kind = _end_kind(s, v.end)
         if v.max_distance is None:
             ok[:] = True
@@ -155,7 +164,7 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
         if kind == CLOSED:
             need = d + d
         elif kind == FIXED:
-            need = d + np.hypot(*(p - coords[int(v.end)]).T)  # type: ignore[arg-type]
+            need = d + np.hypot(*(p - coords[_row(v.end)]).T)
         else:
             need = d
         ok |= need <= v.max_distance * (1.0 + RANGE_TOL)
@@ -168,18 +177,18 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
         row = int(rows[i])
         t = int(best_t[i])
         v = fleet.vehicles[t]
-        s = int(v.start)  # type: ignore[arg-type]
+        s = _row(v.start)
         kind = _end_kind(s, v.end)
         d = float(np.hypot(*(coords[row] - coords[s])))
-        maxd = float(v.max_distance)  # type: ignore[arg-type]
-        starts = sorted({int(u.start) for u in fleet.vehicles})  # type: ignore[arg-type]
+        maxd = float(v.max_distance or 0.0)
+        starts = sorted({_row(u.start) for u in fleet.vehicles})
         near = float(np.hypot(*(coords[starts] - coords[row]).T).min())
         head = f"site {row} is {near:.1f} from the nearest start"
         if kind == CLOSED:
             msg = (f"{head}; a route of vehicles[{t}] (max_distance {maxd:.1f}) reaches "
                    f"at most {maxd / 2:.1f} from its start and back")
         elif kind == FIXED:
-            via = d + float(np.hypot(*(coords[row] - coords[int(v.end)])))  # type: ignore[arg-type]
+            via = d + float(np.hypot(*(coords[row] - coords[_row(v.end)])))
             msg = (f"{head}; a route of vehicles[{t}] (max_distance {maxd:.1f}) through it "
                    f"from its start to its end is at least {via:.1f}")
         else:
@@ -187,10 +196,11 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
                    f"at most {maxd:.1f} from its start, and the site is {d:.1f} from it")
         raise InvalidInputError(f"sites[{row}]", msg)
     caps = [(v.count, v.sortie_cap, v.max_sites) for v in fleet.vehicles]
-    if all(c is not None and s is not None for _, c, s in caps):
-        total = sum(k * int(c) * int(s) for k, c, s in caps)  # type: ignore[arg-type]
+    finite = [(k, c, s) for k, c, s in caps if c is not None and s is not None]
+    if len(finite) == len(caps):
+        total = sum(k * c * s for k, c, s in finite)
         if total < rows.size:
-            parts = " + ".join(f"{k} x {c} x {s}" for k, c, s in caps)
+            parts = " + ".join(f"{k} x {c} x {s}" for k, c, s in finite)
             raise InvalidInputError(
                 "vehicles", f"the fleet visits at most {total} sites (count x sorties x "
                 f"max_sites: {parts}) but {rows.size} sites need a visit")
@@ -205,11 +215,11 @@ def _path_len(p: np.ndarray) -> float:
 
 def _route_sites(fleet: Fleet, t: int, customers: np.ndarray) -> tuple[np.ndarray, int]:
     v = fleet.vehicles[t]
-    s = int(v.start)  # type: ignore[arg-type]
+    s = _row(v.start)
     kind = _end_kind(s, v.end)
     parts = [np.array([s]), customers]
     if kind == FIXED:
-        parts.append(np.array([int(v.end)]))  # type: ignore[arg-type]
+        parts.append(np.array([_row(v.end)]))
     return np.concatenate(parts).astype(np.int32), kind
 
 
@@ -229,7 +239,7 @@ def _make_plan(coords: np.ndarray, fleet: Fleet, items: list[tuple[int, int, np.
     sortie: dict[int, int] = {}
     for veh, t, sites in items:
         v = fleet.vehicles[t]
-        kind = _end_kind(int(v.start), v.end)  # type: ignore[arg-type]
+        kind = _end_kind(_row(v.start), v.end)
         n_wp = sites.shape[0] - (1 if kind != FIXED else 2)
         if n_wp <= 0:
             continue
@@ -316,14 +326,14 @@ def _single_path(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, cust: np.nd
     """One vehicle, no limits, one open or fixed-end route: the best cut of the giant tour
     for the path, then the path optimised over every site."""
     v = fleet.vehicles[0]
-    s = int(v.start)  # type: ignore[arg-type]
+    s = _row(v.start)
     kind = _end_kind(s, v.end)
     cyc = tour[cust[tour]].astype(np.int64)
     m = cyc.shape[0]
     p = coords[cyc]
     legs = np.hypot(*(p - np.roll(p, -1, axis=0)).T)  # legs[i]: cyc[i] -> cyc[i+1]
     ds = np.hypot(*(p - coords[s]).T)
-    de = np.hypot(*(p - coords[int(v.end)]).T) if kind == FIXED else np.zeros(m)  # type: ignore[arg-type]
+    de = np.hypot(*(p - coords[_row(v.end)]).T) if kind == FIXED else np.zeros(m)
     # Forward from customer i to i-1: start->c_i + cycle - leg(i-1, i) + c_{i-1}->end;
     # backward from i to i+1: start->c_i + cycle - leg(i, i+1) + c_{i+1}->end.
     prev = np.roll(np.arange(m), 1)
@@ -354,7 +364,6 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
     Raises InvalidInputError when the fleet cannot serve every site.
     """
     from dttgf_core.routing import RoutingParams
-    from dttgf_core.routing.paths import optimise_route
 
     prm = params if isinstance(params, RoutingParams) else RoutingParams()
     coords = np.ascontiguousarray(coords, dtype=np.float64)
@@ -372,7 +381,7 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
         return _make_plan(coords, fleet, [], hold_s)
     v0 = fleet.vehicles[0]
     if (fleet.n_vehicles == 1 and not v0.limited and v0.sortie_cap == 1):
-        kind0 = _end_kind(int(v0.start), v0.end)  # type: ignore[arg-type]
+        kind0 = _end_kind(_row(v0.start), v0.end)
         if kind0 != CLOSED:
             return _single_path(coords, tour, fleet, cust, ctx, hold_s)
     types = type_arrays(coords, fleet, m)
@@ -423,62 +432,88 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
                   vehicle=seg.vehicle, n_vehicles=fleet.n_vehicles)
     ext = np.ptp(coords, axis=0).max() if n > 1 else 0.0
     eps = 1e-10 * max(float(ext), 1e-12)
-    budgeted = ctx.deadline is not None or ctx.work_s is not None
-    rounds = 1 if budgeted else prm.rounds
+    rounds = prm.rounds if prm.inter_moves else 1
     route_sites: list[np.ndarray] = [_route_sites(fleet, int(rt[r]), seq[routes[r]])[0]
                                      for r in range(len(routes))]
     changed = np.ones(len(routes), bool)
+    work_total = ctx.work_s
+    last = False
     for rnd in range(rounds):
         if ctx.should_stop():
             break
+        # This round's share of what is left: 1/3, then 1/2, then all (rounds = 3).
+        frac = 1.0 / (rounds - rnd)
+        round_end = None if ctx.deadline is None else \
+            time.monotonic() + frac * max(0.0, ctx.time_left())
+        round_work = None if work_total is None else work_total * frac
         if prm.inter_moves:
             max_evals = prm.max_evals if prm.max_evals is not None else 50 * m * prm.k
             deadline = None
-            if ctx.work_s is not None:
-                max_evals = min(max_evals, int(ctx.work_s * prm.inter_share * prm.move_rate))
-            if ctx.deadline is not None:
-                deadline = time.monotonic() + prm.inter_share * max(0.0, ctx.time_left())
+            if round_work is not None:
+                max_evals = min(max_evals, int(round_work * prm.inter_share * prm.move_rate))
+            if round_end is not None:
+                deadline = time.monotonic() + prm.inter_share * max(
+                    0.0, round_end - time.monotonic())
             res = inter_route_search(xy, rs, objective=fleet.objective, k=prm.k,
                                      switches=(prm.relocate, prm.swap, prm.two_opt_star),
                                      max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps)
             rs.routes = res.routes
             changed |= res.touched
+            for rr in np.flatnonzero(res.touched).tolist():
+                route_sites[rr] = _route_sites(fleet, int(rt[rr]), seq[rs.routes[rr]])[0]
             if rnd > 0 and res.moves == 0:
-                break
-            for r in np.flatnonzero(res.touched):
-                route_sites[r] = _route_sites(fleet, int(rt[r]), seq[rs.routes[r]])[0]
-        # Intra-route: every changed route, its share of the budget by size.
-        todo = [int(r) for r in np.flatnonzero(changed) if rs.routes[r].shape[0] > 1]
-        sizes = np.array([rs.routes[r].shape[0] for r in todo], dtype=np.float64)
-        left = float(sizes.sum())
-        work_left = None if ctx.work_s is None else ctx.work_s * (1.0 - prm.inter_share)
-        for r, size in zip(todo, sizes, strict=True):
-            if ctx.should_stop():
-                break
-            share = size / left if left > 0 else 1.0
-            dl = None
-            if ctx.deadline is not None:
-                dl = time.monotonic() + share * max(0.0, ctx.time_left())
-            ws = None if work_left is None else work_left * share
-            sub = _sub_ctx(ctx, dl, ws)
-            kind = int(types.kind[rt[r]])
-            out = optimise_route(coords, route_sites[r], closed=kind == CLOSED,
-                                 fixed_end=kind == FIXED, ctx=sub)
-            if sub.cancelled:
-                ctx.cancelled = True
-            route_sites[r] = out.astype(np.int32)
-            inner = out[1:-1] if kind == FIXED else out[1:]
-            rs.routes[r] = inv[inner]
-            left -= size
-            if work_left is not None and ws is not None:
-                work_left -= ws
+                # The routes stand: without a budget stop; with one, spend all that is
+                # left on the routes themselves.
+                if round_end is None and round_work is None:
+                    break
+                last = True
+                changed[:] = True
+                round_end = ctx.deadline
+                round_work = work_total
+        intra_work = None if round_work is None else round_work * (
+            1.0 if last else 1.0 - prm.inter_share)
+        if work_total is not None and round_work is not None:
+            work_total -= round_work
+        _optimise_routes(coords, ctx, rs, route_sites, changed, types.kind[rt], inv,
+                         round_end, intra_work)
         changed[:] = False
-        if not prm.inter_moves:
+        if last:
             break
     items = [(int(seg.vehicle[r]), int(rt[r]), route_sites[r]) for r in range(len(routes))
              if rs.routes[r].shape[0] > 0]
     plan = _make_plan(coords, fleet, items, hold_s)
     return split_plan if _worse(plan_key(plan), plan_key(split_plan), eps) else plan
+
+
+def _optimise_routes(coords: np.ndarray, ctx: SearchContext, rs: RouteSet,
+                     route_sites: list[np.ndarray], changed: np.ndarray, kinds: np.ndarray,
+                     inv: np.ndarray, until: float | None, work_s: float | None) -> None:
+    """optimise_route on every changed route (in place), each with its share of the time
+    up to ``until`` or of ``work_s`` by its size."""
+    from dttgf_core.routing.paths import optimise_route
+
+    todo = [int(r) for r in np.flatnonzero(changed) if rs.routes[r].shape[0] > 1]
+    sizes = [float(rs.routes[r].shape[0]) for r in todo]
+    left = float(sum(sizes))
+    work_left = work_s
+    for r, size in zip(todo, sizes, strict=True):
+        if ctx.should_stop():
+            break
+        share = size / left if left > 0 else 1.0
+        dl = None if until is None else time.monotonic() + share * max(
+            0.0, until - time.monotonic())
+        ws = None if work_left is None else work_left * share
+        sub = _sub_ctx(ctx, dl, ws)
+        kind = int(kinds[r])
+        out = optimise_route(coords, route_sites[r], closed=kind == CLOSED,
+                             fixed_end=kind == FIXED, ctx=sub)
+        if sub.cancelled:
+            ctx.cancelled = True
+        route_sites[r] = out.astype(np.int32)
+        rs.routes[r] = inv[out[1:-1] if kind == FIXED else out[1:]]
+        left -= size
+        if work_left is not None and ws is not None:
+            work_left -= ws
 
 
 def _worse(a: tuple[float, float], b: tuple[float, float], eps: float) -> bool:
