@@ -278,9 +278,10 @@ def cell(rec: dict[str, Any] | None, key: str = "total") -> str:
 
 
 def ratio(a: dict[str, Any] | None, b: dict[str, Any] | None, key: str = "total") -> str:
-    if not a or not b or a["status"] != "ok" or b["status"] != "ok":
+    if not a or not b or a["status"] not in ("ok", "late") or b["status"] not in ("ok", "late"):
         return "-"
-    return f"{100.0 * (a[key] / b[key] - 1.0):+.2f}%"
+    late = " (late)" if "late" in (a["status"], b["status"]) else ""
+    return f"{100.0 * (a[key] / b[key] - 1.0):+.2f}%{late}"
 
 
 def instances(args: argparse.Namespace, sizes: list[int]) -> list[tuple[str, int, int,

@@ -329,3 +329,11 @@ def test_a_missing_anchor_interpreter_is_an_error_row(tmp_path: Path) -> None:
                             "depot": 0, "vehicles": 2, "time_s": 0.1}, c, {"start": 0},
                 {"n": 10})
     assert rec["status"] == "error" and "nope" in rec["note"]
+
+
+def test_ratio_is_shown_for_valid_answers_only() -> None:
+    ok = {"status": "ok", "total": 101.0}
+    late = {"status": "late", "total": 100.0}
+    assert fleet.ratio(ok, late) == "+1.00% (late)"
+    assert fleet.ratio(ok, {"status": "infeasible", "total": 90.0}) == "-"
+    assert fleet.ratio(ok, None) == "-"
