@@ -69,11 +69,13 @@ figures in BENCHMARKS.md must not move.
 from __future__ import annotations
 
 import argparse
+import atexit
 import datetime
 import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -143,6 +145,7 @@ class Runner:
         self.args = args
         self.table = table
         self.tmp = Path(tempfile.mkdtemp(prefix="fleet-bench-"))
+        atexit.register(shutil.rmtree, self.tmp, ignore_errors=True)
         self.out = Path(args.results) / f"fleet_{table}.jsonl"
         self.records: list[dict[str, Any]] = []
         self.meta: dict[str, Any] = {"date": str(datetime.date.today()), "commit": commit(),
