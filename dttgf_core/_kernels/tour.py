@@ -2,7 +2,9 @@
 
 A tour is an int32 (n,) array of node ids with a position index ``pos`` (int32 or int64
 (n,), pos[tour[i]] = i); the edge from the last entry back to the first is implied.
-Coordinates are float64 (n, 2).
+Coordinates are float64 (n, 2), or for a path problem (fixed edges, a free end) the
+``(xy, mark)`` pair of :func:`path_coords`: every kernel that measures only through
+:func:`dist` and :func:`tour_length` takes either, compiled once for each.
 
 Every tour change of the local searches is a sequence of reversals of cyclic position
 ranges. They can be logged in a journal (int64 (cap, 2)) so that a rejected kick is undone
@@ -17,14 +19,75 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba.core import types
+from numba.extending import overload
+
+# Subtracted from the length of a fixed edge of a path problem: more than any gain a move
+# can make on the unit square (diagonal sqrt 2) from the at most ~20 other edges it
+# removes, so no improving move breaks a fixed edge, and a kick that breaks one is undone
+# first by the local search; small enough that lengths near it keep ~1e-14 of absolute
+# rounding, far under GAIN_EPS.
+FIXED_BONUS = 100.0
+# A ``mark`` at or below this flags the free node (the open end's dummy).
+FREE_MARK = -2
 
 
-@nb.njit(cache=True, inline="always")
 def dist(coords, a, b):
-    """Euclidean distance between nodes a and b of float64 (n, 2) ``coords``."""
-    dx = coords[a, 0] - coords[b, 0]
-    dy = coords[a, 1] - coords[b, 1]
-    return np.sqrt(dx * dx + dy * dy)
+    """Distance between nodes a and b of ``coords``: float64 (n, 2) points (Euclidean),
+    or a path problem's ``(xy, mark)`` (:func:`path_coords`).
+
+    Compiled code calls the overload below; numba picks its implementation by the type
+    of ``coords`` when it compiles a kernel, so the path problem's extra tests cost the
+    plain tour kernels nothing (a run-time shape test cost ``ls`` about 25% of its kick
+    rate). This Python body is the reference for both.
+    """
+    if isinstance(coords, tuple):
+        xy, mark = coords
+        d = float(np.hypot(xy[a, 0] - xy[b, 0], xy[a, 1] - xy[b, 1]))
+        if mark[a] == b or mark[b] == a:
+            return d - FIXED_BONUS
+        if mark[a] <= FREE_MARK or mark[b] <= FREE_MARK:
+            return 0.0
+        return d
+    return float(np.hypot(coords[a, 0] - coords[b, 0], coords[a, 1] - coords[b, 1]))
+
+
+@overload(dist, inline="always")
+def _dist_overload(coords, a, b):
+    if isinstance(coords, types.BaseTuple):
+        def path_dist(coords, a, b):
+            xy = coords[0]
+            mark = coords[1]
+            dx = xy[a, 0] - xy[b, 0]
+            dy = xy[a, 1] - xy[b, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if mark[a] == b or mark[b] == a:
+                return d - FIXED_BONUS
+            if mark[a] <= FREE_MARK or mark[b] <= FREE_MARK:
+                return 0.0
+            return d
+        return path_dist
+
+    def euclid(coords, a, b):
+        dx = coords[a, 0] - coords[b, 0]
+        dy = coords[a, 1] - coords[b, 1]
+        return np.sqrt(dx * dx + dy * dy)
+    return euclid
+
+
+def path_coords(xy: np.ndarray, mark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``coords`` of a path problem for every kernel that measures through
+    :func:`dist`: ``xy`` float64 (n, 2) points on the unit square and ``mark`` int64
+    (n,), per node its fixed partner's row, -1 for none, or ``-(partner + 2)`` for the
+    free node (the open end's dummy), which is at distance 0 from every node but its
+    partner. A fixed pair's distance is its length minus :data:`FIXED_BONUS`.
+    """
+    n = xy.shape[0]
+    if xy.dtype != np.float64 or xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError("xy must be float64 (n, 2)")
+    if mark.dtype != np.int64 or mark.shape != (n,):
+        raise ValueError(f"mark must be int64 ({n},)")
+    return np.ascontiguousarray(xy), np.ascontiguousarray(mark)
 
 
 @nb.njit(cache=True, inline="always")
