@@ -48,7 +48,6 @@ from dttgf_core._kernels import GAIN_EPS
 from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
-from dttgf_core.decoders.tours import tour_length, two_opt
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.params import build_params
 
@@ -56,6 +55,10 @@ _cand = lazy_module("dttgf_core.decoders._kernels.candidates")
 _construct = lazy_module("dttgf_core.decoders._kernels.construct")
 _search = lazy_module("dttgf_core.decoders._kernels.search")
 _rng = lazy_module("dttgf_core._kernels.rng")
+_tour = lazy_module("dttgf_core._kernels.tour")
+
+# What the kernels take as coordinates: plain points or a path problem's (xy, mark).
+Coords = np.ndarray | tuple[np.ndarray, np.ndarray]
 
 _JOURNAL_ROWS = 1 << 16
 # Under a deadline: the first chunk's kicks, from which the kick rate is measured, and the
@@ -64,6 +67,8 @@ _PROBE_KICKS = 10
 _CHUNK_S = 0.02
 # Share of the time left that the Held-Karp ascent may take under a deadline.
 _ASCENT_SHARE = 0.3
+# Moves per descent kernel call between cancel checks (as tours.two_opt).
+_DESCENT_MOVES = 20_000
 
 
 def chunk_kicks(n: int) -> int:
@@ -251,7 +256,7 @@ class _Walk:
         self.journal = np.empty((_JOURNAL_ROWS, 2), dtype=np.int64)
         self.ubuf = np.zeros(max(_JOURNAL_ROWS, 8 * tour.shape[0]) + 1, dtype=np.int32)
 
-    def run(self, coords: np.ndarray, neigh: np.ndarray, kicks: int, p: LSParams,
+    def run(self, coords: Coords, neigh: np.ndarray, kicks: int, p: LSParams,
             window: int, accept: float) -> int:
         _, self.best_len, better = _search.ils(
             coords, self.tour, self.best, self.best_len, neigh, kicks,
@@ -281,78 +286,113 @@ class LS:
             return tour
         neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters,
                                 ctx.time_left())
-        # The whole tour goes to a k-opt local optimum first: kicks only wake the
-        # nodes they touch, so a region never kicked would keep its 2-opt flaws.
-        tour = two_opt(coords, tour, neigh, ctx, or_opt=True, kopt=p.kopt)
-        length = tour_length(coords, tour)
-        ctx.improved(length)
-        if n < 8 or ctx.should_stop():
-            return tour
+        return improve_tour(coords, tour, neigh, ctx, p)
 
-        t_end = None
-        stall_limit = None
-        max_kicks = p.max_kicks
-        if ctx.work_s is not None:
-            # Deterministic mode: the nominal seconds become a kick count, used in full.
-            budget = max(1, round(ctx.work_s * p.kick_rate))
-            max_kicks = budget if max_kicks is None else min(max_kicks, budget)
-        elif ctx.deadline is None:
-            if p.time_budget is not None:
-                t_end = time.monotonic() + p.time_budget
-            stall_limit = p.stall_kicks if p.stall_kicks is not None else 2 * n
-            if max_kicks is None:
-                max_kicks = min(10 * n, 100_000)
-        window = p.window if p.window is not None else min(n, 400)
-        accept = p.accept * length / n
-        walks = [_Walk(tour, length, ctx.seed, w) for w in range(p.threads)]
-        pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
-        kicks = chunk_kicks(n)
-        per_kick: float | None = None
-        done = 0
-        stall = 0
-        best_len = length
-        try:
-            while True:
-                if ctx.should_stop() or (t_end is not None and time.monotonic() >= t_end):
+
+def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: SearchContext,
+                 p: LSParams, offset: float = 0.0) -> np.ndarray:
+    """Improve a given tour as `ls` does after its construction: the whole tour to a
+    2-opt + Or-opt + k-opt local optimum, then the iterated local search until ``ctx``'s
+    deadline or work budget, or else ``p``'s kick and stall counts.
+
+    Args:
+        coords: float64 (n, 2) on the unit square, or a path problem's ``(xy, mark)``
+            (:func:`dttgf_core._kernels.tour.path_coords`; n nodes, dummy included).
+        tour: int32 (n,), not modified; n >= 4.
+        neigh: int32 (n, k) candidates, nearest first by the same distance as the
+            kernels (a fixed partner first).
+        offset: added to the kernels' closed length to give the length reported to
+            ``ctx.improved`` and used for the mean edge of ``accept`` (a path problem's
+            ``FIXED_BONUS`` less the fixed edge's own length).
+    Returns the best int32 (n,) tour found (never longer than ``tour``).
+    """
+    n = tour.shape[0]
+    # The whole tour goes to a k-opt local optimum first: kicks only wake the
+    # nodes they touch, so a region never kicked would keep its 2-opt flaws.
+    tour = descend(coords, tour, neigh, ctx, p.kopt)
+    length = float(_tour.tour_length(coords, tour))
+    ctx.improved(length + offset)
+    if n < 8 or ctx.should_stop():
+        return tour
+
+    t_end = None
+    stall_limit = None
+    max_kicks = p.max_kicks
+    if ctx.work_s is not None:
+        # Deterministic mode: the nominal seconds become a kick count, used in full.
+        budget = max(1, round(ctx.work_s * p.kick_rate))
+        max_kicks = budget if max_kicks is None else min(max_kicks, budget)
+    elif ctx.deadline is None:
+        if p.time_budget is not None:
+            t_end = time.monotonic() + p.time_budget
+        stall_limit = p.stall_kicks if p.stall_kicks is not None else 2 * n
+        if max_kicks is None:
+            max_kicks = min(10 * n, 100_000)
+    window = p.window if p.window is not None else min(n, 400)
+    accept = p.accept * (length + offset) / n
+    walks = [_Walk(tour, length, ctx.seed, w) for w in range(p.threads)]
+    pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
+    kicks = chunk_kicks(n)
+    per_kick: float | None = None
+    done = 0
+    stall = 0
+    best_len = length
+    try:
+        while True:
+            if ctx.should_stop() or (t_end is not None and time.monotonic() >= t_end):
+                break
+            if ctx.deadline is not None:
+                # Under a deadline the run is not reproducible anyway, so the chunk
+                # follows the kick rate measured on this run, first on a small probe:
+                # about _CHUNK_S of work, and never much past the deadline.
+                if per_kick is None:
+                    kicks = min(chunk_kicks(n), _PROBE_KICKS)
+                else:
+                    left = ctx.time_left()
+                    kicks = max(1, min(chunk_kicks(n),
+                                       int(min(_CHUNK_S, left) / per_kick)))
+            if max_kicks is not None:
+                kicks = min(kicks, max_kicks - done)
+                if kicks <= 0:
                     break
-                if ctx.deadline is not None:
-                    # Under a deadline the run is not reproducible anyway, so the chunk
-                    # follows the kick rate measured on this run, first on a small probe:
-                    # about _CHUNK_S of work, and never much past the deadline.
-                    if per_kick is None:
-                        kicks = min(chunk_kicks(n), _PROBE_KICKS)
-                    else:
-                        left = ctx.time_left()
-                        kicks = max(1, min(chunk_kicks(n),
-                                           int(min(_CHUNK_S, left) / per_kick)))
-                if max_kicks is not None:
-                    kicks = min(kicks, max_kicks - done)
-                    if kicks <= 0:
-                        break
-                t_chunk = time.monotonic()
-                if pool is None:
-                    walks[0].run(coords, neigh, kicks, p, window, accept)
-                else:
-                    list(pool.map(
-                        lambda w, kk=kicks: w.run(coords, neigh, kk, p, window, accept), walks))
-                done += kicks
-                per_kick = max((time.monotonic() - t_chunk) / kicks, 1e-7)
-                lead = min(walks, key=lambda w: w.best_len)
-                for w in walks:
-                    if w is not lead and w.best_len > lead.best_len + GAIN_EPS:
-                        w.adopt(lead)
-                if lead.best_len < best_len - GAIN_EPS:
-                    best_len = lead.best_len
-                    stall = 0
-                    ctx.improved(best_len)
-                else:
-                    stall += kicks
-                    if stall_limit is not None and stall >= stall_limit:
-                        break
-        finally:
-            if pool is not None:
-                pool.shutdown()
-        return min(walks, key=lambda w: w.best_len).best.copy()
+            t_chunk = time.monotonic()
+            if pool is None:
+                walks[0].run(coords, neigh, kicks, p, window, accept)
+            else:
+                list(pool.map(
+                    lambda w, kk=kicks: w.run(coords, neigh, kk, p, window, accept), walks))
+            done += kicks
+            per_kick = max((time.monotonic() - t_chunk) / kicks, 1e-7)
+            lead = min(walks, key=lambda w: w.best_len)
+            for w in walks:
+                if w is not lead and w.best_len > lead.best_len + GAIN_EPS:
+                    w.adopt(lead)
+            if lead.best_len < best_len - GAIN_EPS:
+                best_len = lead.best_len
+                stall = 0
+                ctx.improved(best_len + offset)
+            else:
+                stall += kicks
+                if stall_limit is not None and stall >= stall_limit:
+                    break
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return min(walks, key=lambda w: w.best_len).best.copy()
+
+
+def descend(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: SearchContext | None,
+            kopt: int) -> np.ndarray:
+    """2-opt + Or-opt (+ k-opt up to ``kopt``) of a copy of int32 (n,) ``tour`` to a local
+    optimum over ``neigh``, or until ``ctx`` says stop; ``coords`` as
+    :func:`improve_tour`. The same kernel calls as :func:`dttgf_core.decoders.tours.two_opt`
+    with ``or_opt=True``, which takes plain points only."""
+    out = np.ascontiguousarray(tour, dtype=np.int32).copy()
+    nb_ = np.ascontiguousarray(neigh)
+    while True:
+        moves = _search.two_opt(coords, out, nb_, _DESCENT_MOVES, True, kopt)
+        if moves < _DESCENT_MOVES or (ctx is not None and ctx.should_stop()):
+            return out
 
 
 @DECODERS.register(
