@@ -201,3 +201,30 @@ def reverse_naive(tour, i: int, j: int) -> list[int]:
 def same_cycle(a, b) -> bool:
     """True iff tours a and b are the same cycle (up to rotation and direction)."""
     return tour_edges(a) == tour_edges(b)
+
+
+def path_length(coords, order) -> float:
+    """Length of the open path through ``order`` (no return to its first node)."""
+    t = [int(v) for v in order]
+    return sum(_dist(coords, t[k], t[k + 1]) for k in range(len(t) - 1))
+
+
+def brute_force_route(coords, start: int, end: int | None = None,
+                      closed: bool = False) -> tuple[list[int], float]:
+    """Shortest route over every row of ``coords`` (n <= 9) from ``start``, by enumerating
+    the orders of the other rows: a closed tour when ``closed``, else a path that ends at
+    ``end`` (None: anywhere). Returns (order, length)."""
+    n = len(coords)
+    if n > 9:
+        raise ValueError(f"brute force is for n <= 9, got {n}")
+    fixed = end is not None and not closed
+    inner = [v for v in range(n) if v != start and not (fixed and v == end)]
+    best: list[int] = []
+    best_len = math.inf
+    for rest in itertools.permutations(inner):
+        order = [start, *rest, *([end] if fixed else [])]
+        length = tour_length(coords, order) if closed else path_length(coords, order)
+        if length < best_len:
+            best_len = length
+            best = order
+    return best, best_len
