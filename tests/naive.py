@@ -219,10 +219,11 @@ def brute_force_route(coords, start: int, end: int | None = None,
         raise ValueError(f"brute force is for n <= 9, got {n}")
     fixed = end is not None and not closed
     inner = [v for v in range(n) if v != start and not (fixed and v == end)]
+    tail: list[int] = [end] if fixed and end is not None else []
     best: list[int] = []
     best_len = math.inf
     for rest in itertools.permutations(inner):
-        order = [start, *rest, *([end] if fixed else [])]
+        order = [start, *rest, *tail]
         length = tour_length(coords, order) if closed else path_length(coords, order)
         if length < best_len:
             best_len = length
