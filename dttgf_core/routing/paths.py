@@ -20,9 +20,14 @@ Before the search the route's own points are deduplicated (duplicates are visite
 after their representative, at zero cost; a fixed end's duplicates right before it) and
 scaled to the unit square like :func:`dttgf_core.instance.make_instance` (the kernels'
 tolerances assume that scale). Up to ``EXACT_MAX`` distinct points the optimum is found
-by enumeration. The budget is the context's: its deadline, its deterministic work
-(``work_s`` at `ls`'s kick rate, then the result depends only on the inputs and the seed)
-or its cancel flag; without either, `ls`'s own kick and stall counts end the search.
+by enumeration. Above, the search starts from the given order or from a greedy tour (the
+fixed edge inserted first), whichever is shorter: after the fleet split the order comes
+from the giant tour and is good, but a caller's arbitrary order would cost the descent
+time and end in a worse local optimum (0.6% at 10,000 random points).
+
+The budget is the context's: its deadline, its deterministic work (``work_s`` at `ls`'s
+kick rate, then the result depends only on the inputs and the seed) or its cancel flag;
+without either, `ls`'s own kick and stall counts end the search.
 Improvements are not reported to the context's callbacks: a route's length is not the
 length of the plan that the stage reports.
 """
@@ -36,10 +41,13 @@ import numpy as np
 
 from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
+from dttgf_core.decoders.base import grid_side
 from dttgf_core.decoders.ls import LSParams, alpha_candidates, improve_tour
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
+from dttgf_core.graph import EdgeSet
 
+_construct = lazy_module("dttgf_core.decoders._kernels.construct")
 _tour = lazy_module("dttgf_core._kernels.tour")
 
 # Distinct points up to which the optimum is enumerated ((EXACT_MAX - 1)! orders at most,
@@ -129,7 +137,8 @@ def search_order(unit: np.ndarray, order: np.ndarray, *, closed: bool, fixed_end
     Args:
         unit: float64 (k, 2), distinct points on the unit square, k >= 5.
         order: int32 (k,), the start order: order[0] is the start; for ``fixed_end`` (not
-            ``closed``) order[-1] is the fixed end.
+            ``closed``) order[-1] is the fixed end. The search starts from it or from
+            :func:`greedy_order`, whichever is shorter.
         ctx: budget, cancel flag and seed (improvements are reported to it in path
             length, unit-square units).
     Returns int32 (k,), a permutation with the same first (and fixed last) entry, never
@@ -142,8 +151,12 @@ def search_order(unit: np.ndarray, order: np.ndarray, *, closed: bool, fixed_end
         raise ValueError(f"order must have shape ({k},)")
     order = np.ascontiguousarray(order, dtype=np.int32)
     s = int(order[0])
-    neigh = alpha_candidates(unit, delaunay_graph(unit), params.k, params.ascent_iters,
-                             ctx.time_left())
+    graph = delaunay_graph(unit)
+    neigh = alpha_candidates(unit, graph, params.k, params.ascent_iters, ctx.time_left())
+    greedy = greedy_order(unit, graph, s, int(order[-1]) if fixed_end and not closed else -1,
+                          closed=closed)
+    if _length(unit, greedy, closed) < _length(unit, order, closed):
+        order = greedy
     if closed:
         best = improve_tour(unit, order, neigh, ctx, params)
         return _rotate(best, s)
@@ -178,6 +191,36 @@ def search_order(unit: np.ndarray, order: np.ndarray, *, closed: bool, fixed_end
         # Unreachable while FIXED_BONUS outweighs every gain; never hand out a broken end.
         return order.copy()
     return best if fixed_end else best[:-1].copy()
+
+
+def greedy_order(unit: np.ndarray, graph: EdgeSet, start: int, end: int, *,
+                 closed: bool) -> np.ndarray:
+    """A start order from greedy edge insertion over the Delaunay ``graph`` (shortest
+    edges first, fragments joined by nearest ends), as `ls`'s ``greedy`` tour.
+
+    unit: float64 (k, 2); start: the first node; end: the fixed last node (the edge
+    (start, end) goes in first, so the tour has it), or -1: for a path, the tour loses
+    the longer of the start's two edges. Returns int32 (k,).
+    """
+    k = unit.shape[0]
+    eu = graph.u.astype(np.int32)
+    ev = graph.v.astype(np.int32)
+    ranked = np.argsort(graph.length, kind="stable").astype(np.int64)
+    if end >= 0:
+        eu = np.concatenate([np.array([start], dtype=np.int32), eu])
+        ev = np.concatenate([np.array([end], dtype=np.int32), ev])
+        ranked = np.concatenate([np.zeros(1, dtype=np.int64), ranked + 1])
+    tour = _rotate(_construct.greedy_tour(unit, eu, ev, ranked, grid_side(k)), start)
+    if end >= 0:
+        flip = tour[1] == end
+    elif closed:
+        flip = False
+    else:
+        flip = bool(np.hypot(*(unit[tour[1]] - unit[start]))
+                    > np.hypot(*(unit[tour[-1]] - unit[start])))
+    if flip:
+        tour[1:] = tour[1:][::-1].copy()
+    return tour
 
 
 def exact_order(unit: np.ndarray, start: int, end: int, *, closed: bool) -> np.ndarray:

@@ -12,7 +12,13 @@ from dttgf_core.decoders._kernels.search import ils
 from dttgf_core.decoders.ls import LSParams, alpha_candidates
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
-from dttgf_core.routing.paths import EXACT_MAX, exact_order, optimise_route, search_order
+from dttgf_core.routing.paths import (
+    EXACT_MAX,
+    exact_order,
+    greedy_order,
+    optimise_route,
+    search_order,
+)
 from tests.naive import brute_force_route, is_permutation, path_length
 from tests.naive import tour_length as naive_closed
 
@@ -181,6 +187,23 @@ def test_path_distance_reference_and_kernels_agree():
     assert ktour.dist(coords, 0, 2) == pytest.approx(float(np.hypot(*(unit[0] - unit[2]))))
     plain = np.ascontiguousarray(unit)
     assert ktour.dist(plain, 0, 2) == ktour.dist(coords, 0, 2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10**6), k=st.integers(3, 60), mode=st.sampled_from(MODES))
+def test_greedy_start_keeps_the_ends(seed, k, mode):
+    closed, fixed_end = mode
+    rng = np.random.default_rng(seed)
+    unit = rng.random((k, 2))
+    s, e = (int(v) for v in rng.choice(k, 2, replace=False))
+    got = greedy_order(unit, delaunay_graph(unit), s, e if fixed_end else -1, closed=closed)
+    assert is_permutation(got, k) and got[0] == s
+    if fixed_end:
+        assert got[-1] == e
+    if not closed and not fixed_end:
+        # The path drops the longer of the start's two tour edges.
+        first = float(np.hypot(*(unit[got[1]] - unit[s])))
+        assert first <= float(np.hypot(*(unit[got[-1]] - unit[s]))) + 1e-15
 
 
 def test_exact_order_is_the_brute_force_optimum():
