@@ -14,6 +14,11 @@
    otherwise. Optionally each node also tries a Lin-Kernighan chain of 2-opt
    flips (``lk_depth`` >= 3).
 
+:func:`improve_tour` is steps 1 (from the local optimum on) and 2 on any given tour; it
+also takes a path problem's coordinates (fixed edges, a free end:
+:func:`dttgf_core._kernels.tour.path_coords`), on which :mod:`dttgf_core.routing.paths`
+runs the same search.
+
 Candidates (``k`` per node, nearest first) are the least alpha-near edges of a
 Delaunay + 10-nearest pool after a Held-Karp subgradient ascent
 (``candidates="alpha"``, as LKH), the top-k heatmap edges topped up from the
