@@ -68,14 +68,15 @@ def _json_params(text: str | None, what: str) -> dict:
     return val
 
 
-def _load_kernels(args: argparse.Namespace) -> None:
-    """Load the chosen solver's and decoder's kernels before ``--time-limit`` starts
-    (:func:`dttgf_core.pipeline.load_kernels`)."""
+def _load_kernels(args: argparse.Namespace, routing: bool = False) -> None:
+    """Load the chosen solver's and decoder's kernels (and with ``routing`` the fleet
+    kernels) before ``--time-limit`` starts (:func:`dttgf_core.pipeline.load_kernels`)."""
     from dttgf_core.pipeline import load_kernels
 
     secs = load_kernels(solver=args.solver, decoder=args.decoder, warmup=args.warmup,
                         solver_params=_json_params(args.solver_params, "solver-params"),
-                        decoder_params=_json_params(args.decoder_params, "decoder-params"))
+                        decoder_params=_json_params(args.decoder_params, "decoder-params"),
+                        routing=routing)
     if not args.quiet:
         print(f"kernels loaded in {secs:.2f}s (not counted in --time-limit)", file=sys.stderr)
 
@@ -175,7 +176,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         # A bad suffix fails before the solve, not after it.
         format_for_suffix(Path(args.export).suffix)
     if args.time_limit is not None:
-        _load_kernels(args)
+        _load_kernels(args, routing=fleet is not None)
     bar = ProgressBar(args.time_limit, enabled=not args.quiet)
     try:
         res = solve(coords, solver=args.solver, decoder=args.decoder, warmup=args.warmup,

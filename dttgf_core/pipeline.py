@@ -345,7 +345,8 @@ LOAD_WORK_S = 0.05
 def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
                  decoder: str = defaults.DECODER, warmup: bool | None = None,
                  solver_params: dict[str, Any] | None = None,
-                 decoder_params: dict[str, Any] | None = None) -> float:
+                 decoder_params: dict[str, Any] | None = None,
+                 routing: bool = False) -> float:
     """Solve ``n`` random points once so that the numba kernels this configuration
     reaches are loaded (or compiled, on a cold cache) and learned models are in
     memory. Returns seconds.
@@ -356,9 +357,25 @@ def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
     of :data:`LOAD_WORK_S` nominal seconds: no deadline can cut it before it reaches
     a kernel, however long compiling takes, and its work is bounded by counts
     whatever the params (e.g. ``mcts`` with a long ``T`` and no patience).
+
+    ``routing``: also plan a range-limited fleet and an open path over the same points,
+    which reaches the split, inter-route and path-search kernels (the path kernels are
+    a separate compilation of the search, see ``dttgf_core/_kernels/tour.py``).
     """
     t = time.perf_counter()
-    solve(np.random.default_rng(0).random((n, 2)), solver=solver, decoder=decoder,
-          warmup=warmup, time_limit=LOAD_WORK_S, deterministic=True,
-          solver_params=solver_params, decoder_params=decoder_params)
+    pts = np.random.default_rng(0).random((n, 2))
+    fleets: list[Fleet | None] = [None]
+    if routing:
+        from dttgf_core.routing import Vehicle
+
+        # A range that forces a few closed routes, a waypoint cap that keeps each route
+        # above the exact-enumeration size (so the search kernels run), an open path.
+        reach = 2.0 * float(np.hypot(*(pts - pts[0]).T).max())
+        fleets += [Fleet((Vehicle(start=0, max_distance=reach + 1.0),)),
+                   Fleet((Vehicle(start=0, max_sites=max(12, n // 4)),)),
+                   Fleet((Vehicle(start=0, end=None),))]
+    for fleet in fleets:
+        solve(pts, solver=solver, decoder=decoder, warmup=warmup, time_limit=LOAD_WORK_S,
+              deterministic=True, solver_params=solver_params,
+              decoder_params=decoder_params, fleet=fleet)
     return time.perf_counter() - t

@@ -56,7 +56,7 @@ def preload(torch_device: str = "auto") -> float:
     Returns seconds.
 
     Each sub-solver runs once with the cheapest decoder, the warm-up once, and
-    each decoder once over ``softdist``, through
+    each decoder once over ``softdist``, the fleet kernels once, through
     :func:`dttgf_core.pipeline.load_kernels`: work bounded by counts, not by time,
     so that every kernel is reached however long compiling takes.
     """
@@ -86,6 +86,8 @@ def preload(torch_device: str = "auto") -> float:
     load_kernels(n=120, solver="insertion", decoder="greedy", warmup=True)
     for decoder in DECODERS.names():
         load_kernels(n=120, decoder=decoder)
+    # The default decoder once more, with fleets: split, inter-route and path kernels.
+    load_kernels(n=120, routing=True)
     return time.perf_counter() - t
 
 
