@@ -240,17 +240,37 @@ def test_pyvrp_answer_decodes_to_a_valid_plan() -> None:
     assert chk.total * 1e6 <= res.best.distance() <= chk.total * 1e6 + 40 + chk.n_routes
 
 
-@pytest.mark.skipif(not has("ortools"), reason="ortools not installed in this interpreter")
-@pytest.mark.parametrize("mode", ["min_total", "min_max"])
-def test_ortools_answer_decodes_to_a_valid_plan(mode: str) -> None:
-    from benchmarks import fleet_ortools
+def ortools_python() -> str | None:
+    """An interpreter that can import OR-Tools: ``$DTTGF_ORTOOLS_PYTHON`` (its own venv, see
+    ``benchmarks/fleet_ortools.py``) or this one. OR-Tools is only ever run in a child
+    process: beside the service's protobuf 7 in one process it can abort the interpreter."""
+    py = os.environ.get("DTTGF_ORTOOLS_PYTHON", sys.executable)
+    try:
+        ok = subprocess.run([py, "-c", "import ortools.constraint_solver.pywrapcp"],
+                            capture_output=True, timeout=60).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        ok = False
+    return py if ok else None
 
+
+ORTOOLS_PY = ortools_python()
+
+
+@pytest.mark.skipif(ORTOOLS_PY is None, reason="no interpreter with ortools (bench-ortools)")
+@pytest.mark.parametrize("mode", ["min_total", "min_max"])
+def test_ortools_answer_decodes_to_a_valid_plan(mode: str, tmp_path: Path) -> None:
+    assert ORTOOLS_PY is not None
     c = uniform(25, 2)
     depot = central_site(c)
     limit = 1.5 * 2 * max_depot_distance(c, depot)
+    np.save(tmp_path / "c.npy", c)
     req = {"mode": mode, "depot": depot, "vehicles": 4, "max_distance": limit,
-           "scale": 1e6, "time_s": 0.5, "clock": "search"}
-    out = fleet_ortools.solve(c, req)
+           "scale": 1e6, "time_s": 0.5, "clock": "search", "coords": str(tmp_path / "c.npy")}
+    (tmp_path / "req.json").write_text(json.dumps(req))
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "fleet_ortools.py"
+    p = subprocess.run([ORTOOLS_PY, str(script), str(tmp_path / "req.json")],
+                       capture_output=True, text=True, check=True, timeout=120)
+    out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["routes"] is not None and len(out["routes"]) == 4
     kw = {"max_distance": limit} if mode == "min_total" else {"max_routes": 4}
     chk = check_routes(c, out["routes"], start=depot, **kw)
