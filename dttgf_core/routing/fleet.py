@@ -168,7 +168,8 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
         else:
             need = d
         ok |= need <= v.max_distance * (1.0 + RANGE_TOL)
-        r = need / v.max_distance
+        with np.errstate(over="ignore"):  # a tiny range: the ratio is inf, as it should be
+            r = need / v.max_distance
         better = r < ratio
         ratio[better] = r[better]
         best_t[better] = t
