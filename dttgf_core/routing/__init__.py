@@ -30,6 +30,10 @@ __all__ = ["OBJECTIVES", "Fleet", "Objective", "Plan", "Route", "RoutingParams",
 # The share of a time limit that the routing stage gets when a fleet may need more than
 # the giant tour itself (the rest goes to the giant tour).
 ROUTING_SHARE = 0.3
+# The share for one unlimited vehicle with an open or a fixed end: its path search runs the
+# same local search as the giant tour's decoder, on the path problem itself, so the giant
+# tour needs only to be a good start (BENCHMARKS.md, issue 15: open paths).
+PATH_SHARE = 0.8
 
 
 @dataclass(frozen=True)
@@ -109,9 +113,19 @@ def is_single_tour(fleet: Fleet) -> bool:
     return v.end == "start" and not v.limited
 
 
+def is_single_path(fleet: Fleet) -> bool:
+    """One vehicle, no limit, an open or a fixed end: the plan is one path over all sites."""
+    if fleet.n_vehicles != 1:
+        return False
+    v = fleet.vehicles[0]
+    return v.end != "start" and v.end != v.start and not v.limited
+
+
 def routing_share(fleet: Fleet) -> float:
     """The share of the time limit the routing stage gets for ``fleet`` (resolved)."""
-    return 0.0 if is_single_tour(fleet) else ROUTING_SHARE
+    if is_single_tour(fleet):
+        return 0.0
+    return PATH_SHARE if is_single_path(fleet) else ROUTING_SHARE
 
 
 def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None) -> None:
