@@ -308,12 +308,12 @@ def table_min_total(args: argparse.Namespace) -> None:
         T = budget_for(n, args.time)
         f = R.coords_file(coords, f"{dist}-{n}-{seed}")
         seen: set[float] = set()
+        order = hilbert_order(coords)
         for target in args.routes:
             lim = limit_for_routes(coords, depot, target)
             if lim.limit in seen:
                 continue
             seen.add(lim.limit)
-            order = hilbert_order(coords)
             greedy = greedy_split_count(coords, order, depot, lim.limit)
             vehicles = min(n - 1, math.ceil(1.5 * greedy) + 2)
             row = {"dist": dist, "n": n, "seed": seed, "depot": depot, "target": target,

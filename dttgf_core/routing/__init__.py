@@ -21,6 +21,8 @@ from dttgf_core.routing.model import (
     Plan,
     Route,
     Vehicle,
+    route_duration,
+    route_length,
     single_vehicle,
 )
 
@@ -156,11 +158,8 @@ def plan_routes(coords: np.ndarray, tour: np.ndarray, fleet: Fleet | None, home:
         start = int(v.start if v.start is not None else home)
         at = int(np.flatnonzero(tour == start)[0])
         sites = np.roll(tour, -at).astype(np.int32)
-        length = _closed_length(coords, sites)
-        duration = None
-        if v.speed is not None:
-            hold = 0.0 if hold_s is None else float(np.asarray(hold_s)[sites[1:]].sum())
-            duration = length / v.speed + hold
+        length = route_length(coords, sites, closed=True)
+        duration = route_duration(length, v.speed, hold_s, sites[1:])
         route = Route(vehicle=0, vehicle_type=0, sortie=0, sites=sites, closed=True,
                       length=length, duration=duration)
         return Plan(routes=(route,), fleet=fleet, labels=tuple(fleet.vehicle_labels()))
@@ -168,10 +167,3 @@ def plan_routes(coords: np.ndarray, tour: np.ndarray, fleet: Fleet | None, home:
 
     return plan_fleet(coords, tour, fleet, ctx, params, hold_s=hold_s)
 
-
-def _closed_length(coords: np.ndarray, sites: np.ndarray) -> float:
-    if sites.shape[0] < 2:
-        return 0.0
-    p = coords[sites]
-    d = np.diff(np.vstack([p, p[:1]]), axis=0)
-    return float(np.sqrt((d * d).sum(axis=1)).sum())

@@ -44,7 +44,14 @@ import numpy as np
 
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.errors import InvalidInputError
-from dttgf_core.routing.model import Fleet, Plan, Route
+from dttgf_core.routing.model import (
+    Fleet,
+    Plan,
+    Route,
+    path_length,
+    route_duration,
+    route_length,
+)
 from dttgf_core.routing.moves import RouteSet, inter_route_search
 from dttgf_core.routing.split import (
     CLOSED,
@@ -210,10 +217,6 @@ def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None)
 # -- plan assembly ---------------------------------------------------------------------------
 
 
-def _path_len(p: np.ndarray) -> float:
-    return float(np.hypot(*np.diff(p, axis=0).T).sum()) if p.shape[0] > 1 else 0.0
-
-
 def _route_sites(fleet: Fleet, t: int, customers: np.ndarray) -> tuple[np.ndarray, int]:
     v = fleet.vehicles[t]
     s = _row(v.start)
@@ -222,13 +225,6 @@ def _route_sites(fleet: Fleet, t: int, customers: np.ndarray) -> tuple[np.ndarra
     if kind == FIXED:
         parts.append(np.array([_row(v.end)]))
     return np.concatenate(parts).astype(np.int32), kind
-
-
-def _length(coords: np.ndarray, sites: np.ndarray, kind: int) -> float:
-    p = coords[sites]
-    if kind == CLOSED and p.shape[0] > 1:
-        p = np.vstack([p, p[:1]])
-    return _path_len(p)
 
 
 def _make_plan(coords: np.ndarray, fleet: Fleet, items: list[tuple[int, int, np.ndarray]],
@@ -244,12 +240,9 @@ def _make_plan(coords: np.ndarray, fleet: Fleet, items: list[tuple[int, int, np.
         n_wp = sites.shape[0] - (1 if kind != FIXED else 2)
         if n_wp <= 0:
             continue
-        length = _length(coords, sites, kind)
-        duration = None
-        if v.speed is not None:
-            wp = sites[1:] if kind != FIXED else sites[1:-1]
-            hold = 0.0 if hold_s is None else float(np.asarray(hold_s, np.float64)[wp].sum())
-            duration = length / v.speed + hold
+        length = route_length(coords, sites, closed=kind == CLOSED)
+        duration = route_duration(length, v.speed, hold_s,
+                                  sites[1:] if kind != FIXED else sites[1:-1])
         k = sortie.get(veh, 0)
         sortie[veh] = k + 1
         routes.append(Route(vehicle=veh, vehicle_type=t, sortie=k, sites=sites,
@@ -583,7 +576,7 @@ def _local_lengths(xy: np.ndarray, routes: list[np.ndarray], seg: Segments,
             p.append(p[0])
         elif types.kind[t] == FIXED:
             p.append(np.array([[types.ex[t], types.ey[t]]]))
-        out[r] = _path_len(np.vstack(p))
+        out[r] = path_length(np.vstack(p))
     return out
 
 

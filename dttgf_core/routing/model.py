@@ -159,6 +159,30 @@ def single_vehicle() -> Fleet:
     return Fleet(vehicles=(Vehicle(sorties=1),))
 
 
+def path_length(points: np.ndarray) -> float:
+    """Length of the polyline through float64 (m, 2) ``points`` (0 below two points)."""
+    return float(np.hypot(*np.diff(points, axis=0).T).sum()) if points.shape[0] > 1 else 0.0
+
+
+def route_length(coords: np.ndarray, sites: np.ndarray, *, closed: bool) -> float:
+    """Length of a route over rows ``sites`` (int (m,)) of float64 (n, 2) ``coords``,
+    the flight back to ``sites[0]`` included when ``closed``."""
+    p = coords[sites]
+    if closed and p.shape[0] > 1:
+        p = np.vstack([p, p[:1]])
+    return path_length(p)
+
+
+def route_duration(length: float, speed: float | None, hold_s: np.ndarray | None,
+                   waypoints: np.ndarray) -> float | None:
+    """Seconds: ``length / speed`` plus the ``hold_s`` (float64 (n,)) of ``waypoints``;
+    None without a speed."""
+    if speed is None:
+        return None
+    hold = 0.0 if hold_s is None else float(np.asarray(hold_s, np.float64)[waypoints].sum())
+    return length / speed + hold
+
+
 @dataclass(frozen=True)
 class Route:
     """One route (sortie) of one vehicle.

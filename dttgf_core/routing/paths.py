@@ -46,6 +46,7 @@ from dttgf_core.decoders.ls import LSParams, alpha_candidates, improve_tour
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import EdgeSet
+from dttgf_core.routing.model import route_length
 
 _construct = lazy_module("dttgf_core.decoders._kernels.construct")
 _tour = lazy_module("dttgf_core._kernels.tour")
@@ -123,7 +124,7 @@ def optimise_route(coords: np.ndarray, sites: np.ndarray, *, closed: bool, fixed
     # Within a point, input order: the start is its point's first row and the fixed end
     # its point's last.
     out = sites[np.lexsort((np.arange(m), elem))]
-    if _length(coords, out, closed) > _length(coords, sites, closed):
+    if route_length(coords, out, closed=closed) > route_length(coords, sites, closed=closed):
         # Only rounding of the unit-square scaling can get here: the search never
         # accepts a longer order.
         return sites.copy()
@@ -155,7 +156,7 @@ def search_order(unit: np.ndarray, order: np.ndarray, *, closed: bool, fixed_end
     neigh = alpha_candidates(unit, graph, params.k, params.ascent_iters, ctx.time_left())
     greedy = greedy_order(unit, graph, s, int(order[-1]) if fixed_end and not closed else -1,
                           closed=closed)
-    if _length(unit, greedy, closed) < _length(unit, order, closed):
+    if route_length(unit, greedy, closed=closed) < route_length(unit, order, closed=closed):
         order = greedy
     if closed:
         best = improve_tour(unit, order, neigh, ctx, params)
@@ -289,13 +290,6 @@ def _with_dummy(unit: np.ndarray, neigh: np.ndarray, s: int) -> np.ndarray:
 def _rotate(tour: np.ndarray, s: int) -> np.ndarray:
     at = int(np.flatnonzero(tour == s)[0])
     return np.ascontiguousarray(np.roll(tour, -at), dtype=np.int32)
-
-
-def _length(coords: np.ndarray, seq: np.ndarray, closed: bool) -> float:
-    p = coords[seq]
-    if closed:
-        p = np.vstack([p, p[:1]])
-    return float(np.hypot(*np.diff(p, axis=0).T).sum())
 
 
 class _StopOnly:
