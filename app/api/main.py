@@ -1,4 +1,5 @@
-"""The FastAPI application: routes, RFC 9457 problem responses, body-size limit."""
+"""The FastAPI application: routes, RFC 9457 problem responses, body-size limit, and the
+API documentation served offline (/docs, /redoc: every asset from this process)."""
 
 from __future__ import annotations
 
@@ -6,21 +7,40 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from fastapi_offline import FastAPIOffline
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.api.deps import get_service
+from app.api.problems import component_schemas, problem, problems
 from app.api.routes import router
 from app.core.config import Settings, get_settings
-from app.service.errors import TITLES, error_field, field_path, http_status
+from app.service.errors import error_field, field_path, http_status
 from dttgf_core import __version__
 from dttgf_core.errors import DTTGFError
 
+__all__ = ["create_app", "problem"]
 
-def problem(status: int, detail: str, **extra: Any) -> JSONResponse:
-    body = {"type": "about:blank", "title": TITLES.get(status, "Error"), "status": status,
-            "detail": detail, **extra}
-    return JSONResponse(body, status_code=status, media_type="application/problem+json")
+DESCRIPTION = """Plans patrols over large site sets with DTTGF: one closed tour from home, or
+the routes (sorties) of a fleet with range and waypoint limits, exported as GeoJSON,
+QGroundControl `.plan`, MAVLink waypoint lists or CSV.
+
+Submit a job (`POST /v1/jobs`), watch it (`GET /v1/jobs/{job_id}`), fetch its result
+(`GET /v1/jobs/{job_id}/result`). Sites are either all geographic (`lat`, `lon` in WGS84
+degrees; lengths are geodesic metres) or all planar (`x`, `y` in metres). Every error is an
+RFC 9457 problem (`application/problem+json`) whose `detail` names the field and the site.
+The same operations are served over gRPC (`proto/dttgf/v1/route_planner.proto`)."""
+
+TAGS = [
+    {"name": "jobs", "description": "Submit planning jobs, watch their progress, fetch "
+     "their results and mission files, cancel them."},
+    {"name": "plans", "description": "Plan a small site set synchronously."},
+    {"name": "catalog", "description": "The sub-solvers and decoders this server offers, "
+     "with their parameters."},
+    {"name": "health", "description": "Liveness and readiness probes."},
+]
 
 
 class BodyLimit:
@@ -38,7 +58,7 @@ class BodyLimit:
         length = headers.get(b"content-length")
         if length is not None and length.isdigit() and int(length) > self.limit:
             await problem(413, f"body of {int(length)} bytes exceeds the limit of "
-                          f"{self.limit} bytes")(scope, receive, send)
+                          f"{self.limit} bytes", field="body")(scope, receive, send)
             return
         seen = 0
 
@@ -54,7 +74,8 @@ class BodyLimit:
         try:
             await self.app(scope, limited, send)
         except _TooLargeError:
-            await problem(413, f"body exceeds the limit of {self.limit} bytes")(
+            await problem(413, f"body exceeds the limit of {self.limit} bytes",
+                          field="body")(
                 scope, receive, send)
 
 
@@ -64,8 +85,11 @@ class _TooLargeError(Exception):
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
-    app = FastAPI(title="dttgf route planner", version=__version__,
-                  description="Plans closed patrol tours over large site sets with DTTGF.")
+    # Swagger UI and ReDoc from the package's own copies (fastapi-offline), so /docs works
+    # on a host without internet; no validator badge (it would call validator.swagger.io).
+    app = FastAPIOffline(title="dttgf route planner", version=__version__,
+                         description=DESCRIPTION, openapi_tags=TAGS,
+                         swagger_ui_parameters={"validatorUrl": None})
     app.state.settings = settings
     app.include_router(router)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
@@ -77,6 +101,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         extra = {"field": field} if field else {}
         return problem(status, str(exc), **extra)
 
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # Unknown routes (404), wrong methods (405) and bodies the framework cannot read
+        # (400) answer problem+json like every other error.
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        if exc.status_code == 400 and detail == "There was an error parsing the body":
+            detail = "the body could not be read: send UTF-8 JSON (application/json)"
+        elif exc.status_code == 404 and detail == "Not Found":
+            detail = f"no route {request.url.path}"
+        elif exc.status_code == 405:
+            detail = f"{request.method} is not allowed on {request.url.path}"
+        resp = problem(exc.status_code, detail)
+        for k, v in (exc.headers or {}).items():
+            resp.headers[k] = v
+        return resp
+
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         errors = [{"field": field_path(e.get("loc", ())), "message": e.get("msg", ""),
@@ -85,17 +125,41 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return problem(400, "the body is not valid JSON: " + errors[0]["message"],
                            errors=errors)
         first = errors[0] if errors else {"field": "body", "message": "invalid"}
+        if first["field"] == "body" and first.get("type") == "model_attributes_type":
+            first = {**first, "message": "expected a JSON object (Content-Type: "
+                     "application/json)"}
         return problem(422, f"{first['field']}: {first['message']}", field=first["field"],
                        errors=errors)
 
-    @app.get("/healthz")
+    @app.get("/healthz", tags=["health"])
     def healthz() -> dict[str, str]:
-        """The process is up."""
+        """Liveness: the API process is up (it checks nothing else)."""
         return {"status": "ok"}
 
-    @app.get("/readyz", responses={503: {"content": {"application/problem+json": {}}}})
+    @app.get("/readyz", tags=["health"], responses=problems(503))
     def readyz(request: Request) -> dict[str, Any]:
-        """Redis is reachable and at least one worker is alive."""
+        """Readiness: Redis is reachable and at least one worker is alive; with the
+        workers' names and the queued and running job counts."""
         return {"status": "ready", **get_service(request).ready()}
 
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            doc = get_openapi(title=app.title, version=app.version,
+                              description=app.description, routes=app.routes,
+                              tags=app.openapi_tags)
+            schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+            schemas.update(component_schemas())
+            # FastAPI documents its own 422 as HTTPValidationError JSON; this API answers
+            # every error as a Problem (the handlers above), so the document says so.
+            for ops in doc["paths"].values():
+                for op in ops.values():
+                    for code, resp in op.get("responses", {}).items():
+                        if code.isdigit() and int(code) >= 400:
+                            resp.update(problems(int(code))[int(code)])
+            for name in ("HTTPValidationError", "ValidationError"):
+                schemas.pop(name, None)
+            app.openapi_schema = doc
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     return app

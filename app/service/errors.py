@@ -58,8 +58,9 @@ _GRPC: list[tuple[type[BaseException], str]] = [
     (ServiceUnavailableError, "UNAVAILABLE"),
 ]
 
-TITLES = {400: "Bad request", 404: "Not found", 409: "Conflict", 413: "Too large",
-          422: "Invalid input", 503: "Service unavailable", 500: "Internal error"}
+TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not found",
+          405: "Method not allowed", 409: "Conflict", 413: "Too large", 422: "Invalid input",
+          429: "Too many requests", 500: "Internal error", 503: "Service unavailable"}
 
 
 def http_status(exc: BaseException) -> int:

@@ -41,7 +41,10 @@ ExportFormat = Literal["geojson", "qgc-plan", "wpl", "csv"]
 class Site(BaseModel):
     """One patrol site: ``{id?, lat, lon}`` (WGS84 degrees) or ``{id?, x, y}`` (metres)."""
 
-    model_config = ConfigDict(extra="forbid")
+    # One example per kind: a generated example with all four coordinates is refused.
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"id": "tower-3", "lat": 59.35, "lon": 18.1, "alt_m": 60, "hold_s": 20},
+        {"id": 17, "x": 1250.0, "y": -340.5}]})
 
     id: SiteId | None = None
     lat: float | None = Field(None, ge=-90.0, le=90.0, allow_inf_nan=False)
@@ -140,6 +143,29 @@ class VehicleSpec(BaseModel):
         """The JSON form :func:`~dttgf_core.routing.spec.fleet_from_spec` reads (and the
         job stores): every field, ``end`` null kept apart from ``end`` left out."""
         return self.model_dump()
+
+
+def plan_examples() -> dict[str, dict[str, Any]]:
+    """Valid requests, one per site kind and use, for the OpenAPI request bodies (Swagger
+    UI offers them in "Try it out"; a test submits each)."""
+    return {
+        "geographic": {
+            "summary": "lat/lon sites, one closed tour from home",
+            "value": {"sites": [{"id": "base", "lat": 59.33, "lon": 18.06},
+                                {"id": "a", "lat": 59.35, "lon": 18.10},
+                                {"id": "b", "lat": 59.31, "lon": 18.12},
+                                {"id": "c", "lat": 59.36, "lon": 18.01},
+                                {"id": "d", "lat": 59.30, "lon": 18.03}],
+                      "home": "base", "time_limit_s": 2}},
+        "fleet": {
+            "summary": "lat/lon sites, two drones with a range and a waypoint cap",
+            "value": PlanRequest.model_config["json_schema_extra"]["examples"][0]},  # type: ignore[index]
+        "planar": {
+            "summary": "x/y sites in metres, one closed tour",
+            "value": {"sites": [{"x": 0, "y": 0}, {"x": 400, "y": 30}, {"x": 380, "y": 520},
+                                {"x": -60, "y": 610}, {"x": -250, "y": 240}],
+                      "home": 0, "time_limit_s": 2}},
+    }
 
 
 class PlanRequest(BaseModel):

@@ -1,0 +1,75 @@
+"""RFC 9457 problem details: the one error body of the REST API, and its OpenAPI form.
+
+Every error the API answers (the service's :class:`~dttgf_core.errors.DTTGFError`
+hierarchy, request validation, unknown routes and methods, an unreadable body, the body
+limit) is a :class:`Problem` with media type ``application/problem+json``;
+:func:`problems` documents the codes an operation can answer with that schema, so the
+OpenAPI document and the wire agree.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+
+from app.service.errors import TITLES
+
+MEDIA_TYPE = "application/problem+json"
+
+
+class FieldError(BaseModel):
+    """One invalid field of a request (a 422 lists every one it found)."""
+
+    field: str = Field(description="the field's path in the request, e.g. sites[3].lat")
+    message: str
+    type: str = Field(description="the validator's error type, e.g. greater_than_equal")
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem: what went wrong, for a person (detail) and a program (status,
+    field)."""
+
+    type: str = Field("about:blank", description="always about:blank: the status says it")
+    title: str = Field(description="the status code's phrase, e.g. Invalid input")
+    status: int = Field(description="the HTTP status code, repeated")
+    detail: str = Field(description="what went wrong, naming the field and the site")
+    field: str | None = Field(None, description="the request field at fault, when one is "
+                              "(e.g. sites[12].lat, vehicles[0].max_distance_m, cursor)")
+    errors: list[FieldError] | None = Field(None, description="every invalid field (422 "
+                                            "from validation)")
+
+
+# What each status means on this API, for the OpenAPI response descriptions.
+MEANINGS: dict[int, str] = {
+    400: "the body could not be read (not JSON, not UTF-8, wrong content type)",
+    404: "no such job (or route), or its state was lost",
+    405: "the path does not take this method",
+    409: "the job has no result (or tour) yet, or it failed",
+    413: "the body, or the site count, exceeds the server's limit",
+    422: "a field is invalid: detail and field name it (and the site)",
+    503: "Redis is unreachable or no worker is alive; retry later",
+}
+
+
+def problem(status: int, detail: str, **extra: Any) -> JSONResponse:
+    """The problem+json response for ``status`` (``extra``: field, errors)."""
+    body = {"type": "about:blank", "title": TITLES.get(status, "Error"), "status": status,
+            "detail": detail, **extra}
+    return JSONResponse(body, status_code=status, media_type=MEDIA_TYPE)
+
+
+def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` for these error codes, each a :class:`Problem` body."""
+    return {code: {"description": MEANINGS.get(code, TITLES.get(code, "error")),
+                   "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+            for code in codes}
+
+
+def component_schemas() -> dict[str, Any]:
+    """:class:`Problem` and :class:`FieldError` as OpenAPI components (the responses of
+    :func:`problems` refer to them; FastAPI registers only models that routes return)."""
+    schema = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+    defs = schema.pop("$defs", {})
+    return {"Problem": schema, **defs}
