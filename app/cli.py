@@ -13,6 +13,7 @@ import argparse
 import sys
 from collections.abc import Callable
 from importlib.util import find_spec
+from pathlib import Path
 
 from dttgf_core import cli as core_cli
 from dttgf_core.errors import DTTGFError
@@ -42,7 +43,7 @@ def _unavailable(command: str, missing: list[str]) -> Callable[[argparse.Namespa
 def _serve(a: argparse.Namespace) -> int:
     from app.serve import serve
 
-    return serve(a.host, a.port, a.workers, a.grpc_port)
+    return serve(a.host, a.port, a.workers, a.grpc_port, a.data_dir)
 
 
 def _worker(a: argparse.Namespace) -> int:
@@ -78,6 +79,10 @@ def _extend(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--port", type=int, default=s.api_port)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--grpc-port", type=int, default=s.grpc_port)
+    p.add_argument("--data-dir", type=Path, default=None,
+                   help="where the embedded Redis keeps its append-only file (ignored with "
+                   "DTTGF_REDIS_URL); default $DTTGF_STATE_DIR, else "
+                   "$XDG_STATE_HOME/dttgf or ~/.local/state/dttgf")
     p.set_defaults(func=_serve)
     _passthrough(sub, "worker", _COMMANDS["worker"]).set_defaults(func=_worker)
 

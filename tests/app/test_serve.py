@@ -12,36 +12,89 @@ import sys
 import threading
 import time
 import urllib.request
+from pathlib import Path
 from queue import Empty, Queue
 
 from tests.app.conftest import free_port, redis_server_binary
 
 
-def test_serve_says_when_it_is_ready() -> None:
-    redis_server_binary()  # the embedded Redis needs it on PATH
-    port = free_port()
-    # No DTTGF_* from the caller: serve starts its own Redis and picks its ports.
-    env = {k: v for k, v in os.environ.items() if not k.startswith("DTTGF_")}
-    p = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-                          "--grpc-port", str(free_port()), "--workers", "2"],
-                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    lines: Queue[str] = Queue()
-    def pump() -> None:
-        assert p.stderr is not None
-        for line in p.stderr:
-            lines.put(line)
+class Serve:
+    """A real ``dttgf serve`` (embedded Redis in ``data_dir``) with its stderr collected."""
 
-    threading.Thread(target=pump, daemon=True).start()
-    seen: list[str] = []
-    try:
+    def __init__(self, data_dir: Path, workers: int = 1, grpc: bool = True) -> None:
+        self.port = free_port()
+        # No DTTGF_* from the caller: serve starts its own Redis and picks its ports.
+        env = {k: v for k, v in os.environ.items() if not k.startswith("DTTGF_")}
+        cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
+               "--workers", str(workers), "--data-dir", str(data_dir)]
+        cmd += ["--grpc-port", str(free_port())] if grpc else []
+        self.p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True)
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.lines: Queue[str] = Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        assert self.p.stderr is not None
+        for line in self.p.stderr:
+            self.lines.put(line)
+
+    def text(self) -> str:
+        with contextlib.suppress(Empty):
+            while True:
+                self.seen.append(self.lines.get_nowait())
+        return "".join(self.seen)
+
+    def wait_line(self, prefix: str, timeout: float = 600) -> str:
         # A cold numba cache makes the first worker compile every kernel: be patient.
-        deadline = time.monotonic() + 600
-        while not any(x.startswith("dttgf: ready after") for x in seen):
-            assert p.poll() is None, "".join(seen)
-            assert time.monotonic() < deadline, "".join(seen)
+        deadline = time.monotonic() + timeout
+        while not any(x.startswith(prefix) for x in self.seen):
+            assert self.p.poll() is None, "".join(self.seen)
+            assert time.monotonic() < deadline, "".join(self.seen)
             with contextlib.suppress(Empty):
-                seen.append(lines.get(timeout=1))
-        text = "".join(seen)
+                self.seen.append(self.lines.get(timeout=1))
+        return "".join(self.seen)
+
+    def children(self, needle: str) -> list[int]:
+        """PIDs of this serve's children whose command line contains ``needle``."""
+        out = []
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == self.p.pid and needle in cmd:
+                out.append(int(d.name))
+        return out
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            self.p.wait(timeout=60)
+
+
+def _get(url: str) -> dict:
+    with urllib.request.urlopen(url, timeout=5) as resp:
+        return dict(json.load(resp))
+
+
+def _post(url: str, body: dict) -> dict:
+    req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST",
+                                 headers={"content-type": "application/json"})
+    with urllib.request.urlopen(req, timeout=10) as resp:
+        return dict(json.load(resp))
+
+
+def test_serve_says_when_it_is_ready(tmp_path: Path) -> None:
+    redis_server_binary()  # the embedded Redis needs it on PATH
+    srv = Serve(tmp_path / "state", workers=2)
+    port, p = srv.port, srv.p
+    try:
+        text = srv.wait_line("dttgf: ready after")
         assert f"serving on http://127.0.0.1:{port}" in text
         # The loading notice is printed only when the API came up first.
         if "is loading its numba kernels" in text:
@@ -59,5 +112,56 @@ def test_serve_says_when_it_is_ready() -> None:
             assert time.monotonic() < deadline
             time.sleep(0.2)
     finally:
-        p.send_signal(signal.SIGINT)
-        p.wait(timeout=30)
+        srv.stop()
+    assert p.returncode == 0
+
+
+def test_jobs_outlive_an_api_crash_and_a_restart_of_serve(tmp_path: Path) -> None:
+    """The API killed: serve restarts it alone (the worker keeps its PID); serve stopped
+    and started again on its data directory: the finished job is still there, result
+    included (the embedded Redis's append-only file). A second serve on the same data
+    directory is refused while the first runs."""
+    redis_server_binary()
+    data = tmp_path / "state"
+    srv = Serve(data, grpc=False)
+    try:
+        srv.wait_line("dttgf: ready after")
+        sites = [{"id": f"s{i}", "x": float((i * 37) % 101), "y": float((i * 53) % 97)}
+                 for i in range(60)]
+        job = _post(srv.base + "/v1/jobs", {"sites": sites, "time_limit_s": 0.5})["job_id"]
+        deadline = time.monotonic() + 120
+        while _get(f"{srv.base}/v1/jobs/{job}")["status"] != "succeeded":
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        tour = _get(f"{srv.base}/v1/jobs/{job}/result")["tour"]
+        assert sorted(tour) == sorted(s["id"] for s in sites)
+
+        second = subprocess.run([sys.executable, "-m", "app.cli", "serve", "--port",
+                                 str(free_port()), "--data-dir", str(data)],
+                                env={k: v for k, v in os.environ.items()
+                                     if not k.startswith("DTTGF_")},
+                                capture_output=True, text=True, timeout=60)
+        assert second.returncode != 0 and "is in use by another dttgf serve" in second.stderr
+
+        (api,) = srv.children("uvicorn")
+        (worker,) = srv.children("-m workers")
+        os.kill(api, signal.SIGKILL)
+        srv.wait_line("dttgf: api exited (-9)", timeout=30)
+        deadline = time.monotonic() + 60
+        while True:
+            with contextlib.suppress(OSError):
+                if _get(f"{srv.base}/v1/jobs/{job}")["status"] == "succeeded":
+                    break
+            assert time.monotonic() < deadline, srv.text()
+            time.sleep(0.2)
+        assert srv.children("uvicorn") != [api]
+        assert srv.children("-m workers") == [worker], "the API restart touched the worker"
+    finally:
+        srv.stop()
+
+    again = Serve(data, grpc=False)
+    try:
+        again.wait_line("dttgf: serving on", timeout=120)
+        assert _get(f"{again.base}/v1/jobs/{job}/result")["tour"] == tour
+    finally:
+        again.stop()
