@@ -5,7 +5,8 @@
 name: dttgf
 
 x-dttgf-env: &dttgf-env
-  DTTGF_REDIS_URL: redis://redis:6379/0
+  # The password goes into a URL: make it URL-safe (openssl rand -hex 24).
+  DTTGF_REDIS_URL: redis://:${DTTGF_REDIS_PASSWORD:?a Redis password}@redis:6379/0
   DTTGF_API_PORT: "8000"
   DTTGF_GRPC_PORT: "50051"
   DTTGF_WORKERS_PER_HOST: ${DTTGF_WORKERS_PER_HOST:?how many workers share a host, for thread caps}
@@ -15,7 +16,18 @@ x-dttgf-env: &dttgf-env
   DTTGF_CACHE_MAX_MEMORY_BYTES: ${DTTGF_CACHE_MAX_MEMORY_BYTES:-536870912}
   DTTGF_DEFAULT_TIME_LIMIT_S: ${DTTGF_DEFAULT_TIME_LIMIT_S:-10}
 
+# Every container: no root powers, a read-only root file system (scratch space in /tmp),
+# bounded memory, CPU and processes. mem_limit/cpus/pids_limit, not deploy.resources:
+# Compose v1 (Debian's docker-compose 1.29) honours only these outside swarm.
+x-locked: &locked
+  read_only: true
+  cap_drop: [ALL]
+  security_opt: ["no-new-privileges:true"]
+  pids_limit: 512
+
 x-dttgf-image: &dttgf-image
+  <<: *locked
+  tmpfs: [/tmp]
   image: dttgf:${DTTGF_TORCH_VARIANT:?cpu or cuda}
   build:
     context: .
@@ -25,8 +37,19 @@ x-dttgf-image: &dttgf-image
 
 services:
   redis:
-    image: redis:7-alpine
-    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec"]
+    <<: *locked
+    image: ${DTTGF_REDIS_IMAGE:-redis:7-alpine}
+    # Not published: only the dttgf containers reach it. noeviction: a full Redis refuses
+    # writes (the API answers 503) rather than drop jobs; the caches stop writing first
+    # (DTTGF_CACHE_MAX_MEMORY_BYTES, below maxmemory).
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec",
+              "--requirepass", "${DTTGF_REDIS_PASSWORD:?a Redis password}",
+              "--maxmemory", "${DTTGF_REDIS_MAXMEMORY:-2gb}",
+              "--maxmemory-policy", "noeviction"]
+    environment:
+      REDISCLI_AUTH: ${DTTGF_REDIS_PASSWORD:?a Redis password}
+    mem_limit: ${DTTGF_REDIS_MEM_LIMIT:-3g}
+    cpus: 1.0
     volumes:
       - redis-data:/data
     healthcheck:
@@ -41,7 +64,9 @@ services:
     command: ["uvicorn", "app.main:app", "--host", "0.0.0.0", "--port", "8000"]
     environment: *dttgf-env
     ports:
-      - "${DTTGF_API_PUBLISH:-8000}:8000"
+      - "${DTTGF_API_BIND:-127.0.0.1}:${DTTGF_API_PUBLISH:-8000}:8000"
+    mem_limit: ${DTTGF_API_MEM_LIMIT:-2g}
+    cpus: 2.0
     depends_on:
       redis:
         condition: service_healthy
@@ -57,7 +82,9 @@ services:
     command: ["python", "-m", "app.grpc"]
     environment: *dttgf-env
     ports:
-      - "${DTTGF_GRPC_PUBLISH:-50051}:50051"
+      - "${DTTGF_GRPC_BIND:-127.0.0.1}:${DTTGF_GRPC_PUBLISH:-50051}:50051"
+    mem_limit: ${DTTGF_API_MEM_LIMIT:-2g}
+    cpus: 2.0
     depends_on:
       redis:
         condition: service_healthy
@@ -72,6 +99,9 @@ services:
     <<: *dttgf-image
     command: ["python", "-m", "workers"]
     environment: *dttgf-env
+    # A 100,000-site job peaks under 1 GB (BENCHMARKS.md); a million sites needs more.
+    mem_limit: ${DTTGF_WORKER_MEM_LIMIT:-8g}
+    cpus: ${DTTGF_WORKER_CPUS:-4.0}
     depends_on:
       redis:
         condition: service_healthy

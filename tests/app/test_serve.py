@@ -134,7 +134,7 @@ def test_jobs_outlive_an_api_crash_and_a_restart_of_serve(tmp_path: Path) -> Non
             assert time.monotonic() < deadline
             time.sleep(0.1)
         tour = _get(f"{srv.base}/v1/jobs/{job}/result")["tour"]
-        assert sorted(tour) == sorted(s["id"] for s in sites)
+        assert sorted(tour) == sorted(str(s["id"]) for s in sites)
 
         second = subprocess.run([sys.executable, "-m", "app.cli", "serve", "--port",
                                  str(free_port()), "--data-dir", str(data)],

@@ -66,6 +66,8 @@ def test_ports_match_settings() -> None:
 
 def test_environment_names_are_settings_fields() -> None:
     for name, svc in {**COMPOSE["services"], **GPU["services"]}.items():
+        if name == "redis":
+            continue  # the Redis image's own variables (REDISCLI_AUTH)
         for key in svc.get("environment", {}):
             assert key.startswith("DTTGF_"), (name, key)
             assert key.removeprefix("DTTGF_").lower() in FIELDS, (name, key)
@@ -78,6 +80,32 @@ def test_required_variables_fail_loudly() -> None:
     example = (ROOT / ".env.example").read_text()
     for var in required:
         assert f"{var}=" in example
+
+
+def test_redis_is_private_bounded_and_needs_a_password() -> None:
+    svc = COMPOSE["services"]
+    cmd = svc["redis"]["command"]
+    assert "ports" not in svc["redis"]
+    assert cmd[cmd.index("--requirepass") + 1] == "${DTTGF_REDIS_PASSWORD:?a Redis password}"
+    assert cmd[cmd.index("--maxmemory-policy") + 1] == "noeviction"  # jobs are never evicted
+    assert "--maxmemory" in cmd
+    env = COMPOSE["x-dttgf-env"]
+    assert env["DTTGF_REDIS_URL"].startswith("redis://:${DTTGF_REDIS_PASSWORD")
+    assert "REDISCLI_AUTH" in svc["redis"]["environment"]
+
+
+def test_containers_are_locked_down() -> None:
+    for name, s in COMPOSE["services"].items():
+        assert s["read_only"] is True, name
+        assert s["cap_drop"] == ["ALL"], name
+        assert "no-new-privileges:true" in s["security_opt"], name
+        assert s["mem_limit"] and s["cpus"] and s["pids_limit"], name
+        assert "/tmp" in s.get("tmpfs", []) or name == "redis", name
+    for name in ("api", "grpc"):
+        # Published on the host's loopback unless the operator says otherwise.
+        port = COMPOSE["services"][name]["ports"][0]
+        bind = re.match(r"\$\{DTTGF_\w+_BIND:-([\d.]+)\}:", port)
+        assert bind and bind.group(1) == "127.0.0.1", (name, port)
 
 
 def test_redis_persists_and_everything_waits_for_it() -> None:
@@ -224,7 +252,15 @@ def _worker(url: str) -> Iterator[dict[str, str]]:
     down = {"DTTGF_REDIS_URL": f"redis://127.0.0.1:{_free_port()}/0",
             "DTTGF_REDIS_SOCKET_TIMEOUT_S": "1"}
     assert _healthcheck("worker", down).returncode == 1, "healthy with Redis unreachable"
-    yield {"DTTGF_REDIS_URL": url}
+    env = {"DTTGF_REDIS_URL": url}
+    r = redis.Redis.from_url(url)
+    # Another host's worker does not make this one healthy; this host's does.
+    r.set("dttgf:worker:some-other-host-1-abc", "1", ex=60)
+    assert _healthcheck("worker", env).returncode == 1, "healthy with no worker of its own"
+    key = f"dttgf:worker:{socket.gethostname()}-4242-abcdef"
+    r.set(key, "1", ex=60)
+    yield env
+    r.delete(key, "dttgf:worker:some-other-host-1-abc")
 
 
 UP = {"api": _api, "grpc": _grpc, "worker": _worker}
