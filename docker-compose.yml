@@ -46,6 +46,9 @@ services:
               "--requirepass", "${DTTGF_REDIS_PASSWORD:?a Redis password}",
               "--maxmemory", "${DTTGF_REDIS_MAXMEMORY:-2gb}",
               "--maxmemory-policy", "noeviction"]
+    # The image's entrypoint starts as root, chowns /data and drops to the redis user:
+    # that needs these three back (the dttgf images run as uid 10001 and need none).
+    cap_add: [CHOWN, SETUID, SETGID]
     environment:
       REDISCLI_AUTH: ${DTTGF_REDIS_PASSWORD:?a Redis password}
     mem_limit: ${DTTGF_REDIS_MEM_LIMIT:-3g}

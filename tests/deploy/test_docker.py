@@ -98,6 +98,9 @@ def test_containers_are_locked_down() -> None:
     for name, s in COMPOSE["services"].items():
         assert s["read_only"] is True, name
         assert s["cap_drop"] == ["ALL"], name
+        # Only Redis's entrypoint gets back what it needs to drop to its own user.
+        assert set(s.get("cap_add", [])) <= ({"CHOWN", "SETUID", "SETGID"} if name == "redis"
+                                             else set()), name
         assert "no-new-privileges:true" in s["security_opt"], name
         assert s["mem_limit"] and s["cpus"] and s["pids_limit"], name
         assert "/tmp" in s.get("tmpfs", []) or name == "redis", name
