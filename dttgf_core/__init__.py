@@ -25,6 +25,7 @@ _EXPORTS = {
     "Callbacks": "dttgf_core.callbacks",
     "NullCallbacks": "dttgf_core.callbacks",
     "SearchContext": "dttgf_core.callbacks",
+    "TourCallbacks": "dttgf_core.callbacks",
     "DECODERS": "dttgf_core.decoders",
     "get_decoder": "dttgf_core.decoders",
     "SUBSOLVERS": "dttgf_core.subsolvers",
@@ -58,6 +59,7 @@ __all__ = [
     "SolveStats",
     "StageCache",
     "TooLargeError",
+    "TourCallbacks",
     "UnknownNameError",
     "build_heatmap",
     "get_decoder",
@@ -67,7 +69,7 @@ __all__ = [
 
 if TYPE_CHECKING:
     from dttgf_core.cache import MemoryCache, StageCache
-    from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext
+    from dttgf_core.callbacks import Callbacks, NullCallbacks, SearchContext, TourCallbacks
     from dttgf_core.decoders import DECODERS, get_decoder
     from dttgf_core.errors import (
         CancelledError,

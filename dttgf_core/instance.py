@@ -95,6 +95,35 @@ def expand_tour(instance: Instance, unique_tour: np.ndarray) -> np.ndarray:
     Returns:
         int32 (n,), a permutation of the input rows.
     """
-    rank = np.empty(instance.n_unique, dtype=np.int64)
-    rank[unique_tour] = np.arange(instance.n_unique)
-    return np.argsort(rank[instance.unique_index], kind="stable").astype(np.int32)
+    return TourExpander(instance)(unique_tour)
+
+
+class TourExpander:
+    """:func:`expand_tour` for many tours of one instance (the best tours a search
+    reports as it goes): the grouping of input rows by distinct point is computed once,
+    on the first call (O(n log n)), and each call after it is O(n) gathers, with no sort.
+    A call returns a fresh int32 (n,) array, so the caller's tour may change after it.
+    """
+
+    def __init__(self, instance: Instance) -> None:
+        self.instance = instance
+        self._rows: np.ndarray | None = None
+        self._counts: np.ndarray | None = None
+        self._ptr: np.ndarray | None = None
+
+    def __call__(self, unique_tour: np.ndarray) -> np.ndarray:
+        inst = self.instance
+        if self._rows is None:
+            # Input rows grouped by their distinct point, each group in row order.
+            self._rows = np.argsort(inst.unique_index, kind="stable").astype(np.int32)
+            if inst.n != inst.n_unique:
+                self._counts = np.bincount(inst.unique_index, minlength=inst.n_unique)
+                self._ptr = np.concatenate(([0], np.cumsum(self._counts)))
+        tour = np.asarray(unique_tour, dtype=np.int64)
+        if self._counts is None or self._ptr is None:
+            return self._rows[tour]
+        c = self._counts[tour]
+        # Position j of the output, in the block of tour[k], reads group row
+        # ptr[tour[k]] + (j - first output position of the block).
+        shift = self._ptr[tour] - (np.cumsum(c) - c)
+        return self._rows[np.repeat(shift, c) + np.arange(inst.n)]

@@ -18,7 +18,7 @@ from dttgf_core.decoders.tours import tour_length as unit_tour_length
 from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.graph import EdgeSet, Heatmap
-from dttgf_core.instance import expand_tour, make_instance, tour_length
+from dttgf_core.instance import TourExpander, make_instance, tour_length
 from dttgf_core.merging import HeatmapMerger
 from dttgf_core.params import build_params
 from dttgf_core.routing import Fleet, Plan, RoutingParams, plan_routes, routing_share
@@ -255,8 +255,12 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
     work_s = None
     if deterministic and time_limit is not None:
         work_s = time_limit * (1.0 - share) * (1.0 - WARMUP_SHARE if warmup else 1.0)
+    # Best tours so far go to TourCallbacks as input rows (every row once, duplicates
+    # next to their representative, as the final tour): O(n) a tour, and only when the
+    # callbacks want one (TourCallbacks.wants_tour).
+    expand = TourExpander(inst)
     ctx = SearchContext(seed=seed, deadline=tour_deadline, callbacks=cb,
-                        length_scale=inst.scale, t0=t0, work_s=work_s)
+                        length_scale=inst.scale, t0=t0, work_s=work_s, tour_map=expand)
     st = _Stages(cb)
     unit = inst.unit
     hstats = HeatmapStats(0, 0, 0, 0)
@@ -264,7 +268,7 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
     wres: WarmupResult | None = None
 
     def finish(unique_tour: np.ndarray, hm: Heatmap | None) -> SolveResult:
-        tour = expand_tour(inst, unique_tour.astype(np.int32))
+        tour = expand(unique_tour.astype(np.int32))
         rctx = SearchContext(seed=seed, deadline=deadline, callbacks=cb, stage="route",
                              length_scale=1.0, t0=t0,
                              work_s=None if not deterministic or time_limit is None
@@ -323,7 +327,7 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
     fallback_len = np.inf
     if warmup:
         wctx = SearchContext(seed=seed, callbacks=cb, stage="warmup",
-                             length_scale=inst.scale, t0=t0)
+                             length_scale=inst.scale, t0=t0, tour_map=expand)
         if deadline is not None:
             wctx.deadline = time.monotonic() + WARMUP_SHARE * max(0.0, ctx.time_left())
         wres = st.run("warmup", warm_up, heatmap, unit, wctx, wu_params)
@@ -332,9 +336,14 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
         fallback, fallback_len = wres.tour, wres.length
 
     tour = st.run("decode", dec.decode, heatmap, unit, ctx)
-    if fallback is not None and fallback_len < unit_tour_length(unit, tour) - GAIN_EPS:
+    tour_len = unit_tour_length(unit, tour)
+    if fallback is not None and fallback_len < tour_len - GAIN_EPS:
         # The warm-up's best S+2-opt tour is a valid answer too; never return worse.
-        tour = fallback
+        tour, tour_len = fallback, fallback_len
+    # The decoded tour once more, after the stage ended: callbacks that throttle tours
+    # (TourCallbacks.wants_tour) can take the final one here, so that even a short search
+    # leaves a published best tour before the routing stage.
+    ctx.offer_tour(tour, tour_len * inst.scale)
     return finish(tour, heatmap)
 
 

@@ -139,5 +139,5 @@ def warm_up(heatmap: Heatmap, coords: np.ndarray, ctx: SearchContext,
         np.clip(p, 0.0, None, out=p)
         hm = Heatmap(hm.edges, p)
         tour_b, len_b = tour_d, len_d
-        ctx.improved(len_b)
+        ctx.improved(len_b, tour_b)
     return WarmupResult(hm, tour_b, len_b, done, improvements)

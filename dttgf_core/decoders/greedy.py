@@ -46,11 +46,11 @@ class Greedy:
         e = heatmap.edges
         order = np.lexsort((e.length, -heatmap.p)).astype(np.int64)
         tour = _construct.greedy_tour(coords, e.u, e.v, order, grid_side(coords.shape[0]))
-        ctx.improved(tour_length(coords, tour))
+        ctx.improved(tour_length(coords, tour), tour)
         if self.params.two_opt and not ctx.should_stop():
             tour = two_opt(coords, tour, knn_lists(coords, self.params.k), ctx,
                            self.params.or_opt)
-            ctx.improved(tour_length(coords, tour))
+            ctx.improved(tour_length(coords, tour), tour)
         return tour
 
 

@@ -316,7 +316,7 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     # nodes they touch, so a region never kicked would keep its 2-opt flaws.
     tour = descend(coords, tour, neigh, ctx, p.kopt)
     length = float(_tour.tour_length(coords, tour))
-    ctx.improved(length + offset)
+    ctx.improved(length + offset, tour)
     if n < 8 or ctx.should_stop():
         return tour
 
@@ -375,7 +375,8 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
             if lead.best_len < best_len - GAIN_EPS:
                 best_len = lead.best_len
                 stall = 0
-                ctx.improved(best_len + offset)
+                # The lead walk's best: read (mapped or not) before the next chunk.
+                ctx.improved(best_len + offset, lead.best)
             else:
                 stall += kicks
                 if stall_limit is not None and stall >= stall_limit:

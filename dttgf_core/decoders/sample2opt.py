@@ -90,7 +90,7 @@ def sample_and_improve(heatmap: Heatmap, coords: np.ndarray, neigh: np.ndarray,
         if length < best_len - GAIN_EPS:
             best, best_len = tour, length
             if report:
-                ctx.improved(length)
+                ctx.improved(length, tour)
     assert best is not None
     return best, best_len
 

@@ -310,7 +310,7 @@ class MCTS:
         best = searches[0].tour.copy()
         best_len = searches[0].length
         version = 1
-        ctx.improved(best_len)
+        ctx.improved(best_len, best)
         if out_of_time():
             return best
 
@@ -335,7 +335,7 @@ class MCTS:
                         version += 1
                         s.improved = True
                         stale = 0
-                        ctx.improved(best_len)
+                        ctx.improved(best_len, best)
                 finished = False
                 for s in searches:
                     if s.phase != _DONE:
