@@ -8,11 +8,13 @@ coordinates to the callers that only plan.
 from __future__ import annotations
 
 import csv
+import functools
 import gzip
+import io
 import json
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TextIO
@@ -250,31 +252,121 @@ def _check_hold(hold: float, where: str) -> None:
         raise InvalidInputError(where, f"hold_s {hold} is negative")
 
 
-def _check_ids(ids: list[SiteId], wheres: list[str]) -> None:
-    first: dict[SiteId, str] = {}
-    for sid, where in zip(ids, wheres, strict=True):
-        if sid in first:
-            raise InvalidInputError(where, f"duplicate id {sid!r} (first at {first[sid]})")
-        first[sid] = where
+@dataclass(frozen=True)
+class Rejection:
+    """One site row that a lenient read (:func:`parse_sites`) skipped.
 
-
-def read_csv_sites(path: Path) -> SiteTable:
-    """A CSV of sites.
-
-    With a header (case-insensitive): ``lat``/``latitude`` and ``lon``/``lng``/
-    ``longitude`` columns give geographic sites, ``x`` and ``y`` planar ones; optional
-    ``id``, ``alt_m`` (metres above home) and ``hold_s`` columns; a header naming neither
-    pair reads its first two columns as x, y. Without a header the first two columns
-    are x, y. Every error names ``file:line``.
+    Attributes:
+        where: the place, as a strict read names it in its error: ``name:line`` (CSV,
+            1-based file line) or ``name:features[k]`` (GeoJSON).
+        row: the 0-based data row (CSV: the records after the header, blank lines not
+            counted; GeoJSON: the index in ``features``). Each row is either a site of
+            the table or rejected once (its first reason), so the table's sites are the
+            rows not rejected, in order.
+        message: why, in the words of the strict reader's error.
     """
-    with _open_text(path) as fh:
-        reader = csv.reader(fh)
-        rows: list[tuple[int, list[str]]] = []
-        for r in reader:
-            if r and any(c.strip() for c in r):
-                rows.append((reader.line_num, r))
+
+    where: str
+    row: int | None
+    message: str
+
+
+# A check of one parsed site, called with its fields as the service's request schema
+# names them (``id``, ``lat``/``lon`` or ``x``/``y``, ``alt_m``, ``hold_s``; None where
+# unset); raising ValueError (InvalidInputError included) rejects the row with its text.
+SiteCheck = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class _Rows:
+    """The sites of a CSV or GeoJSON read as they are accepted, row by row: the one
+    place where a bad row raises (strict) or becomes a :class:`Rejection` (lenient)."""
+
+    kind: SiteKind
+    rejects: list[Rejection] | None
+    check: SiteCheck | None = None
+
+    def __post_init__(self) -> None:
+        self.coords: list[tuple[float, float]] = []
+        self.ids: list[SiteId] = []
+        self.alt: list[float] = []
+        self.hold: list[float] = []
+        self.first: dict[SiteId, str] = {}
+
+    def add(self, row: int, where: str, read: Callable[[], tuple[float, float, SiteId | None,
+                                                                   float, float]]) -> None:
+        """``read()`` parses the row (raising InvalidInputError naming ``where``) into
+        (c0, c1, id or None, alt_m or NaN, hold_s or NaN)."""
+        try:
+            c0, c1, sid, alt, hold = read()
+            if self.check is not None:
+                self._check(where, c0, c1, sid, alt, hold)
+            if sid is not None and sid in self.first:
+                raise InvalidInputError(where, f"duplicate id {sid!r} (first at "
+                                        f"{self.first[sid]})")
+        except InvalidInputError as exc:
+            self.reject(exc, row)
+            return
+        if sid is not None:
+            self.first[sid] = where
+            self.ids.append(sid)
+        self.coords.append((c0, c1))
+        self.alt.append(alt)
+        self.hold.append(hold)
+
+    def _check(self, where: str, c0: float, c1: float, sid: SiteId | None, alt: float,
+               hold: float) -> None:
+        assert self.check is not None
+        a, b = ("lat", "lon") if self.kind == "geo" else ("x", "y")
+        site: dict[str, Any] = {"id": sid, a: c0, b: c1,
+                                "alt_m": None if math.isnan(alt) else alt,
+                                "hold_s": None if math.isnan(hold) else hold}
+        try:
+            self.check(site)
+        except InvalidInputError as exc:
+            raise InvalidInputError(where, exc.message) from None
+        except ValueError as exc:
+            raise InvalidInputError(where, str(exc)) from None
+
+    def reject(self, exc: InvalidInputError, row: int | None) -> None:
+        if self.rejects is None:
+            raise exc
+        self.rejects.append(Rejection(exc.field, row, exc.message))
+
+    def table(self, name: str, has_ids: bool, has_alt: bool, has_hold: bool) -> SiteTable:
+        """The accepted sites. Lenient: nothing accepted raises, naming the first
+        rejection (a table of no site plans nothing)."""
+        if not self.coords:
+            assert self.rejects, "a read with no rows raises before this"
+            first = self.rejects[0]
+            raise InvalidInputError(first.where, f"no valid site in {name} "
+                                    f"({len(self.rejects)} rejected; the first: "
+                                    f"{first.message})")
+        n = len(self.coords)
+        assert not has_ids or len(self.ids) == n, "every site has an id or none"
+        alt = np.asarray(self.alt, dtype=np.float64)
+        hold = np.asarray(self.hold, dtype=np.float64)
+        return SiteTable(coords=np.asarray(self.coords, dtype=np.float64).reshape(n, 2),
+                         kind=self.kind, ids=list(self.ids) if has_ids else None,
+                         alt_m=alt if has_alt else None, hold_s=hold if has_hold else None)
+
+
+def _csv_rows(fh: Iterable[str]) -> list[tuple[int, list[str]]]:
+    reader = csv.reader(fh)
+    rows: list[tuple[int, list[str]]] = []
+    for r in reader:
+        if r and any(c.strip() for c in r):
+            rows.append((reader.line_num, r))
+    return rows
+
+
+def _csv_table(fh: Iterable[str], name: str, rejects: list[Rejection] | None,
+               check: SiteCheck | None = None) -> SiteTable:
+    """The CSV reader of :func:`read_csv_sites` (``rejects`` None: strict) and of
+    :func:`parse_sites` (lenient: bad rows go to ``rejects``)."""
+    rows = _csv_rows(fh)
     if not rows:
-        raise InvalidInputError(path.name, "the CSV file is empty")
+        raise InvalidInputError(name, "the CSV file is empty")
     first = rows[0][1]
     try:
         float(first[0])
@@ -290,11 +382,11 @@ def read_csv_sites(path: Path) -> SiteTable:
         lat, lon = _column(header, _LAT), _column(header, _LON)
         x, y = _column(header, ("x",)), _column(header, ("y",))
         if (lat is None) != (lon is None):
-            raise InvalidInputError(f"{path.name}:{rows[0][0]}",
+            raise InvalidInputError(f"{name}:{rows[0][0]}",
                                     "a latitude column needs a longitude column and back")
         if lat is not None and lon is not None:
             if x is not None or y is not None:
-                raise InvalidInputError(f"{path.name}:{rows[0][0]}", "both lat/lon and x/y "
+                raise InvalidInputError(f"{name}:{rows[0][0]}", "both lat/lon and x/y "
                                         "columns: keep one pair")
             kind, ci, cj = "geo", lat, lon
         elif x is not None and y is not None:
@@ -303,42 +395,50 @@ def read_csv_sites(path: Path) -> SiteTable:
         alt_col = _column(header, ("alt_m",))
         hold_col = _column(header, ("hold_s",))
     if not body:
-        raise InvalidInputError(path.name, "the CSV file has a header but no sites")
+        raise InvalidInputError(name, "the CSV file has a header but no sites")
     names = ("lat", "lon") if kind == "geo" else ("x", "y")
-    coords = np.empty((len(body), 2))
-    alt = np.full(len(body), np.nan)
-    hold = np.full(len(body), np.nan)
-    ids: list[SiteId] = []
-    wheres: list[str] = []
-    for k, (line, r) in enumerate(body):
-        where = f"{path.name}:{line}"
-        wheres.append(where)
+    out = _Rows(kind, rejects, check)
 
-        def cell(col: int, r: list[str] = r, where: str = where) -> str:
+    def read(r: list[str], where: str) -> tuple[float, float, SiteId | None, float, float]:
+        def cell(col: int) -> str:
             if col >= len(r):
                 raise InvalidInputError(where, f"expected at least {col + 1} columns, got "
                                         f"{len(r)}")
             return r[col]
 
-        coords[k, 0] = _number(cell(ci), where, names[0])
-        coords[k, 1] = _number(cell(cj), where, names[1])
+        c0 = _number(cell(ci), where, names[0])
+        c1 = _number(cell(cj), where, names[1])
         if kind == "geo":
-            _check_latlon(coords[k, 0], coords[k, 1], where)
+            _check_latlon(c0, c1, where)
+        sid: SiteId | None = None
         if id_col is not None:
             sid = _csv_id(cell(id_col))
             if sid == "":
                 raise InvalidInputError(where, "empty id")
-            ids.append(sid)
-        if alt_col is not None:
-            alt[k] = _optional(cell(alt_col), where, "alt_m")
+        alt = _optional(cell(alt_col), where, "alt_m") if alt_col is not None else math.nan
+        hold = math.nan
         if hold_col is not None:
-            hold[k] = _optional(cell(hold_col), where, "hold_s")
-            _check_hold(hold[k], where)
-    if id_col is not None:
-        _check_ids(ids, wheres)
-    return SiteTable(coords=coords, kind=kind, ids=ids if id_col is not None else None,
-                     alt_m=alt if alt_col is not None else None,
-                     hold_s=hold if hold_col is not None else None)
+            hold = _optional(cell(hold_col), where, "hold_s")
+            _check_hold(hold, where)
+        return c0, c1, sid, alt, hold
+
+    for k, (line, r) in enumerate(body):
+        where = f"{name}:{line}"
+        out.add(k, where, functools.partial(read, r, where))
+    return out.table(name, id_col is not None, alt_col is not None, hold_col is not None)
+
+
+def read_csv_sites(path: Path) -> SiteTable:
+    """A CSV of sites.
+
+    With a header (case-insensitive): ``lat``/``latitude`` and ``lon``/``lng``/
+    ``longitude`` columns give geographic sites, ``x`` and ``y`` planar ones; optional
+    ``id``, ``alt_m`` (metres above home) and ``hold_s`` columns; a header naming neither
+    pair reads its first two columns as x, y. Without a header the first two columns
+    are x, y. Every error names ``file:line``.
+    """
+    with _open_text(path) as fh:
+        return _csv_table(fh, path.name, None)
 
 
 def read_csv(path: Path) -> np.ndarray:
@@ -356,6 +456,96 @@ def _json_number(val: object, where: str, what: str) -> float:
     return float(val)
 
 
+def _feature_id(f: object) -> object:
+    if not isinstance(f, dict):
+        return None
+    props = f.get("properties")
+    return (props if isinstance(props, dict) else {}).get("id", f.get("id"))
+
+
+def _geojson_table(text: str, name: str, rejects: list[Rejection] | None,
+                   check: SiteCheck | None = None) -> SiteTable:
+    """The GeoJSON reader of :func:`read_geojson_sites` (``rejects`` None: strict) and of
+    :func:`parse_sites` (lenient: bad features go to ``rejects``)."""
+    import geojson
+
+    try:
+        # The positions from json itself: geojson's reader rounds them to 6 decimals
+        # (about 0.1 m). Geometries go through geojson one by one (below), so that one
+        # bad feature is that feature's error, not the file's.
+        raw = json.loads(text)
+    except ValueError as exc:
+        raise InvalidInputError(name, f"not JSON: {exc}") from None
+    kind = raw.get("type") if isinstance(raw, dict) else type(raw).__name__
+    feats = raw.get("features") if isinstance(raw, dict) else None
+    if kind != "FeatureCollection":
+        raise InvalidInputError(name, f"expected a GeoJSON FeatureCollection of "
+                                f"Point features, got {kind!r}")
+    if not isinstance(feats or [], list):
+        raise InvalidInputError(name, f"features must be an array, got "
+                                f"{type(feats).__name__}")
+    if not feats:
+        raise InvalidInputError(name, "the FeatureCollection has no features")
+    out = _Rows("geo", rejects, check)
+    any_alt = any_hold = False
+
+    def read(k: int, where: str) -> tuple[float, float, SiteId | None, float, float]:
+        f = feats[k]
+        raw_geom = f.get("geometry") if isinstance(f, dict) else None
+        got = raw_geom.get("type") if isinstance(raw_geom, dict) else raw_geom
+        try:
+            geom = geojson.GeoJSON.to_instance(raw_geom, strict=True) if got == "Point" \
+                else None
+        except (ValueError, TypeError, AttributeError) as exc:
+            raise InvalidInputError(where, f"invalid Point: {exc}") from None
+        if not isinstance(geom, geojson.Point):
+            raise InvalidInputError(where, f"expected a Point geometry, got {got!r}")
+        if not geom.is_valid:
+            raise InvalidInputError(where, f"invalid Point: {geom.errors()}")
+        assert isinstance(raw_geom, dict)  # geojson made a Point of it
+        pos = raw_geom["coordinates"]
+        lon = _json_number(pos[0], where, "longitude")
+        lat = _json_number(pos[1], where, "latitude")
+        if math.isnan(lon) or math.isnan(lat):
+            raise InvalidInputError(where, "a Point needs a longitude and a latitude")
+        _check_latlon(lat, lon, where)
+        props = f.get("properties") or {}
+        if not isinstance(props, dict):
+            raise InvalidInputError(where, "properties must be an object")
+        sid = props.get("id", f.get("id"))
+        if sid is not None and (isinstance(sid, bool) or not isinstance(sid, int | str)):
+            raise InvalidInputError(where, f"id must be a string or an integer, got {sid!r}")
+        alt = _json_number(props.get("alt_m"), where, "alt_m")
+        hold = _json_number(props.get("hold_s"), where, "hold_s")
+        if not math.isnan(hold):
+            _check_hold(hold, where)
+        return lat, lon, sid, alt, hold
+
+    wheres = [f"{name}:features[{k}]" for k in range(len(feats))]
+    kept: list[int] = []
+    for k, where in enumerate(wheres):
+        before = len(out.coords)
+        out.add(k, where, functools.partial(read, k, where))
+        if len(out.coords) > before:
+            kept.append(k)
+            any_alt = any_alt or not math.isnan(out.alt[-1])
+            any_hold = any_hold or not math.isnan(out.hold[-1])
+    if out.ids and len(out.ids) != len(out.coords):
+        # Ids on some features only: the ones without are rejected (strict: the first).
+        idless = [k for k in kept if _feature_id(feats[k]) is None]
+        for k in idless:
+            out.reject(InvalidInputError(wheres[k], "some features have an id and this "
+                                         "one has none"), k)
+        assert out.rejects is not None
+        out.rejects.sort(key=lambda r: -1 if r.row is None else r.row)
+        gone = set(idless)
+        keep = [i for i, k in enumerate(kept) if k not in gone]
+        out.coords = [out.coords[i] for i in keep]
+        out.alt = [out.alt[i] for i in keep]
+        out.hold = [out.hold[i] for i in keep]
+    return out.table(name, bool(out.ids), any_alt, any_hold)
+
+
 def read_geojson_sites(path: Path) -> SiteTable:
     """A GeoJSON FeatureCollection of Point features: geographic sites.
 
@@ -364,70 +554,39 @@ def read_geojson_sites(path: Path) -> SiteTable:
     coordinate is not read: RFC 7946 makes it a height above the ellipsoid, not above
     home. Errors name ``file:features[k]``.
     """
-    import geojson
-
     with _open_text(path) as fh:
-        text = fh.read()
-    try:
-        doc = geojson.loads(text)
-        # The positions from json itself: geojson's reader rounds them to 6 decimals
-        # (about 0.1 m).
-        raw = json.loads(text)
-    except (json.JSONDecodeError, ValueError) as exc:
-        raise InvalidInputError(path.name, f"not JSON: {exc}") from None
-    if not isinstance(doc, geojson.FeatureCollection):
-        kind = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
-        raise InvalidInputError(path.name, f"expected a GeoJSON FeatureCollection of "
-                                f"Point features, got {kind!r}")
-    feats: list[Any] = list(doc.get("features") or [])
-    if not feats:
-        raise InvalidInputError(path.name, "the FeatureCollection has no features")
-    coords = np.empty((len(feats), 2))
-    alt = np.full(len(feats), np.nan)
-    hold = np.full(len(feats), np.nan)
-    ids: list[SiteId] = []
-    wheres: list[str] = []
-    any_alt = any_hold = False
-    for k, f in enumerate(feats):
-        where = f"{path.name}:features[{k}]"
-        wheres.append(where)
-        geom = f.get("geometry") if isinstance(f, dict) else None
-        if not isinstance(geom, geojson.Point):
-            got = geom.get("type") if isinstance(geom, dict) else geom
-            raise InvalidInputError(where, f"expected a Point geometry, got {got!r}")
-        if not geom.is_valid:
-            raise InvalidInputError(where, f"invalid Point: {geom.errors()}")
-        pos = raw["features"][k]["geometry"]["coordinates"]
-        lon = _json_number(pos[0], where, "longitude")
-        lat = _json_number(pos[1], where, "latitude")
-        if math.isnan(lon) or math.isnan(lat):
-            raise InvalidInputError(where, "a Point needs a longitude and a latitude")
-        _check_latlon(lat, lon, where)
-        coords[k] = (lat, lon)
-        props = f.get("properties") or {}
-        if not isinstance(props, dict):
-            raise InvalidInputError(where, "properties must be an object")
-        sid = props.get("id", f.get("id"))
-        if sid is not None:
-            if isinstance(sid, bool) or not isinstance(sid, int | str):
-                raise InvalidInputError(where, f"id must be a string or an integer, got "
-                                        f"{sid!r}")
-            ids.append(sid)
-        if props.get("alt_m") is not None:
-            any_alt = True
-            alt[k] = _json_number(props["alt_m"], where, "alt_m")
-        if props.get("hold_s") is not None:
-            any_hold = True
-            hold[k] = _json_number(props["hold_s"], where, "hold_s")
-            _check_hold(hold[k], where)
-    if ids and len(ids) != len(feats):
-        missing = next(w for w, f in zip(wheres, feats, strict=True)
-                       if (f.get("properties") or {}).get("id", f.get("id")) is None)
-        raise InvalidInputError(missing, "some features have an id and this one has none")
-    if ids:
-        _check_ids(ids, wheres)
-    return SiteTable(coords=coords, kind="geo", ids=ids or None,
-                     alt_m=alt if any_alt else None, hold_s=hold if any_hold else None)
+        return _geojson_table(fh.read(), path.name, None)
+
+
+def parse_sites(text: str, fmt: Literal["auto", "csv", "geojson"] = "auto", *,
+                name: str = "upload", lenient: bool = False,
+                check: SiteCheck | None = None) -> tuple[SiteTable, list[Rejection]]:
+    """Read CSV or GeoJSON sites from ``text`` (an upload) with the readers of
+    :func:`read_sites` (same rules, same messages; ``name`` stands for the file name).
+
+    ``fmt="auto"``: GeoJSON when the first non-space character is ``{``, else CSV.
+    ``lenient``: a bad row (a bad number, a latitude out of range, missing columns, a
+    duplicate id, a feature that is not a Point, ...) is skipped and recorded as a
+    :class:`Rejection` instead of raising; the table holds the other rows, in order.
+    File-level errors (empty, a header without sites, not JSON, not a FeatureCollection)
+    raise InvalidInputError in both modes, and so does a lenient read with no valid row
+    (naming the first rejection). Strict (the default) raises at the first bad row, and
+    the rejections are always empty. ``check``: see :data:`SiteCheck` (the service
+    passes its request schema's site validation, so a site it would refuse is
+    rejected here with its message).
+    """
+    if fmt not in ("auto", "csv", "geojson"):
+        raise InvalidInputError("format", f"unknown format {fmt!r}; valid: auto, csv, "
+                                "geojson")
+    text = text.removeprefix("\ufeff")
+    if fmt == "auto":
+        fmt = "geojson" if text.lstrip().startswith("{") else "csv"
+    rejects: list[Rejection] | None = [] if lenient else None
+    if fmt == "geojson":
+        table = _geojson_table(text, name, rejects, check)
+    else:
+        table = _csv_table(io.StringIO(text), name, rejects, check)
+    return table, rejects or []
 
 
 def read_sites(path: str | Path, fmt: Format = "auto", instance: int = 0) -> SiteTable:
