@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from typing import Any
 
@@ -34,10 +35,20 @@ def host_solver_params(settings: Any, solver: str, params: dict[str, Any]) -> di
 
 
 class JobCallbacks:
-    """Pipeline callbacks that publish throttled progress and poll the cancel flag."""
+    """Pipeline callbacks that publish throttled progress and the best tour so far, and
+    poll the cancel flag.
+
+    They are :class:`dttgf_core.TourCallbacks`: ``wants_tour`` says yes at most once per
+    ``tour_interval`` seconds (and once more when the decode stage ends, if the last
+    improvement was not published), so the search maps and copies a tour no more often
+    than that, whatever n. A published tour is rotated to start at ``home`` (as the result
+    is), stored by :meth:`JobStore.put_best`, and then announced by a forced progress
+    update with the next ``tour_version``.
+    """
 
     def __init__(self, r: redis.Redis, store: JobStore, job_id: str, time_limit: float,
-                 interval: float, cancel_poll: float) -> None:
+                 interval: float, cancel_poll: float, tour_interval: float = 1.0,
+                 home: int = 0) -> None:
         self.r = r
         self.store = store
         self.job_id = job_id
@@ -51,6 +62,13 @@ class JobCallbacks:
         self._last_poll = 0.0
         self._cancelled = False
         self.lost = False
+        self.tour_interval = tour_interval
+        self.home = home
+        # A retried job goes on from the versions its first attempt published.
+        self.tour_version = store.best_version(job_id)
+        self._last_tour = -math.inf
+        self._unpublished = False  # an improvement with a tour came after the last publish
+        self._final_due = False
 
     def _publish(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -63,7 +81,8 @@ class JobCallbacks:
             frac = max(frac, min(0.99, elapsed / max(self.time_limit, 1e-9)))
         if not self.store.update(self.job_id, progress={
                 "stage": self.stage, "fraction": round(frac, 4),
-                "best_length_m": self.best, "elapsed_s": round(elapsed, 3)}):
+                "best_length_m": self.best, "elapsed_s": round(elapsed, 3),
+                "tour_version": self.tour_version}):
             # Redis lost the job (flushed, restarted empty): nobody can read the result.
             self.lost = True
 
@@ -72,13 +91,41 @@ class JobCallbacks:
         self._publish(force=True)
 
     def on_stage_end(self, stage: str, seconds: float) -> None:
+        if stage == "decode":
+            # The pipeline offers the decoded tour right after: take it unless the last
+            # published tour is the best already.
+            self._final_due = True
         self._publish()
 
     def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
         # Planar sites are metres and geographic ones are projected to metres,
         # so the pipeline's input units are metres (geodesic only at the end).
         self.best = float(length)
+        if stage in ("warmup", "decode"):
+            self._unpublished = True
         self._publish()
+
+    def wants_tour(self) -> bool:
+        if self.lost:
+            return False
+        if self._final_due:
+            return self._unpublished or self.tour_version == 0
+        return time.monotonic() - self._last_tour >= self.tour_interval
+
+    def on_tour(self, stage: str, tour: np.ndarray, length: float) -> None:
+        self._final_due = False
+        self._last_tour = time.monotonic()
+        at = np.flatnonzero(tour == self.home)
+        if at.size:
+            tour = np.roll(tour, -int(at[0]))
+        version = self.tour_version + 1
+        if not self.store.put_best(self.job_id, codec.pack(tour=tour.astype(np.int32)),
+                                   float(length), stage, version):
+            self.lost = True
+            return
+        self.tour_version = version
+        self._unpublished = False
+        self._publish(force=True)
 
     def should_stop(self) -> bool:
         # Polled every few ms while searching: also keeps the fraction moving
@@ -110,11 +157,13 @@ def plan(job_id: str) -> None:
     lease.start()
     t_start = time.monotonic()
     try:
-        result = _run(r, settings, store, job_id, h)
-        store.finish(job_id, result.status, result=result.model_dump(),
+        result, tour_version = _run(r, settings, store, job_id, h)
+        length_m = result.totals.length_m if result.totals is not None else result.length_m
+        store.finish(job_id, result.status, result=result.model_dump(), length_m=length_m,
                      progress={"stage": "done", "fraction": 1.0,
                                "best_length_m": result.length_m,
-                               "elapsed_s": round(time.monotonic() - t_start, 3)})
+                               "elapsed_s": round(time.monotonic() - t_start, 3),
+                               "tour_version": tour_version})
     except Exception as exc:
         log.exception("job %s failed", job_id)
         store.finish(job_id, "failed", error={"type": type(exc).__name__, "message": str(exc)})
@@ -124,7 +173,8 @@ def plan(job_id: str) -> None:
 
 
 def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
-         h: dict[str, Any]) -> PlanResult:
+         h: dict[str, Any]) -> tuple[PlanResult, int]:
+    """The job's result and the last best-tour version its callbacks published."""
     import dttgf_core
 
     params = h["params"]
@@ -142,7 +192,7 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
     hold_s = None if hold is None else np.nan_to_num(np.asarray(hold, dtype=np.float64))
 
     cb = JobCallbacks(r, store, job_id, params["time_limit_s"], settings.progress_interval_s,
-                      settings.cancel_poll_s)
+                      settings.cancel_poll_s, settings.best_tour_interval_s, home)
     try:
         res = dttgf_core.solve(coords, solver=params["solver"], decoder=params["decoder"],
                                warmup=params["warmup"], time_limit=params["time_limit_s"],
@@ -164,7 +214,7 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
     check_cover(res.plan, n)
     routes, totals = route_results(res.plan, raw, is_geo, ids)
     # A cancelled solve still returns its best tour: the job keeps it as its result.
-    return PlanResult(
+    result = PlanResult(
         job_id=job_id, status="cancelled" if res.stats.cancelled else "succeeded",
         tour=[ids[i] for i in tour] if ids else tour.tolist(), tour_indices=tour.tolist(),
         length_m=float(length_m), n_sites=n, solver=res.solver, decoder=res.decoder,
@@ -172,3 +222,4 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
         timings={k: round(v, 6) for k, v in res.timings.items()},
         cache={"triangulation": res.stats.graph_cached, "heatmap": res.stats.heatmap_cached},
         objective=params.get("objective", "min_total"), routes=routes, totals=totals)
+    return result, cb.tour_version

@@ -4,18 +4,24 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Response, status
+from fastapi import APIRouter, Depends, Query, Request, Response, status
+from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import get_service
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import (
+    BestTour,
     Catalog,
     ExportFormat,
+    JobList,
     JobView,
+    ParsedSites,
     PlanRequest,
     PlanResult,
     SubmitResponse,
 )
+from app.service.sites import MEDIA_TYPES as SITE_MEDIA_TYPES
+from app.service.sites import SiteFormat
 from dttgf_core.export import MEDIA_TYPES
 
 router = APIRouter(prefix="/v1")
@@ -35,9 +41,38 @@ def submit_job(req: PlanRequest, response: Response, svc: Service) -> SubmitResp
     return SubmitResponse(job_id=view.job_id, status=view.status)
 
 
+@router.get("/jobs", response_model=JobList, responses={422: PROBLEM, 503: PROBLEM})
+def list_jobs(
+    svc: Service,
+    limit: Annotated[int, Query(ge=1, le=100, description="jobs per page")] = 20,
+    cursor: Annotated[str | None, Query(
+        description="the next_cursor of the previous page (opaque); left out: the "
+        "newest jobs")] = None,
+) -> JobList:
+    """Recent jobs, newest first by created_at, a page at a time. Pages follow each
+    other through next_cursor (null on the last page) and stay stable while new jobs
+    arrive: those come before the first page, never inside the pages already walked.
+    Jobs whose state has expired (result_ttl) are not listed. A malformed cursor is a 422
+    naming cursor."""
+    return svc.list_jobs(limit, cursor)
+
+
 @router.get("/jobs/{job_id}", response_model=JobView, responses={404: PROBLEM, 503: PROBLEM})
 def get_job(job_id: str, svc: Service) -> JobView:
+    """A job's status and progress (progress.tour_version says when GET
+    /v1/jobs/{job_id}/best has a new tour)."""
     return svc.view(job_id)
+
+
+@router.get("/jobs/{job_id}/best", response_model=BestTour,
+            responses={404: PROBLEM, 409: PROBLEM, 503: PROBLEM})
+def get_best_tour(job_id: str, svc: Service) -> BestTour:
+    """The best tour so far, as rows of the request's sites from home: while the job
+    runs, the one its worker published last (at most one a second; its version is
+    progress.tour_version, and length_m is in the planner's metres, projected for lat/lon
+    sites); once it has finished with a result, the result's tour and length_m. 409 while
+    no tour has been published yet, 404 for an unknown job."""
+    return svc.best(job_id)
 
 
 # The files of ?format= (beside the JSON result), for the OpenAPI document.
@@ -87,6 +122,33 @@ def solve_now(req: PlanRequest, svc: Service) -> PlanResult:
     return svc.solve_now(req)
 
 
+_SITE_BODY: dict[str, Any] = {"requestBody": {
+    "required": True, "description": "the site file itself (CSV or GeoJSON text, UTF-8)",
+    "content": {mt: {"schema": {"type": "string"}} for mt in SITE_MEDIA_TYPES}}}
+
+
+@router.post("/sites/parse", response_model=ParsedSites, openapi_extra=_SITE_BODY,
+             responses={400: PROBLEM, 413: PROBLEM, 415: PROBLEM, 422: PROBLEM})
+async def parse_sites(
+    request: Request, svc: Service,
+    format: Annotated[SiteFormat, Query(
+        description="csv, geojson, or auto: GeoJSON when the first non-space character "
+        "is {, else CSV")] = "auto",
+) -> ParsedSites:
+    """Read a site file with the planner's own readers: a CSV (lat,lon or x,y columns;
+    optional id, alt_m, hold_s) or a GeoJSON FeatureCollection of Points, sent as the body
+    (text/csv, text/plain, application/json or application/geo+json; not a form upload).
+    Bad rows are skipped and listed in rejected (the first 100; n_rejected counts all) with
+    the reason a job would give, including the checks of a PlanRequest's sites; the valid
+    sites come back ready to send as a PlanRequest's sites. A file that cannot be read, or
+    holds no valid site, is a 422 naming the place; more sites than a job may have is a
+    413."""
+    body = await request.body()
+    return await run_in_threadpool(svc.parse_sites, body, format,
+                                   request.headers.get("content-type"))
+
+
 @router.get("/solvers", response_model=Catalog)
 def list_solvers() -> Catalog:
+    """Every registered solver and decoder with its parameters and defaults."""
     return catalog()

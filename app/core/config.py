@@ -45,6 +45,9 @@ class Settings(BaseSettings):
     result_ttl_s: int = Field(7 * 24 * 3600, ge=1)
     pending_ttl_s: int = Field(2 * 24 * 3600, ge=60)
     progress_interval_s: float = Field(0.25, gt=0)
+    # A running job publishes its best tour so far (GET /v1/jobs/{id}/best) at most
+    # this often: a tour is O(n) bytes, a progress update a few dozen.
+    best_tour_interval_s: float = Field(1.0, gt=0)
     cancel_poll_s: float = Field(0.1, gt=0)
     # A running job whose worker stops renewing its lease for this long is
     # presumed dead: it is retried once, then failed.

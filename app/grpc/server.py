@@ -26,7 +26,16 @@ from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.service.errors import field_path, grpc_code_name
 from app.service.jobs import PlannerService, catalog
-from app.service.schemas import TERMINAL, JobView, PlanRequest, PlanResult, RouteResult
+from app.service.schemas import (
+    TERMINAL,
+    BestTour,
+    JobList,
+    JobSummary,
+    JobView,
+    PlanRequest,
+    PlanResult,
+    RouteResult,
+)
 from app.service.store import connect
 from dttgf_core.errors import DTTGFError, InvalidInputError
 
@@ -113,13 +122,38 @@ def route_msg(r: RouteResult) -> pb.Route:
 
 def job_msg(v: JobView) -> pb.Job:
     p = v.progress
-    prog = pb.Progress(stage=p.stage or "", fraction=p.fraction, elapsed_s=p.elapsed_s)
+    prog = pb.Progress(stage=p.stage or "", fraction=p.fraction, elapsed_s=p.elapsed_s,
+                       tour_version=p.tour_version)
     if p.best_length_m is not None:
         prog.best_length_m = p.best_length_m
     return pb.Job(job_id=v.job_id, status=_STATUS[v.status], progress=prog,
                   error_type=v.error.type if v.error else "",
                   error_message=v.error.message if v.error else "",
                   n_sites=v.n_sites or 0, attempts=v.attempts)
+
+
+def best_msg(b: BestTour) -> pb.BestTour:
+    msg = pb.BestTour(job_id=b.job_id, status=_STATUS[b.status], version=b.version,
+                      stage=b.stage or "", tour_indices=b.tour_indices)
+    if b.length_m is not None:
+        msg.length_m = b.length_m
+    return msg
+
+
+def summary_msg(s: JobSummary) -> pb.JobSummary:
+    msg = pb.JobSummary(job_id=s.job_id, status=_STATUS[s.status], n_sites=s.n_sites,
+                        kind=s.kind, solver=s.solver, decoder=s.decoder,
+                        objective=s.objective, created_at=s.created_at)
+    for name in ("n_vehicles", "finished_at", "length_m"):
+        val = getattr(s, name)
+        if val is not None:
+            setattr(msg, name, val)
+    return msg
+
+
+def jobs_msg(page: JobList) -> pb.ListJobsResponse:
+    return pb.ListJobsResponse(jobs=[summary_msg(s) for s in page.jobs],
+                               next_cursor=page.next_cursor or "")
 
 
 def result_msg(r: PlanResult, file: Export | None = None) -> pb.PlanResult:
@@ -200,6 +234,15 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
 
         return pb.ListSolversResponse(solvers=info(cat.solvers), decoders=info(cat.decoders))
 
+    @_mapped
+    def GetBestTour(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.BestTour:
+        return best_msg(self.svc.best(request.job_id))
+
+    @_mapped
+    def ListJobs(self, request: pb.ListJobsRequest,
+                 context: grpc.ServicerContext) -> pb.ListJobsResponse:
+        return jobs_msg(self.svc.list_jobs(request.limit or 20, request.cursor or None))
+
     def WatchJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> Iterator[pb.JobUpdate]:
         # A generator cannot use the decorator's abort-on-return path for the
         # first error, so map it here.
@@ -212,7 +255,7 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
             except DTTGFError as exc:
                 context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
             key = (view.status, view.progress.stage, view.progress.fraction,
-                   view.progress.best_length_m)
+                   view.progress.best_length_m, view.progress.tour_version)
             if key != last:
                 last = key
                 yield pb.JobUpdate(job=job_msg(view))

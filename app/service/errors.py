@@ -37,6 +37,23 @@ class ResultNotReadyError(DTTGFError):
         super().__init__(f"{msg}: {reason}" if reason else msg)
 
 
+class BestTourNotReadyError(ResultNotReadyError):
+    """No best tour was published yet (GET /v1/jobs/{id}/best): 409 like a result
+    that is not ready."""
+
+    def __init__(self, job_id: str, status: str) -> None:
+        self.job_id = job_id
+        self.status = status
+        DTTGFError.__init__(
+            self, f"job {job_id} is {status}; no best tour has been published yet "
+            "(its worker publishes one once the search has a tour: fetch it again when "
+            "progress.tour_version > 0)")
+
+
+class UnsupportedMediaTypeError(BadRequestError):
+    """The body's Content-Type is not one the endpoint reads."""
+
+
 class ServiceUnavailableError(DTTGFError):
     """Redis is unreachable, or no worker answered in time."""
 
@@ -44,6 +61,7 @@ class ServiceUnavailableError(DTTGFError):
 _HTTP: list[tuple[type[BaseException], int]] = [
     (TooLargeError, 413),
     (InvalidInputError, 422),
+    (UnsupportedMediaTypeError, 415),
     (BadRequestError, 400),
     (JobNotFoundError, 404),
     (ResultNotReadyError, 409),
@@ -59,7 +77,8 @@ _GRPC: list[tuple[type[BaseException], str]] = [
 ]
 
 TITLES = {400: "Bad request", 404: "Not found", 409: "Conflict", 413: "Too large",
-          422: "Invalid input", 503: "Service unavailable", 500: "Internal error"}
+          415: "Unsupported media type", 422: "Invalid input", 503: "Service unavailable",
+          500: "Internal error"}
 
 
 def http_status(exc: BaseException) -> int:
@@ -81,10 +100,11 @@ def error_field(exc: BaseException) -> str | None:
 
 
 def field_path(loc: tuple | list) -> str:
-    """A pydantic error location as a field path: ("body", "sites", 3, "lat") -> sites[3].lat."""
+    """A pydantic error location as a field path: ("body", "sites", 3, "lat") -> sites[3].lat,
+    ("query", "limit") -> limit (query parameters are named as the service names them)."""
     out = ""
-    for p in loc:
-        if p == "body" and not out:
+    for k, p in enumerate(loc):
+        if k == 0 and p in ("body", "query"):
             continue
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
     return out or "body"

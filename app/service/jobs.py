@@ -25,7 +25,13 @@ from rq import Queue
 
 from app.core.config import Settings
 from app.service import codec
-from app.service.errors import JobLostError, ResultNotReadyError, ServiceUnavailableError
+from app.service.errors import (
+    BestTourNotReadyError,
+    JobLostError,
+    ResultNotReadyError,
+    ServiceUnavailableError,
+)
+from app.service.listing import list_jobs
 from app.service.plans import (
     job_fleet,
     name_site,
@@ -35,20 +41,27 @@ from app.service.plans import (
 )
 from app.service.schemas import (
     TERMINAL,
+    BestTour,
     Catalog,
     ErrorInfo,
+    JobList,
     JobView,
+    ParsedSites,
     PlanRequest,
     PlanResult,
     Progress,
     SolverInfo,
 )
+from app.service.sites import SiteFormat, check_media_type, parse_upload
 from app.service.store import (
     RUNNING,
     JobStore,
     as_bytes,
+    as_text,
+    best_key,
     cancel_key,
     job_key,
+    jobs_key,
     sites_key,
     workers_alive,
 )
@@ -200,6 +213,7 @@ class PlannerService:
         now = time.time()
         ttl = self.settings.pending_ttl_s
         queue = self.sync_queue if sync else self.queue
+        index = jobs_key()
         try:
             p = self.r.pipeline()
             p.set(sites_key(job_id), codec.pack(coords=coords, **extras), ex=ttl)
@@ -209,11 +223,60 @@ class PlannerService:
                 "rq_job": rq_job_id(job_id, 0),
                 "params": _json(params), "ids": _json(ids), "progress": _json({})})
             p.expire(job_key(job_id), ttl)
+            # The jobs index (GET /v1/jobs), in the same transaction as the hash; members
+            # older than any job can live are trimmed here, expired ones while listing.
+            p.zadd(index, {job_id: now})
+            p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
             p.execute()
             enqueue(self.r, self.settings, job_id, queue.name, params)
         except redis.RedisError as exc:
             raise ServiceUnavailableError(f"redis: {exc}") from None
         return job_id, params
+
+    def max_job_age_s(self) -> float:
+        """The longest a job's hash lives after its submit: queued and running under
+        ``pending_ttl_s``, then ``result_ttl_s`` from its end."""
+        return float(self.settings.pending_ttl_s + self.settings.result_ttl_s)
+
+    def list_jobs(self, limit: int = 20, cursor: str | None = None, *,
+                  owner: str | None = None) -> JobList:
+        """Recent jobs, newest first, ``limit`` (1..100) a page; ``cursor``: the
+        ``next_cursor`` of the previous page (opaque; malformed: InvalidInputError naming
+        ``cursor``). ``owner`` is the seam for API keys (another issue): the jobs of one
+        owner will come from that owner's index (:func:`app.service.store.jobs_key`)."""
+        try:
+            return list_jobs(self.r, jobs_key(owner), limit, cursor)
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+
+    def best(self, job_id: str) -> BestTour:
+        """The best tour so far: the result's once the job has one, else the one its
+        worker published last (BestTourNotReadyError, 409, before the first)."""
+        h = self.store.get(job_id)
+        try:
+            raw = self.r.hgetall(best_key(job_id))
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        best = {as_text(k): v for k, v in raw.items()}
+        version = int(as_text(best["version"])) if "version" in best else 0
+        res = h.get("result")
+        if h["status"] in TERMINAL and res is not None:
+            return BestTour(job_id=job_id, status=h["status"], version=version or 1,
+                            stage="done", length_m=res["length_m"],
+                            tour_indices=res["tour_indices"])
+        if "tour" not in best:
+            raise BestTourNotReadyError(job_id, h["status"])
+        tour = codec.unpack(as_bytes(best["tour"]))["tour"]
+        return BestTour(job_id=job_id, status=h["status"], version=version,
+                        stage=as_text(best["stage"]) or None,
+                        length_m=float(as_text(best["length"])),
+                        tour_indices=tour.tolist())
+
+    def parse_sites(self, body: bytes, fmt: SiteFormat = "auto",
+                    content_type: str | None = None) -> ParsedSites:
+        """A site file read as a job would read it (:mod:`app.service.sites`)."""
+        check_media_type(content_type)
+        return parse_upload(body, fmt, max_sites=self.settings.max_sites)
 
     def view(self, job_id: str) -> JobView:
         h = self.store.get(job_id)

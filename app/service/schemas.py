@@ -238,6 +238,9 @@ class Progress(BaseModel):
     fraction: float = 0.0
     best_length_m: float | None = None
     elapsed_s: float = 0.0
+    tour_version: int = Field(
+        0, description="increments each time a new best tour is published; fetch GET "
+        "/v1/jobs/{job_id}/best when it changes")
 
 
 class ErrorInfo(BaseModel):
@@ -317,6 +320,72 @@ class PlanResult(BaseModel):
         default_factory=list, description="the plan, ordered by vehicle then sortie: "
         "without vehicles one closed route from home (the tour)")
     totals: Totals | None = None
+
+
+class BestTour(BaseModel):
+    """The best tour of a job so far (GET /v1/jobs/{job_id}/best)."""
+
+    job_id: str
+    status: JobStatus
+    version: int = Field(description="the published tour's version (progress.tour_version "
+                         "when it was published); a finished job's tour is its result, with "
+                         "the last published version, or 1 if none was published")
+    stage: str | None = Field(None, description="the stage that found it (warmup, decode); "
+                              "done: the job's result")
+    length_m: float | None = Field(
+        None, description="its closed length in the planner's units: metres, on the "
+        "projection of lat/lon sites while the job runs (the result's geodesic "
+        "length_m once it has finished)")
+    tour_indices: list[int] = Field(description="0-based rows of the request's sites, in "
+                                    "visiting order, starting at home")
+
+
+class JobSummary(BaseModel):
+    """One job of GET /v1/jobs."""
+
+    job_id: str
+    status: JobStatus
+    n_sites: int
+    kind: Literal["geo", "planar"]
+    solver: str
+    decoder: str
+    objective: str
+    n_vehicles: int | None = Field(None, description="the sum of the vehicle types' "
+                                   "counts; null for a request without vehicles")
+    created_at: float
+    finished_at: float | None = None
+    length_m: float | None = Field(None, description="the result's totals.length_m (else "
+                                   "its length_m), once it has one")
+
+
+class JobList(BaseModel):
+    jobs: list[JobSummary] = Field(description="newest first (by created_at)")
+    next_cursor: str | None = Field(None, description="pass as cursor for the next page; "
+                                    "null on the last page")
+
+
+class SiteRejection(BaseModel):
+    field: str = Field(description="where, as the strict readers name it: upload:LINE "
+                       "(CSV, 1-based line) or upload:features[K] (GeoJSON)")
+    row: int | None = Field(None, description="the 0-based data row (CSV: records after "
+                            "the header, blank lines not counted; GeoJSON: the feature)")
+    detail: str
+
+
+# At most this many rejections are listed in ParsedSites (n_rejected counts them all).
+MAX_REJECTIONS_LISTED = 100
+
+
+class ParsedSites(BaseModel):
+    """A site file read by the service's readers (POST /v1/sites/parse)."""
+
+    kind: Literal["geo", "planar"]
+    n: int = Field(description="the valid sites")
+    sites: list[Site] = Field(description="the valid sites, in file order, as a "
+                              "PlanRequest's sites")
+    rejected: list[SiteRejection] = Field(
+        description=f"the rows skipped and why (the first {MAX_REJECTIONS_LISTED})")
+    n_rejected: int
 
 
 class SolverInfo(BaseModel):

@@ -2,8 +2,11 @@
 
 Every Redis key of the service is spelled here and only here. A job lives in
 the hash ``dttgf:job:<id>`` (status, timestamps, progress, the request's
-parameters, the queue it was sent to, the result) beside
-``dttgf:job:<id>:sites`` (the site coordinates, binary). Running jobs are in
+parameters, the queue it was sent to, the result and its ``length_m``) beside
+``dttgf:job:<id>:sites`` (the site coordinates, binary) and, once its worker published
+one, ``dttgf:job:<id>:best`` (the best tour so far: a hash of ``tour``, binary, its
+``length``, ``stage`` and ``version``). Every job is in the sorted set ``dttgf:jobs``
+(score: its ``created_at``), the index of ``GET /v1/jobs``. Running jobs are in
 the set ``dttgf:running`` and hold a lease key renewed by their worker;
 workers announce themselves with ``dttgf:worker:<name>`` keys. The stage
 caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
@@ -23,6 +26,17 @@ from app.core.config import Settings
 from app.service.errors import JobLostError, JobNotFoundError, ServiceUnavailableError
 
 RUNNING = "dttgf:running"
+# The index of every job, newest last by score = created_at (GET /v1/jobs).
+JOBS = "dttgf:jobs"
+
+
+def jobs_key(owner: str | None = None) -> str:
+    """The sorted set that lists ``owner``'s jobs. API keys (another issue) will list
+    each owner's jobs from an index of its own, written beside :data:`JOBS` at submit;
+    until then every job is in the one index and ``owner`` must be None."""
+    if owner is not None:
+        raise NotImplementedError("jobs have no owner yet (API keys)")
+    return JOBS
 
 
 def job_key(job_id: str) -> str:
@@ -31,6 +45,11 @@ def job_key(job_id: str) -> str:
 
 def sites_key(job_id: str) -> str:
     return f"dttgf:job:{job_id}:sites"
+
+
+def best_key(job_id: str) -> str:
+    """The best tour so far that the job's worker published (a hash)."""
+    return f"dttgf:job:{job_id}:best"
 
 
 def cancel_key(job_id: str) -> str:
@@ -92,6 +111,16 @@ def _decode(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
     return out
 
 
+# The best tour: written only while the job's hash exists, and living as long as it.
+_PUT_BEST = """
+if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+redis.call('DEL', KEYS[2])
+redis.call('HSET', KEYS[2], unpack(ARGV))
+local ttl = redis.call('PTTL', KEYS[1])
+if ttl > 0 then redis.call('PEXPIRE', KEYS[2], ttl) end
+return 1
+"""
+
 # HSET only when the hash exists, in one step (a check then a write could race a flush).
 _HSET_EXISTING = """
 if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
@@ -118,6 +147,7 @@ class JobStore:
         self.r = r
         self.settings = settings
         self._hset_existing = r.register_script(_HSET_EXISTING)
+        self._put_best = r.register_script(_PUT_BEST)
 
     def get(self, job_id: str) -> dict[str, Any]:
         try:
@@ -136,6 +166,20 @@ class JobStore:
         hash is gone: a write must never bring back a job as a shell of a few fields."""
         return bool(self._hset_existing(keys=[job_key(job_id)], args=_flat(_encode(fields))))
 
+    def put_best(self, job_id: str, tour: bytes, length: float, stage: str,
+                 version: int) -> bool:
+        """Replace the job's best tour (``tour``: :func:`app.service.codec.pack` bytes,
+        ``length`` in metres) with the same TTL as its hash. Returns False, writing
+        nothing, when the hash is gone."""
+        args: list[EncodableT] = ["tour", tour, "length", repr(float(length)),
+                                  "stage", stage, "version", str(int(version))]
+        return bool(self._put_best(keys=[job_key(job_id), best_key(job_id)], args=args))
+
+    def best_version(self, job_id: str) -> int:
+        """The version of the job's published best tour (0: none)."""
+        raw = self.r.hget(best_key(job_id), "version")
+        return int(as_text(raw)) if raw is not None else 0
+
     def start(self, job_id: str, worker: str, attempts: int) -> None:
         """Mark the job running on ``worker`` (its lease is the worker's to keep)."""
         fields: dict[FieldT, EncodableT] = {"status": "running", "started_at": str(time.time()),
@@ -153,7 +197,7 @@ class JobStore:
         enc.update(status=status, finished_at=str(time.time()))
         p = self.r.pipeline()
         self._hset_existing(keys=[job_key(job_id)], args=_flat(enc), client=p)
-        for key in (job_key(job_id), sites_key(job_id)):
+        for key in (job_key(job_id), sites_key(job_id), best_key(job_id)):
             p.expire(key, ttl)
         p.delete(cancel_key(job_id), lease_key(job_id))
         p.srem(RUNNING, job_id)

@@ -97,16 +97,18 @@ class PlanRequest(_message.Message):
     def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ..., deterministic: _Optional[bool] = ..., vehicles: _Optional[_Iterable[_Union[Vehicle, _Mapping]]] = ..., objective: _Optional[str] = ...) -> None: ...
 
 class Progress(_message.Message):
-    __slots__ = ("stage", "fraction", "best_length_m", "elapsed_s")
+    __slots__ = ("stage", "fraction", "best_length_m", "elapsed_s", "tour_version")
     STAGE_FIELD_NUMBER: _ClassVar[int]
     FRACTION_FIELD_NUMBER: _ClassVar[int]
     BEST_LENGTH_M_FIELD_NUMBER: _ClassVar[int]
     ELAPSED_S_FIELD_NUMBER: _ClassVar[int]
+    TOUR_VERSION_FIELD_NUMBER: _ClassVar[int]
     stage: str
     fraction: float
     best_length_m: float
     elapsed_s: float
-    def __init__(self, stage: _Optional[str] = ..., fraction: _Optional[float] = ..., best_length_m: _Optional[float] = ..., elapsed_s: _Optional[float] = ...) -> None: ...
+    tour_version: int
+    def __init__(self, stage: _Optional[str] = ..., fraction: _Optional[float] = ..., best_length_m: _Optional[float] = ..., elapsed_s: _Optional[float] = ..., tour_version: _Optional[int] = ...) -> None: ...
 
 class Job(_message.Message):
     __slots__ = ("job_id", "status", "progress", "error_type", "error_message", "n_sites", "attempts")
@@ -242,6 +244,64 @@ class PlanResult(_message.Message):
     objective: str
     file: File
     def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ..., deterministic: _Optional[bool] = ..., routes: _Optional[_Iterable[_Union[Route, _Mapping]]] = ..., totals: _Optional[_Union[Totals, _Mapping]] = ..., objective: _Optional[str] = ..., file: _Optional[_Union[File, _Mapping]] = ...) -> None: ...
+
+class BestTour(_message.Message):
+    __slots__ = ("job_id", "status", "version", "stage", "length_m", "tour_indices")
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    STAGE_FIELD_NUMBER: _ClassVar[int]
+    LENGTH_M_FIELD_NUMBER: _ClassVar[int]
+    TOUR_INDICES_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    status: JobStatus
+    version: int
+    stage: str
+    length_m: float
+    tour_indices: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., version: _Optional[int] = ..., stage: _Optional[str] = ..., length_m: _Optional[float] = ..., tour_indices: _Optional[_Iterable[int]] = ...) -> None: ...
+
+class ListJobsRequest(_message.Message):
+    __slots__ = ("limit", "cursor")
+    LIMIT_FIELD_NUMBER: _ClassVar[int]
+    CURSOR_FIELD_NUMBER: _ClassVar[int]
+    limit: int
+    cursor: str
+    def __init__(self, limit: _Optional[int] = ..., cursor: _Optional[str] = ...) -> None: ...
+
+class JobSummary(_message.Message):
+    __slots__ = ("job_id", "status", "n_sites", "kind", "solver", "decoder", "objective", "n_vehicles", "created_at", "finished_at", "length_m")
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    N_SITES_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    SOLVER_FIELD_NUMBER: _ClassVar[int]
+    DECODER_FIELD_NUMBER: _ClassVar[int]
+    OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
+    N_VEHICLES_FIELD_NUMBER: _ClassVar[int]
+    CREATED_AT_FIELD_NUMBER: _ClassVar[int]
+    FINISHED_AT_FIELD_NUMBER: _ClassVar[int]
+    LENGTH_M_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    status: JobStatus
+    n_sites: int
+    kind: str
+    solver: str
+    decoder: str
+    objective: str
+    n_vehicles: int
+    created_at: float
+    finished_at: float
+    length_m: float
+    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., n_sites: _Optional[int] = ..., kind: _Optional[str] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., objective: _Optional[str] = ..., n_vehicles: _Optional[int] = ..., created_at: _Optional[float] = ..., finished_at: _Optional[float] = ..., length_m: _Optional[float] = ...) -> None: ...
+
+class ListJobsResponse(_message.Message):
+    __slots__ = ("jobs", "next_cursor")
+    JOBS_FIELD_NUMBER: _ClassVar[int]
+    NEXT_CURSOR_FIELD_NUMBER: _ClassVar[int]
+    jobs: _containers.RepeatedCompositeFieldContainer[JobSummary]
+    next_cursor: str
+    def __init__(self, jobs: _Optional[_Iterable[_Union[JobSummary, _Mapping]]] = ..., next_cursor: _Optional[str] = ...) -> None: ...
 
 class ListSolversRequest(_message.Message):
     __slots__ = ()

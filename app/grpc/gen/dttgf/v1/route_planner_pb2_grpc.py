@@ -69,6 +69,16 @@ class RoutePlannerStub:
                 request_serializer=dttgf_dot_v1_dot_route__planner__pb2.ListSolversRequest.SerializeToString,
                 response_deserializer=dttgf_dot_v1_dot_route__planner__pb2.ListSolversResponse.FromString,
                 _registered_method=True)
+        self.GetBestTour = channel.unary_unary(
+                '/dttgf.v1.RoutePlanner/GetBestTour',
+                request_serializer=dttgf_dot_v1_dot_route__planner__pb2.JobRef.SerializeToString,
+                response_deserializer=dttgf_dot_v1_dot_route__planner__pb2.BestTour.FromString,
+                _registered_method=True)
+        self.ListJobs = channel.unary_unary(
+                '/dttgf.v1.RoutePlanner/ListJobs',
+                request_serializer=dttgf_dot_v1_dot_route__planner__pb2.ListJobsRequest.SerializeToString,
+                response_deserializer=dttgf_dot_v1_dot_route__planner__pb2.ListJobsResponse.FromString,
+                _registered_method=True)
 
 
 class RoutePlannerServicer:
@@ -118,6 +128,20 @@ class RoutePlannerServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def GetBestTour(self, request, context):
+        """The best tour so far; FAILED_PRECONDITION while none has been published.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def ListJobs(self, request, context):
+        """Recent jobs, newest first, a page at a time (a malformed cursor: INVALID_ARGUMENT).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_RoutePlannerServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -155,6 +179,16 @@ def add_RoutePlannerServicer_to_server(servicer, server):
                     servicer.ListSolvers,
                     request_deserializer=dttgf_dot_v1_dot_route__planner__pb2.ListSolversRequest.FromString,
                     response_serializer=dttgf_dot_v1_dot_route__planner__pb2.ListSolversResponse.SerializeToString,
+            ),
+            'GetBestTour': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetBestTour,
+                    request_deserializer=dttgf_dot_v1_dot_route__planner__pb2.JobRef.FromString,
+                    response_serializer=dttgf_dot_v1_dot_route__planner__pb2.BestTour.SerializeToString,
+            ),
+            'ListJobs': grpc.unary_unary_rpc_method_handler(
+                    servicer.ListJobs,
+                    request_deserializer=dttgf_dot_v1_dot_route__planner__pb2.ListJobsRequest.FromString,
+                    response_serializer=dttgf_dot_v1_dot_route__planner__pb2.ListJobsResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -346,6 +380,60 @@ class RoutePlanner:
             '/dttgf.v1.RoutePlanner/ListSolvers',
             dttgf_dot_v1_dot_route__planner__pb2.ListSolversRequest.SerializeToString,
             dttgf_dot_v1_dot_route__planner__pb2.ListSolversResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetBestTour(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/dttgf.v1.RoutePlanner/GetBestTour',
+            dttgf_dot_v1_dot_route__planner__pb2.JobRef.SerializeToString,
+            dttgf_dot_v1_dot_route__planner__pb2.BestTour.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ListJobs(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/dttgf.v1.RoutePlanner/ListJobs',
+            dttgf_dot_v1_dot_route__planner__pb2.ListJobsRequest.SerializeToString,
+            dttgf_dot_v1_dot_route__planner__pb2.ListJobsResponse.FromString,
             options,
             channel_credentials,
             insecure,

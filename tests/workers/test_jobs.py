@@ -1,0 +1,89 @@
+"""JobCallbacks publish the best tour so far: throttled, rotated to home, versioned,
+with the job's TTL, and once more when the decode stage ends (real Redis)."""
+
+from __future__ import annotations
+
+import json
+import uuid
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import redis
+
+from app.service import codec
+from app.service.store import JobStore, as_bytes, as_text, best_key, job_key
+from dttgf_core.callbacks import TourCallbacks
+from tests.app.conftest import REDIS_URL, make_settings
+from workers.jobs import JobCallbacks
+
+
+@pytest.fixture()
+def job() -> Iterator[tuple[redis.Redis, JobStore, str]]:
+    r = redis.Redis.from_url(REDIS_URL)
+    try:
+        r.ping()
+    except redis.ConnectionError as exc:
+        pytest.fail(f"these tests need a real Redis at {REDIS_URL}: {exc}")
+    job_id = uuid.uuid4().hex
+    r.hset(job_key(job_id), mapping={"status": "running", "params": "{}"})
+    r.expire(job_key(job_id), 500)
+    yield r, JobStore(r, make_settings()), job_id
+    r.delete(job_key(job_id), best_key(job_id))
+
+
+def _callbacks(r: redis.Redis, store: JobStore, job_id: str, home: int = 2) -> JobCallbacks:
+    return JobCallbacks(r, store, job_id, time_limit=5.0, interval=0.01, cancel_poll=0.1,
+                        tour_interval=1000.0, home=home)
+
+
+def _best(r: redis.Redis, job_id: str) -> dict[str, object]:
+    raw = {as_text(k): v for k, v in r.hgetall(best_key(job_id)).items()}
+    return {"tour": codec.unpack(as_bytes(raw["tour"]))["tour"].tolist(),
+            "version": int(raw["version"]), "stage": as_text(raw["stage"]),
+            "length": float(raw["length"])}
+
+
+def _progress(r: redis.Redis, job_id: str) -> dict:
+    return json.loads(r.hget(job_key(job_id), "progress") or "{}")
+
+
+def test_tours_are_throttled_rotated_versioned_and_final(job) -> None:
+    r, store, job_id = job
+    cb = _callbacks(r, store, job_id)
+    assert isinstance(cb, TourCallbacks)
+    cb.on_stage_start("decode")
+    cb.on_improvement("decode", 10.0, 0.1)
+    assert cb.wants_tour()  # the first tour is always wanted
+    cb.on_tour("decode", np.array([0, 1, 2, 3], dtype=np.int32), 10.0)
+    assert _best(r, job_id) == {"tour": [2, 3, 0, 1], "version": 1, "stage": "decode",
+                                "length": 10.0}
+    assert _progress(r, job_id)["tour_version"] == 1
+    # The best tour lives as long as the job's hash.
+    assert abs(r.ttl(best_key(job_id)) - r.ttl(job_key(job_id))) <= 1
+    # Within the interval: not wanted, so the search maps no tour.
+    cb.on_improvement("decode", 9.0, 0.2)
+    assert not cb.wants_tour()
+    # The decode stage ends with an improvement unpublished: the final tour is wanted.
+    cb.on_stage_end("decode", 1.0)
+    assert cb.wants_tour()
+    cb.on_tour("decode", np.array([3, 2, 1, 0], dtype=np.int32), 9.0)
+    assert _best(r, job_id)["version"] == 2 and _best(r, job_id)["tour"] == [2, 1, 0, 3]
+    assert _progress(r, job_id)["tour_version"] == 2
+    # A retry goes on from the published versions; with nothing new the decode end
+    # wants no tour.
+    again = _callbacks(r, store, job_id)
+    assert again.tour_version == 2
+    again.on_stage_end("decode", 1.0)
+    assert not again.wants_tour()
+
+
+def test_a_lost_job_gets_no_tour_and_stops(job) -> None:
+    r, store, job_id = job
+    cb = _callbacks(r, store, job_id, home=0)
+    r.delete(job_key(job_id))
+    assert cb.wants_tour()
+    cb.on_tour("decode", np.arange(4, dtype=np.int32), 3.0)
+    assert cb.lost and cb.should_stop() and cb.tour_version == 0
+    assert not r.exists(best_key(job_id)) and not r.exists(job_key(job_id))
+    assert not cb.wants_tour()
