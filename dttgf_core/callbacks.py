@@ -44,7 +44,8 @@ class TourCallbacks(Callbacks, Protocol):
     (duplicates right after their representative, as in the final tour), not repeating
     its start, and not yet rotated to start at home. It is a fresh array the callback
     may keep. ``length`` is its closed length in input units. The stages that report
-    tours are the warm-up and the decoder; the routing stage reports lengths only.
+    tours are the warm-up and the decoder; the routing stage reports lengths only
+    (docs/decisions.md §17).
     """
 
     def wants_tour(self) -> bool: ...

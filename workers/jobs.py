@@ -43,7 +43,7 @@ class JobCallbacks:
     improvement was not published), so the search maps and copies a tour no more often
     than that, whatever n. A published tour is rotated to start at ``home`` (as the result
     is), stored by :meth:`JobStore.put_best`, and then announced by a forced progress
-    update with the next ``tour_version``.
+    update with the next ``tour_version`` (docs/decisions.md §17).
     """
 
     def __init__(self, r: redis.Redis, store: JobStore, job_id: str, time_limit: float,

@@ -5,7 +5,8 @@ A page is read newest first from the index, then one pipelined HMGET of the few 
 summary needs per job (never a job's whole hash: a result can be megabytes). Members whose
 job hash has expired are skipped and removed from the index as they are met. The cursor is
 the last listed job's (score, id), so a page starts right after it whatever was submitted
-since: new jobs come before the first page, never inside the pages a client walks.
+since: new jobs come before the first page, never inside the pages a client walks
+(docs/decisions.md §17).
 """
 
 from __future__ import annotations
