@@ -37,6 +37,8 @@ TAGS = [
     {"name": "jobs", "description": "Submit planning jobs, watch their progress, fetch "
      "their results and mission files, cancel them."},
     {"name": "plans", "description": "Plan a small site set synchronously."},
+    {"name": "sites", "description": "Read a CSV or GeoJSON site file into a request's "
+     "sites, with every rejected row and why."},
     {"name": "catalog", "description": "The sub-solvers and decoders this server offers, "
      "with their parameters."},
     {"name": "health", "description": "Liveness and readiness probes."},

@@ -48,6 +48,7 @@ MEANINGS: dict[int, str] = {
     405: "the path does not take this method",
     409: "the job has no result (or tour) yet, or it failed",
     413: "the body, or the site count, exceeds the server's limit",
+    415: "the body's content type is not one this operation reads",
     422: "a field is invalid: detail and field name it (and the site)",
     503: "Redis is unreachable or no worker is alive; retry later",
 }
