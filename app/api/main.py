@@ -9,6 +9,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.api.console import mount_console
 from app.api.deps import get_service
 from app.api.routes import router
 from app.core.config import Settings, get_settings
@@ -68,6 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Plans closed patrol tours over large site sets with DTTGF.")
     app.state.settings = settings
     app.include_router(router)
+    mount_console(app, settings)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
 
     @app.exception_handler(DTTGFError)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -67,6 +67,25 @@ class Settings(BaseSettings):
     # package). Only the host chooses files: clients cannot pass a path.
     pomo_checkpoint: str | None = None
     gcn_checkpoint: str | None = None
+
+    # The web console (served by the API at /). No base map by default, so the console
+    # works offline; a {z}/{x}/{y} tile URL template (e.g.
+    # https://tile.openstreetmap.org/{z}/{x}/{y}.png) adds one under geographic sites,
+    # for hosts whose browsers reach that server. The attribution is shown on the map.
+    tile_url: str | None = None
+    tile_attribution: str | None = None
+
+    @field_validator("tile_url")
+    @classmethod
+    def _tile_template(cls, v: str | None) -> str | None:
+        if not v:
+            return None
+        missing = [p for p in ("{z}", "{x}", "{y}") if p not in v]
+        if missing:
+            raise ValueError(f"a tile URL template needs {', '.join(missing)}: {v!r}")
+        if not v.startswith(("http://", "https://", "/")):
+            raise ValueError(f"a tile URL starts with http://, https:// or /: {v!r}")
+        return v
 
 
 @lru_cache
