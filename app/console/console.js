@@ -850,16 +850,17 @@
     note.textContent = `${count(S.sites.n)} sites`;
   }
 
-  /** Mark the input a problem's field names (vehicles.K.name or a top-level field). */
+  /** Mark the input a problem's field names (vehicles[K].name or a top-level field). */
   function markField(field) {
     document.querySelectorAll(".invalid").forEach((e) => e.classList.remove("invalid"));
     if (!field) return;
-    const veh = /^vehicles\.(\d+)\.(\w+)/.exec(field);
+    // The API names list items vehicles[0].max_sites (vehicles.0.max_sites accepted too).
+    const veh = /^vehicles(?:\[(\d+)\]|\.(\d+))\.(\w+)/.exec(field);
     let input = null;
     if (veh) {
       const cls = { id: ".vt-id", count: ".vt-count", max_distance_m: ".vt-range", max_sites: ".vt-max-sites",
-        speed_m_s: ".vt-speed", end: ".vt-end" }[veh[2]];
-      const f = document.querySelectorAll("#vehicles .vehicle")[Number(veh[1])];
+        speed_m_s: ".vt-speed", end: ".vt-end" }[veh[3]];
+      const f = document.querySelectorAll("#vehicles .vehicle")[Number(veh[1] ?? veh[2])];
       input = f && cls ? $(cls, f) : null;
     } else {
       input = $(`[data-field="${field.split(".")[0]}"]`);
