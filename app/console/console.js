@@ -573,8 +573,19 @@
         return img;
       }
       img = new Image();
+      const src = this.tileUrl.replace("{z}", z).replace("{x}", x).replace("{y}", y);
+      // Asked for with CORS first, so that the canvas stays readable (most tile servers
+      // send Access-Control-Allow-Origin); a server that does not still gets its tiles
+      // shown, at the price of a canvas that scripts can no longer read.
+      img.crossOrigin = "anonymous";
       img.onload = () => this.requestDraw();
-      img.src = this.tileUrl.replace("{z}", z).replace("{x}", x).replace("{y}", y);
+      img.onerror = () => {
+        if (img.crossOrigin === null) return;
+        img.onerror = null;
+        img.removeAttribute("crossorigin");
+        img.src = src;
+      };
+      img.src = src;
       this.tiles.set(key, img);
       while (this.tiles.size > 512) this.tiles.delete(this.tiles.keys().next().value);
       return img;
@@ -1280,10 +1291,10 @@
           waypoints: [1, idx.length], vehicle: `v${k + 1}`, sortie: 0 })));
       }
       S.model = m;
-      map.setModel(m, true);
       $("#map-empty").hidden = true;
       updateLegend();
-      return map.drawNow();
+      map.setModel(m, true); // fits the view and draws
+      return map.stats.lastDrawMs;
     },
     /** Pixels of the map canvas that differ from the background colour. */
     paintedPixels() {
