@@ -893,6 +893,7 @@
       const res = await api.postJson("/v1/jobs", planRequest());
       S.submitted.set(res.job_id, sites);
       openJob(res.job_id);
+      $("#job-card").scrollIntoView({ block: "nearest", behavior: "smooth" });
       refreshJobs();
     } catch (err) {
       showProblem(box, err);
