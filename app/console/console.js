@@ -120,8 +120,10 @@
     }
     box.textContent = "";
     if (prefix) box.append(prefix);
-    if (err.field) box.append(el("code", { text: err.field }), ": ");
-    box.append(err.detail || String(err.message || err));
+    const detail = err.detail || String(err.message || err);
+    // The API's details usually start with the field they name; say it once.
+    if (err.field && !detail.startsWith(err.field)) box.append(el("code", { text: err.field }), ": ");
+    box.append(detail);
     const more = (err.errors || []).filter((e) => e.field && e.field !== err.field).slice(0, 5);
     for (const e of more) box.append("\n", el("code", { text: e.field }), `: ${e.message || e.detail || ""}`);
     box.hidden = false;
@@ -716,7 +718,8 @@
       showProblem($("#sites-problem"), err, `${name}: `);
       return;
     }
-    const list = res.sites;
+    // Sites as the API gave them, without its null fields (a smaller job body).
+    const list = res.sites.map((site) => Object.fromEntries(Object.entries(site).filter(([, v]) => v !== null)));
     const kind = res.kind;
     const ids = list.length && list[0].id !== undefined && list[0].id !== null ? list.map((s) => s.id) : null;
     const coords = list.map((s) => (kind === "geo" ? [s.lat, s.lon] : [s.x, s.y]));
@@ -739,10 +742,19 @@
     $("#rejected-summary").textContent = `${count(total)} row${total === 1 ? "" : "s"} rejected` +
       (rows.length < total ? ` (first ${count(rows.length)} shown)` : "");
     $("#rejected tbody").replaceChildren(...rows.map((r) => el("tr", {},
-      el("td", { text: r.row ?? "" }), el("td", {}, el("code", { text: r.field ?? "" })),
-      el("td", { text: r.detail ?? "" }))));
+      el("td", {}, el("code", { text: rejectedWhere(r.field) })), el("td", { text: r.detail ?? "" }))));
     box.hidden = false;
     box.open = true;
+  }
+
+  /** Where a rejected row is, for people: the API's upload:LINE or upload:features[K]. */
+  function rejectedWhere(field) {
+    const f = String(field ?? "");
+    let m = /^upload:(\d+)$/.exec(f);
+    if (m) return `line ${m[1]}`;
+    m = /^upload:features\[(\d+)\]$/.exec(f);
+    if (m) return `feature ${m[1]}`;
+    return f;
   }
 
   /** Draw the loaded sites alone (no job yet). */
@@ -974,6 +986,12 @@
 
   function showView(v) {
     const p = v.progress || {};
+    const listed = S.jobsById.get(v.job_id);
+    if (listed && listed.status !== v.status) {
+      // The recent-jobs list follows the open job without waiting for its next refresh.
+      listed.status = v.status;
+      renderJobs();
+    }
     setStatus(v.status, p.stage ? `stage: ${p.stage}` : "");
     const f = Math.max(0, Math.min(1, p.fraction || 0));
     $("#job-bar").style.width = `${(f * 100).toFixed(1)}%`;
@@ -1101,7 +1119,7 @@
 
   function renderDownloads(job, res) {
     const sel = $("#export-route");
-    sel.replaceChildren(el("option", { value: "", text: res.routes.length > 1 ? `all ${res.routes.length} routes` : "the route" }),
+    sel.replaceChildren(el("option", { value: "", text: res.routes.length > 1 ? "all routes" : "the route" }),
       ...(res.routes.length > 1 ? res.routes.map((r, k) => el("option", { value: String(k), text: `route ${k}: ${r.vehicle} #${r.sortie}` })) : []));
     const fmt = $("#export-format");
     for (const o of fmt.options) o.disabled = job.kind !== "geo" && GEO_ONLY.has(o.value);

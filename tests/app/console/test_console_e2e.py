@@ -213,8 +213,9 @@ def test_plan_a_fleet_from_a_csv_file(browser: WebDriver, console_server: Serve,
     rejected = browser.execute_script("""
         return [...document.querySelectorAll('#rejected tbody tr')].map(
           (tr) => [...tr.querySelectorAll('td')].map((td) => td.textContent));""")
-    assert rejected == [["" if r["row"] is None else str(r["row"]), r["field"] or "",
-                         r["detail"]] for r in parsed["rejected"]]
+    # The API's upload:LINE, said as "line LINE".
+    assert rejected == [[r["field"].replace("upload:", "line "), r["detail"]]
+                        for r in parsed["rejected"]]
     wait(browser, lambda d: painted(d) > 500, what="sites drawn")
 
     # A fleet: two drones of at most 250 waypoints a route.
@@ -395,7 +396,7 @@ def test_problems_are_the_apis(browser: WebDriver, console_server: Serve, api: h
     problem = api.post("/v1/jobs", json=body).json()
     shown = text(browser, "#submit-problem")
     assert problem["field"] == "vehicles[0].max_distance_m"
-    assert problem["field"] in shown and problem["detail"] in shown
+    assert shown.splitlines()[0] == problem["detail"]  # it names the field
     assert "invalid" in (browser.find_element(By.CSS_SELECTOR, "#vehicles .vt-range")
                          .get_attribute("class") or "")
 
