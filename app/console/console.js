@@ -406,6 +406,9 @@
       }
       tip.style.left = `${px}px`;
       tip.style.top = `${py}px`;
+      // Near the right or bottom edge the tooltip opens to the other side of the cursor.
+      tip.classList.toggle("flip-x", px > this.W - 240);
+      tip.classList.toggle("flip-y", py > this.H - 90);
       if (i === this.hover) return;
       this.hover = i;
       tip.replaceChildren(...describeSite(this.model, i));
@@ -974,8 +977,10 @@
       await fetchBest(job);
     }
     if (TERMINAL.has(view.status)) {
-      if (view.error && view.status !== "succeeded") {
-        showProblem($("#job-problem"), { detail: view.error.message, field: view.error.type === "cancelled" ? null : view.error.type });
+      if (view.error && view.status === "failed") {
+        showProblem($("#job-problem"), { detail: view.error.message }, `${view.error.type}: `);
+      } else if (view.error) {
+        $("#job-stage").textContent = view.error.message; // e.g. "cancelled while queued"
       }
       await fetchResult(job);
       refreshJobs();
