@@ -692,14 +692,13 @@
     catalog: null,
     sites: null, // {kind, n, list (Site objects for a PlanRequest), ids, coords, name}
     model: null, // what the map draws
-    job: null, // {id, gen, local, view, bestVersion, result, kind}
+    job: null, // the open job: {id, sites (when submitted here), view, bestVersion, result, kind}
     jobs: [], // the recent-jobs list, newest first
     jobsCursor: null,
     jobsById: new Map(),
     submitted: new Map(), // job id -> the sites object it was submitted with
   };
   let map = null;
-  let jobGen = 0;
 
   // ------------------------------------------------------------------ sites
   function typeFor(name, text) {
@@ -920,7 +919,8 @@
 
   // ------------------------------------------------------------------ job
   function openJob(id) {
-    const job = { id, gen: ++jobGen, view: null, bestVersion: -1, result: null,
+    // Pollers hold their job object: one that is no longer S.job stops.
+    const job = { id, view: null, bestVersion: -1, result: null,
       sites: S.submitted.get(id) || null };
     S.job = job;
     history.replaceState(null, "", `#job=${encodeURIComponent(id)}`);

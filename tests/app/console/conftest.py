@@ -20,10 +20,14 @@ from tests.app.console.browser import (
 )
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def console_server(redis_client: redis.Redis, tmp_path_factory: pytest.TempPathFactory
                    ) -> Iterator[Serve]:
-    """``dttgf serve`` against the test Redis database, with its real worker."""
+    """``dttgf serve`` against the test Redis database, with its real worker.
+
+    Module-scoped: it stops when the module's tests are done, so that its worker (whose
+    reaper watches every job's lease) is not left beside the other service tests.
+    """
     reason = browser_missing()
     if reason:
         pytest.skip(reason)
