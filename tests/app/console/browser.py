@@ -122,8 +122,17 @@ class Serve:
         self._log: IO[bytes] | None = None
         self.proc: subprocess.Popen[bytes] | None = None
         self.workers = workers
+        self.mine: set[bytes | str] = set()
+
+    def _worker_keys(self) -> set[bytes | str]:
+        import redis
+
+        from app.service.store import WORKER_KEYS
+
+        return set(redis.Redis.from_url(self.redis_url).keys(WORKER_KEYS))
 
     def start(self, timeout: float = 600.0) -> Serve:
+        before = self._worker_keys()
         self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop())
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
@@ -134,6 +143,7 @@ class Serve:
         except BaseException:
             self.stop()
             raise
+        self.mine = self._worker_keys() - before
         return self
 
     def log(self) -> str:
@@ -171,6 +181,12 @@ class Serve:
         if self._log is not None:
             self._log.close()
             self._log = None
+        # Its worker is gone: drop an announcement it may have left (a heartbeat written
+        # as it stopped), so that a test counting workers right after sees none of it.
+        if self.mine:
+            import redis
+
+            redis.Redis.from_url(self.redis_url).delete(*self.mine)
 
 
 @contextlib.contextmanager
