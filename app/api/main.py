@@ -86,6 +86,36 @@ class _TooLargeError(Exception):
     pass
 
 
+# The documentation pages may load only what this server serves: ReDoc's bundle would
+# otherwise fetch its "powered by" logo from cdn.redoc.ly. Inline scripts and styles are
+# the pages' own (FastAPI's HTML); ReDoc's search runs in a blob: worker.
+DOCS_CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline'; style-src 'self' "
+            "'unsafe-inline'; img-src 'self' data:; font-src 'self' data:; "
+            "worker-src 'self' blob:; connect-src 'self'")
+
+
+class DocsPolicy:
+    """ASGI middleware: a Content-Security-Policy of this origin only on the docs pages."""
+
+    def __init__(self, app: ASGIApp, paths: tuple[str, ...]) -> None:
+        self.app = app
+        self.paths = paths
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("path") not in self.paths:
+            await self.app(scope, receive, send)
+            return
+
+        async def with_policy(msg: Message) -> None:
+            if msg["type"] == "http.response.start":
+                msg.setdefault("headers", [])
+                msg["headers"] = [*msg["headers"],
+                                  (b"content-security-policy", DOCS_CSP.encode())]
+            await send(msg)
+
+        await self.app(scope, receive, with_policy)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     # Swagger UI and ReDoc from the package's own copies (fastapi-offline), so /docs works
@@ -97,6 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(router)
     mount_console(app, settings)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(DocsPolicy, paths=("/docs", "/redoc"))
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:

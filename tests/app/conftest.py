@@ -52,7 +52,8 @@ class WorkerPool:
     def start(self, extra_env: dict[str, str] | None = None, burst: bool = False,
               wait: bool = True) -> subprocess.Popen:
         env = {**os.environ, **ENV, **(extra_env or {})}
-        before = self.registered()
+        # Names, not a count: a stopped worker's announcement may linger a few seconds.
+        before = set(workers_alive(self.r))
         p = subprocess.Popen([sys.executable, "-m", "workers", *(["--burst"] if burst else [])],
                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if not burst:
@@ -60,7 +61,7 @@ class WorkerPool:
         if wait and not burst:
             # The first start may compile every numba kernel (cold cache): be patient.
             deadline = time.monotonic() + 600
-            while self.registered() <= before:
+            while not set(workers_alive(self.r)) - before:
                 if p.poll() is not None:
                     err = p.stderr.read().decode() if p.stderr is not None else ""
                     raise RuntimeError("worker died on start: " + err[-2000:])
@@ -102,9 +103,11 @@ def redis_client() -> Iterator[redis.Redis]:
 @pytest.fixture(scope="session")
 def workers(redis_client: redis.Redis) -> Iterator[WorkerPool]:
     pool = WorkerPool(redis_client)
-    pool.ensure(2)
-    yield pool
-    pool.stop()
+    try:
+        pool.ensure(2)
+        yield pool
+    finally:
+        pool.stop()
 
 
 @pytest.fixture()
