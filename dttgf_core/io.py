@@ -351,12 +351,15 @@ class _Rows:
                          alt_m=alt if has_alt else None, hold_s=hold if has_hold else None)
 
 
-def _csv_rows(fh: Iterable[str]) -> list[tuple[int, list[str]]]:
+def _csv_rows(fh: Iterable[str], name: str = "csv") -> list[tuple[int, list[str]]]:
     reader = csv.reader(fh)
     rows: list[tuple[int, list[str]]] = []
-    for r in reader:
-        if r and any(c.strip() for c in r):
-            rows.append((reader.line_num, r))
+    try:
+        for r in reader:
+            if r and any(c.strip() for c in r):
+                rows.append((reader.line_num, r))
+    except csv.Error as exc:  # a NUL byte, an unterminated quote at the end, ...
+        raise InvalidInputError(f"{name}:{reader.line_num}", f"not CSV: {exc}") from None
     return rows
 
 
@@ -364,7 +367,7 @@ def _csv_table(fh: Iterable[str], name: str, rejects: list[Rejection] | None,
                check: SiteCheck | None = None) -> SiteTable:
     """The CSV reader of :func:`read_csv_sites` (``rejects`` None: strict) and of
     :func:`parse_sites` (lenient: bad rows go to ``rejects``)."""
-    rows = _csv_rows(fh)
+    rows = _csv_rows(fh, name)
     if not rows:
         raise InvalidInputError(name, "the CSV file is empty")
     first = rows[0][1]
@@ -585,7 +588,8 @@ def parse_sites(text: str, fmt: Literal["auto", "csv", "geojson"] = "auto", *,
     if fmt == "geojson":
         table = _geojson_table(text, name, rejects, check)
     else:
-        table = _csv_table(io.StringIO(text), name, rejects, check)
+        # newline="": the csv module sees every line end (\r, \n, \r\n) itself.
+        table = _csv_table(io.StringIO(text, newline=""), name, rejects, check)
     return table, rejects or []
 
 

@@ -50,15 +50,16 @@ def _same_table(a: SiteTable, b: SiteTable) -> None:
 
 
 @st.composite
-def csv_files(draw: st.DrawFn) -> tuple[str, list[tuple], list[str | None]]:
+def csv_files(draw: st.DrawFn, bad_only: bool = False
+              ) -> tuple[str, list[tuple], list[str | None]]:
     """A lat/lon CSV with an id column: its text, the good rows (id, lat, lon, alt, hold)
-    and per data row the bad kind (None: good)."""
+    and per data row the bad kind (None: good); ``bad_only``: no good row."""
     n = draw(st.integers(1, 25))
     lines = ["id,lat,lon,alt_m,hold_s"]
     good: list[tuple] = []
     kinds: list[str | None] = []
     for k in range(n):
-        choices = [None, *sorted(CSV_BAD)]
+        choices = [*([] if bad_only else [None]), *sorted(CSV_BAD)]
         if not good:
             choices.remove("dup")
         kind = draw(st.sampled_from(choices))
@@ -134,7 +135,7 @@ def test_strict_csv_is_the_file_reader(f, fmt) -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(csv_files())
+@given(csv_files(bad_only=True))
 def test_nothing_valid_raises_naming_the_first_rejection(f) -> None:
     text, good, _kinds = f
     assume(not good)
@@ -260,3 +261,23 @@ def test_a_check_rejects_sites_with_its_message() -> None:
     assert rejected == [Rejection("upload:3", 1, "alt_m: too high")]
     with pytest.raises(InvalidInputError, match="alt_m: too high"):
         parse_sites(text, check=check)
+
+
+@pytest.mark.parametrize("end", ["\n", "\r\n", "\r"])
+def test_every_line_end_reads_the_same(end: str) -> None:
+    text = end.join(["x,y,id", "1,2,a", "3,4,b", "5.5,-6,c"]) + end
+    table, rejects = parse_sites(text, "csv")
+    assert rejects == [] and table.ids == ["a", "b", "c"]
+    assert np.array_equal(table.coords, [[1, 2], [3, 4], [5.5, -6]])
+
+
+@given(st.text(alphabet="\r\n\x00\",0123456789xy.-", max_size=40))
+@settings(max_examples=200, deadline=None)
+def test_any_text_is_a_table_or_an_invalid_input_error(text: str) -> None:
+    # Whatever the bytes, the reader answers with sites or a message naming the place,
+    # never the csv module's own exception (found by schemathesis: "\r0").
+    for lenient in (False, True):
+        try:
+            parse_sites(text, "csv", lenient=lenient)
+        except InvalidInputError as exc:
+            assert exc.field
