@@ -15,6 +15,7 @@ from app.service.schemas import (
     Catalog,
     ExportFormat,
     JobList,
+    JobSites,
     JobView,
     ParsedSites,
     PlanRequest,
@@ -79,6 +80,15 @@ def get_best_tour(job_id: str, svc: Service) -> BestTour:
     sites); once it has finished with a result, the result's tour and length_m. 409 while
     no tour has been published yet, 404 for an unknown job."""
     return svc.best(job_id)
+
+
+@router.get("/jobs/{job_id}/sites", response_model=JobSites, tags=["jobs"],
+            responses=problems(404, 503))
+def get_job_sites(job_id: str, svc: Service) -> JobSites:
+    """The job's sites as it stores them (ids and [lat, lon] or [x, y] in request order),
+    so a client that did not submit the job (the console opening a job from the list) can
+    draw its best tour while it runs. 404 for an unknown job, or one whose sites are gone."""
+    return svc.job_sites(job_id)
 
 
 # The files of ?format= (beside the JSON result), for the OpenAPI document.

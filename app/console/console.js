@@ -937,16 +937,38 @@
       if (S.sites !== job.sites) S.sites = job.sites;
       showSitesModel();
     } else {
-      // Another client's job (or one from before a reload): its sites come with its result.
+      // Another client's job (or one from before a reload): fetch its sites
+      // (GET /v1/jobs/{id}/sites) so its best tour can be drawn while it runs.
       S.model = null;
       map.setModel(null, false);
       updateLegend();
       const empty = $("#map-empty");
-      empty.textContent = "This job's routes are drawn when it has a result.";
+      empty.textContent = "loading this job's sites…";
       empty.hidden = false;
+      fetchJobSites(job);
     }
     markCurrentJob();
     poll(job);
+  }
+
+  async function fetchJobSites(job) {
+    let res;
+    try {
+      res = await api.get(`/v1/jobs/${encodeURIComponent(job.id)}/sites`);
+    } catch (err) {
+      if (job === S.job && !job.result) {
+        $("#map-empty").textContent = "This job's routes are drawn when it has a result.";
+      }
+      return;
+    }
+    if (job !== S.job || job.result) return;
+    job.sites = { kind: res.kind, n: res.n_sites, list: null, ids: res.ids,
+      coords: res.coordinates, name: `job ${job.id.slice(0, 12)}` };
+    S.model = makeModel(res.kind, res.coordinates, res.ids, 0);
+    map.setModel(S.model, true);
+    $("#map-empty").hidden = true;
+    updateLegend();
+    job.bestVersion = -1; // draw the latest tour at the next poll
   }
 
   function setStatus(status, stage) {
@@ -1016,6 +1038,8 @@
     if (job !== S.job || job.result || !best || best.version <= job.bestVersion) return;
     job.bestVersion = best.version;
     if (!S.model || S.model.n !== (best.tour_indices || []).length) return;
+    // The published tour starts at home: a job opened from the list learns it here.
+    if (!S.submitted.has(job.id) && best.tour_indices.length) S.model.home = best.tour_indices[0];
     setTour(S.model, Int32Array.from(best.tour_indices), best.version);
     map.drawNow();
     map.drawOverlay();

@@ -45,6 +45,7 @@ from app.service.schemas import (
     Catalog,
     ErrorInfo,
     JobList,
+    JobSites,
     JobView,
     ParsedSites,
     PlanRequest,
@@ -287,6 +288,20 @@ class PlannerService:
             attempts=int(h.get("attempts", 0)),
             created_at=_float(h.get("created_at")), started_at=_float(h.get("started_at")),
             finished_at=_float(h.get("finished_at")))
+
+    def job_sites(self, job_id: str) -> JobSites:
+        """The sites a job plans, as it stores them (for a client that did not submit it,
+        e.g. the console drawing a running job opened from the list)."""
+        h = self.store.get(job_id)
+        try:
+            blob = self.r.get(sites_key(job_id))
+        except redis.RedisError as exc:
+            raise ServiceUnavailableError(f"redis: {exc}") from None
+        if blob is None:
+            raise JobLostError(job_id)
+        coords = codec.unpack(as_bytes(blob))["coords"]
+        return JobSites(job_id=job_id, kind=h["kind"], n_sites=int(coords.shape[0]),
+                        ids=h.get("ids"), coordinates=coords.tolist())
 
     def cancel(self, job_id: str) -> JobView:
         """A queued job never runs; a running one stops within about a second."""

@@ -428,3 +428,16 @@ class Catalog(BaseModel):
 
 def finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else x
+
+
+class JobSites(BaseModel):
+    """A job's sites as stored: what a client that did not submit it needs to draw it."""
+
+    job_id: str
+    kind: Literal["geo", "planar"]
+    n_sites: int
+    ids: list[SiteId] | None = Field(description="the sites' ids in request order; null "
+                                     "when the request gave none (rows are the ids)")
+    coordinates: list[list[float]] = Field(description="one [lat, lon] (or [x, y] for planar "
+                                           "sites) per site, in request order: the rows "
+                                           "that tour_indices and site_indices refer to")

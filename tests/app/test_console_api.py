@@ -19,7 +19,7 @@ from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import build_server
 from app.service.listing import encode_cursor, list_jobs
-from app.service.store import JOBS, best_key, job_key
+from app.service.store import JOBS, best_key, job_key, sites_key
 from tests.app.conftest import WorkerPool, make_settings, wait_status
 from tests.naive import is_permutation
 
@@ -282,6 +282,24 @@ def test_best_tour_over_grpc(client: TestClient, pool: WorkerPool) -> None:
 def _parse(c: TestClient, body: str | bytes, ctype: str = "text/csv", **params: str):
     return c.post("/v1/sites/parse", params=params, content=body,
                   headers={"content-type": ctype})
+
+
+def test_a_jobs_sites_come_back_as_submitted(parked: TestClient,
+                                             redis_client: redis.Redis) -> None:
+    pts, sites = planar_sites(40, seed=5)
+    jid = parked.post("/v1/jobs", json={"sites": sites}).json()["job_id"]
+    got = parked.get(f"/v1/jobs/{jid}/sites").json()
+    assert got["kind"] == "planar" and got["n_sites"] == 40
+    assert got["ids"] == [s["id"] for s in sites]
+    assert np.array_equal(np.array(got["coordinates"]), pts)
+    geo = [{"id": f"g{i}", "lat": 47.0 + i / 100, "lon": 8.0 - i / 50} for i in range(5)]
+    gid = parked.post("/v1/jobs", json={"sites": geo}).json()["job_id"]
+    got = parked.get(f"/v1/jobs/{gid}/sites").json()
+    assert got["kind"] == "geo" and got["ids"] == [s["id"] for s in geo]
+    assert got["coordinates"] == [[s["lat"], s["lon"]] for s in geo]
+    is_problem(parked.get("/v1/jobs/" + "0" * 32 + "/sites"), 404)
+    redis_client.delete(sites_key(gid))  # the state half gone: lost, not a 500
+    assert "lost" in is_problem(parked.get(f"/v1/jobs/{gid}/sites"), 404)["detail"]
 
 
 def test_parse_a_csv_with_bad_rows(parked: TestClient) -> None:
