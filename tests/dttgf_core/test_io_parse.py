@@ -268,7 +268,7 @@ def test_every_line_end_reads_the_same(end: str) -> None:
     text = end.join(["x,y,id", "1,2,a", "3,4,b", "5.5,-6,c"]) + end
     table, rejects = parse_sites(text, "csv")
     assert rejects == [] and table.ids == ["a", "b", "c"]
-    assert np.array_equal(table.coords, [[1, 2], [3, 4], [5.5, -6]])
+    assert np.array_equal(table.coords, np.array([[1, 2], [3, 4], [5.5, -6]]))
 
 
 @given(st.text(alphabet="\r\n\x00\",0123456789xy.-", max_size=40))
