@@ -33,7 +33,13 @@ class UnknownNameError(InvalidInputError, KeyError):
 
 
 class TooLargeError(DTTGFError):
-    """The input exceeds a configured size limit (HTTP 413 / RESOURCE_EXHAUSTED)."""
+    """The input exceeds a configured size limit (HTTP 413 / RESOURCE_EXHAUSTED).
+
+    ``field`` names the part of the input at fault when one is (e.g. ``sites``)."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(message)
 
 
 class CancelledError(DTTGFError):

@@ -15,15 +15,19 @@ from app.service import codec
 from app.service.cache import RedisStageCache
 from app.service.plans import check_cover, job_fleet, name_site, route_results
 from app.service.schemas import PlanResult
-from app.service.store import JobStore, as_bytes, cancel_key, sites_key
+from app.service.store import JobStore, as_bytes, cancel_key, release_queued, sites_key
 from dttgf_core import geo
-from dttgf_core.errors import InvalidInputError
+from dttgf_core.errors import DTTGFError, InvalidInputError
 from workers.runtime import Lease, current_connection, current_worker_name
 
 log = logging.getLogger("dttgf.worker")
 
 # Progress fraction at the start of each stage; the decode stage then moves
 # with elapsed time against the time limit.
+# What a client reads when a job fails for a reason that is not a DTTGFError (a bug, an
+# exhausted resource): the traceback is in the worker's log, never in the job.
+INTERNAL_ERROR = "internal error while planning; the operator's log has the details, job {}"
+
 _STAGE_START = {"delaunay": 0.0, "sampling": 0.03, "subsolve": 0.05, "merge": 0.25,
                 "warmup": 0.27, "decode": 0.35, "route": 0.7}
 
@@ -147,13 +151,20 @@ def plan(job_id: str) -> None:
         h = store.get(job_id)
     except Exception:
         log.warning("job %s vanished before it ran", job_id)
+        p = r.pipeline()
+        release_queued(p, job_id)
+        p.execute()
         return
     if h["status"] != "queued":
         log.info("job %s is %s; not running it", job_id, h["status"])
         return
     me = current_worker_name()
     lease = Lease(r, job_id, me, settings.lease_ttl_s)
-    store.start(job_id, me, int(h.get("attempts", 0)) + 1)
+    if not store.start(job_id, me, int(h.get("attempts", 0)) + 1):
+        # Cancelled (or lost) between the read and the start: it stays as it is.
+        log.info("job %s left the queue before it started; not running it", job_id)
+        r.delete(lease.key)
+        return
     lease.start()
     t_start = time.monotonic()
     try:
@@ -164,9 +175,14 @@ def plan(job_id: str) -> None:
                                "best_length_m": result.length_m,
                                "elapsed_s": round(time.monotonic() - t_start, 3),
                                "tour_version": tour_version})
-    except Exception as exc:
-        log.exception("job %s failed", job_id)
+    except DTTGFError as exc:
+        # Meant for users (bad input found while planning, a missing model, ...).
+        log.warning("job %s failed: %s", job_id, exc)
         store.finish(job_id, "failed", error={"type": type(exc).__name__, "message": str(exc)})
+    except Exception:
+        log.exception("job %s failed", job_id)
+        store.finish(job_id, "failed", error={"type": "InternalError",
+                                              "message": INTERNAL_ERROR.format(job_id)})
     finally:
         lease.stop()
         lease.join(timeout=1)
@@ -180,7 +196,7 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
     params = h["params"]
     blob = r.get(sites_key(job_id))
     if blob is None:
-        raise RuntimeError("the job's sites expired before it ran")
+        raise DTTGFError("the job's sites expired before it ran")
     arrays = codec.unpack(as_bytes(blob))
     raw = arrays["coords"]
     is_geo = h["kind"] == "geo"

@@ -1,12 +1,30 @@
-"""FastAPI dependencies: the app's settings and its shared service object."""
+"""FastAPI dependencies: the app's settings, its shared service object, and the plan
+request body read off the event loop."""
 
 from __future__ import annotations
 
+import asyncio
+import email.message
+import weakref
+from typing import Any
+
+import anyio
+import anyio.to_thread
 from fastapi import Request
+from fastapi.exceptions import RequestValidationError
+from pydantic import ValidationError
 
 from app.core.config import Settings
+from app.service.errors import BadRequestError
 from app.service.jobs import PlannerService
+from app.service.schemas import PlanRequest
 from app.service.store import connect
+
+# Threads that read plan bodies at once (CPU and memory bound: at most this many bodies
+# are being counted and validated together), and that run readiness checks. Neither
+# shares the limiter of FastAPI's thread pool, so neither waits behind its 40 threads.
+BODY_READERS = 4
+PROBES = 2
 
 
 def get_service(request: Request) -> PlannerService:
@@ -17,3 +35,62 @@ def get_service(request: Request) -> PlannerService:
         settings: Settings = state.settings
         svc = state.service = PlannerService(connect(settings), settings)
     return svc
+
+
+_LIMITERS: weakref.WeakKeyDictionary[Any, dict[str, anyio.CapacityLimiter]] = \
+    weakref.WeakKeyDictionary()
+
+
+def limiter(name: str, size: int) -> anyio.CapacityLimiter:
+    """The capacity limiter ``name`` of the running event loop (one set per loop: a test
+    client runs the app on a loop of its own)."""
+    per_loop = _LIMITERS.setdefault(asyncio.get_running_loop(), {})
+    lim = per_loop.get(name)
+    if lim is None:
+        lim = per_loop[name] = anyio.CapacityLimiter(size)
+    return lim
+
+
+def _is_json(content_type: str | None) -> bool:
+    if not content_type:
+        return False
+    msg = email.message.Message()
+    msg["content-type"] = content_type
+    sub = msg.get_content_subtype()
+    return msg.get_content_maintype() == "application" and (sub == "json" or
+                                                            sub.endswith("+json"))
+
+
+async def _read_plan(request: Request, sync: bool) -> PlanRequest:
+    body = await request.body()  # at most the body limit (BodyLimit)
+    if not body:
+        raise RequestValidationError([{"type": "missing", "loc": ("body",),
+                                       "msg": "Field required", "input": None}])
+    if not _is_json(request.headers.get("content-type")):
+        raise RequestValidationError([{
+            "type": "model_attributes_type", "loc": ("body",),
+            "msg": "expected a JSON object (Content-Type: application/json)", "input": None}])
+    svc = get_service(request)
+    try:
+        return await anyio.to_thread.run_sync(
+            lambda: svc.read_plan(body, sync=sync), limiter=limiter("body", BODY_READERS))
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+        if errors and errors[0].get("type") == "json_invalid":
+            try:
+                body.decode("utf-8")
+            except UnicodeDecodeError:
+                raise BadRequestError("the body could not be read: send UTF-8 JSON "
+                                      "(application/json)") from None
+        raise RequestValidationError(errors) from None
+
+
+async def plan_body(request: Request) -> PlanRequest:
+    """The PlanRequest of a job: its sites counted while the JSON is streamed (413 past
+    ``max_sites``, before any model is built), then validated, off the event loop."""
+    return await _read_plan(request, sync=False)
+
+
+async def sync_plan_body(request: Request) -> PlanRequest:
+    """:func:`plan_body` with the synchronous limit (``sync_max_sites``)."""
+    return await _read_plan(request, sync=True)

@@ -3,23 +3,37 @@ API documentation served offline (/docs, /redoc: every asset from this process).
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
+import anyio
+import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import Response
+from starlette.routing import BaseRoute, Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.api.deps import get_service
+from app.api.deps import PROBES, get_service, limiter
 from app.api.problems import component_schemas, problem, problems
 from app.api.routes import router
 from app.core.config import Settings, get_settings
-from app.service.errors import error_field, field_path, http_status
+from app.service.errors import (
+    ServiceUnavailableError,
+    error_field,
+    field_path,
+    http_status,
+    retry_after,
+)
+from app.service.schemas import PlanRequest
 from dttgf_core import __version__
 from dttgf_core.errors import DTTGFError
+
+log = logging.getLogger("dttgf.api")
 
 __all__ = ["create_app", "problem"]
 
@@ -85,6 +99,44 @@ class _TooLargeError(Exception):
     pass
 
 
+# The methods a route may take, probed one by one (OPTIONS is answered for every route).
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
+
+
+def allowed_methods(routes: list[BaseRoute], path: str) -> list[str]:
+    """Every method of every route whose path matches ``path``, and OPTIONS (which every
+    route answers), sorted: the ``Allow`` of a 405 and of an OPTIONS answer. Empty when
+    no route matches. Asks each route through Starlette's own matching (``matches``), so
+    routers included in the app count; a mount (the docs' static files) takes GET, HEAD."""
+    methods: set[str] = set()
+    for method in _METHODS:
+        scope = {"type": "http", "method": method, "path": path, "root_path": "",
+                 "headers": [], "query_string": b""}
+        for route in routes:
+            if route.matches(scope)[0] is Match.FULL:
+                methods |= {"GET", "HEAD"} if isinstance(route, Mount) else {method}
+                break
+    return sorted(methods | {"OPTIONS"}) if methods else []
+
+
+class Options:
+    """ASGI middleware: ``OPTIONS`` on any route's path is a 204 whose ``Allow`` lists
+    every method of every route on that path (an unknown path falls through to 404)."""
+
+    def __init__(self, app: ASGIApp, routes: list[BaseRoute]) -> None:
+        self.app = app
+        self.routes = routes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["method"] == "OPTIONS":
+            allow = allowed_methods(self.routes, scope["path"])
+            if allow:
+                await Response(status_code=204, headers={"Allow": ", ".join(allow)})(
+                    scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     # Swagger UI and ReDoc from the package's own copies (fastapi-offline), so /docs works
@@ -94,14 +146,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                          swagger_ui_parameters={"validatorUrl": None})
     app.state.settings = settings
     app.include_router(router)
-    app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(Options, routes=app.router.routes)
+    app.add_middleware(BodyLimit, limit=settings.body_limit())
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:
         status = http_status(exc)
         field = error_field(exc)
         extra = {"field": field} if field else {}
-        return problem(status, str(exc), **extra)
+        resp = problem(status, str(exc), **extra)
+        # 503s (and 429s) say when to retry: one mapping, errors.retry_after.
+        wait = retry_after(exc)
+        if wait is not None:
+            resp.headers["Retry-After"] = str(wait)
+        return resp
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        # Never the exception's text: it may name hosts, files or internals.
+        log.error("internal error on %s %s", request.method, request.url.path,
+                  exc_info=exc)
+        return problem(500, "internal error; the operator's log has the details")
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -117,6 +182,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         resp = problem(exc.status_code, detail)
         for k, v in (exc.headers or {}).items():
             resp.headers[k] = v
+        if exc.status_code == 405:
+            # Starlette names the methods of the first route on the path only (GET of
+            # /v1/jobs/{id}, not its DELETE): every route's, and OPTIONS.
+            allow = allowed_methods(request.app.router.routes, request.url.path)
+            if allow:
+                resp.headers["Allow"] = ", ".join(allow)
         return resp
 
     @app.exception_handler(RequestValidationError)
@@ -134,15 +205,29 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        errors=errors)
 
     @app.get("/healthz", tags=["health"])
-    def healthz() -> dict[str, str]:
-        """Liveness: the API process is up (it checks nothing else)."""
+    async def healthz() -> dict[str, str]:
+        """Liveness: the API process is up (it checks nothing else). Answered on the event
+        loop, never behind the thread pool that request handlers and sync solves share."""
         return {"status": "ok"}
 
     @app.get("/readyz", tags=["health"], responses=problems(503))
-    def readyz(request: Request) -> dict[str, Any]:
+    async def readyz(request: Request) -> dict[str, Any]:
         """Readiness: Redis is reachable and at least one worker is alive; with the
-        workers' names and the queued and running job counts."""
-        return {"status": "ready", **get_service(request).ready()}
+        workers' names and the queued and running job counts. 503 when the checks take
+        longer than DTTGF_READY_TIMEOUT_S (they run in threads of their own, never behind
+        the thread pool of the request handlers)."""
+        svc = get_service(request)
+        timeout = settings.ready_timeout_s
+        try:
+            with anyio.fail_after(timeout):
+                doc = await anyio.to_thread.run_sync(svc.ready, abandon_on_cancel=True,
+                                                     limiter=limiter("probe", PROBES))
+        except TimeoutError:
+            log.warning("readiness checks took more than %.1f s", timeout)
+            raise ServiceUnavailableError(
+                f"the readiness checks took more than {timeout:g} s (the job store is slow "
+                "or unreachable); retry later", retry_after_s=settings.retry_after_s) from None
+        return {"status": "ready", **doc}
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
@@ -151,6 +236,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               tags=app.openapi_tags)
             schemas = doc.setdefault("components", {}).setdefault("schemas", {})
             schemas.update(component_schemas())
+            # The plan body is read by a dependency (app/api/deps.py), so FastAPI does not
+            # see its model: PlanRequest and the models it refers to, as FastAPI would.
+            plan = PlanRequest.model_json_schema(ref_template="#/components/schemas/{model}")
+            for name, sub in plan.pop("$defs", {}).items():
+                schemas.setdefault(name, sub)
+            schemas.setdefault("PlanRequest", plan)
             # FastAPI documents its own 422 as HTTPValidationError JSON; this API answers
             # every error as a Problem (the handlers above), so the document says so.
             for ops in doc["paths"].values():

@@ -50,8 +50,15 @@ MEANINGS: dict[int, str] = {
     413: "the body, or the site count, exceeds the server's limit",
     415: "the body's content type is not one this operation reads",
     422: "a field is invalid: detail and field name it (and the site)",
-    503: "Redis is unreachable or no worker is alive; retry later",
+    503: "the job store is unreachable or full, the queue is full, as many synchronous "
+         "solves as the server runs at once are running, or no worker is alive; "
+         "Retry-After says when to retry",
 }
+
+# The header that 503s (and 429s) carry (app/service/errors.py: retry_after).
+RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before retrying (an "
+                               "estimate for a full queue)",
+                               "schema": {"type": "integer", "minimum": 1}}}
 
 
 def problem(status: int, detail: str, **extra: Any) -> JSONResponse:
@@ -64,7 +71,8 @@ def problem(status: int, detail: str, **extra: Any) -> JSONResponse:
 def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` for these error codes, each a :class:`Problem` body."""
     return {code: {"description": MEANINGS.get(code, TITLES.get(code, "error")),
-                   "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+                   "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}},
+                   **({"headers": RETRY_AFTER} if code in (429, 503) else {})}
             for code in codes}
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, Query, Request, Response, status
+from fastapi import APIRouter, Depends, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import get_service
+from app.api.deps import get_service, plan_body, sync_plan_body
 from app.api.problems import problems
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import (
@@ -29,17 +29,25 @@ from dttgf_core.export import MEDIA_TYPES
 router = APIRouter(prefix="/v1")
 Service = Annotated[PlannerService, Depends(get_service)]
 
-# Swagger UI's "Try it out" offers these, one per site kind and use (each a valid request).
-PlanBody = Annotated[PlanRequest, Body(openapi_examples=plan_examples())]
+# The plan body is read by a dependency (counted while streamed, validated off the event
+# loop: app/api/deps.py), so the document gets its schema here; Swagger UI's "Try it out"
+# offers the examples, one per site kind and use (each a valid request).
+PlanBody = Annotated[PlanRequest, Depends(plan_body)]
+SyncPlanBody = Annotated[PlanRequest, Depends(sync_plan_body)]
+_PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"$ref": "#/components/schemas/PlanRequest"},
+                         "examples": plan_examples()}}}}
 
 
 @router.post("/jobs", status_code=status.HTTP_202_ACCEPTED, response_model=SubmitResponse,
-             tags=["jobs"], responses=problems(400, 413, 422, 503))
+             tags=["jobs"], responses=problems(400, 413, 422, 503), openapi_extra=_PLAN_BODY)
 def submit_job(req: PlanBody, response: Response, svc: Service) -> SubmitResponse:
     """Validate a site set (and its fleet) and queue a planning job; 202 with the job id
     and its URL in `Location`. Everything that can be checked without planning is checked
     here (sites, home, vehicles, a site out of every start's range, too little capacity):
-    an accepted job fails only if planning itself does."""
+    an accepted job fails only if planning itself does. 503 with Retry-After when the
+    queue holds DTTGF_MAX_QUEUED_JOBS jobs or DTTGF_MAX_QUEUED_WORK site-seconds of work
+    (sites × time_limit_s) already."""
     view = svc.submit(req)
     response.headers["Location"] = f"/v1/jobs/{view.job_id}"
     return SubmitResponse(job_id=view.job_id, status=view.status)
@@ -126,11 +134,12 @@ def cancel_job(job_id: str, svc: Service) -> JobView:
 
 
 @router.post("/solve", response_model=PlanResult, tags=["plans"],
-             responses=problems(400, 413, 422, 503))
-def solve_now(req: PlanBody, svc: Service) -> PlanResult:
+             responses=problems(400, 413, 422, 503), openapi_extra=_PLAN_BODY)
+def solve_now(req: SyncPlanBody, svc: Service) -> PlanResult:
     """Plan a small site set synchronously (at most DTTGF_SYNC_MAX_SITES sites) and answer
     with the result: the same request and result as a job, without polling. 503 when no
-    worker finishes it in its time limit plus a margin (it is then cancelled)."""
+    worker finishes it in its time limit plus a margin (it is then cancelled), and at
+    once, with Retry-After, while DTTGF_SYNC_MAX_CONCURRENT solves wait already."""
     return svc.solve_now(req)
 
 

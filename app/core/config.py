@@ -12,6 +12,10 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+# A site's share of the derived body limit: a 64-character id and every optional field
+# (alt_m, hold_s) at full float precision, pretty-printed, fit in it.
+BODY_BYTES_PER_SITE = 320
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DTTGF_", env_file=".env", extra="ignore")
@@ -35,10 +39,31 @@ class Settings(BaseSettings):
 
     # Request limits.
     max_sites: int = Field(100_000, ge=1)
-    max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024)
+    # Bodies above this many bytes are refused (413) before they are read whole. None:
+    # derived from max_sites (body_limit(): BODY_BYTES_PER_SITE a site plus 1 MiB for the
+    # rest of a request, 33 MB at the default max_sites), so raising max_sites raises it.
+    # The sites themselves are counted while the JSON is streamed (docs/decisions.md §19).
+    max_body_bytes: int | None = Field(None, ge=1024)
     sync_max_sites: int = Field(2_000, ge=1)
     default_time_limit_s: float = Field(10.0, gt=0)
     max_time_limit_s: float = Field(3600.0, gt=0)
+
+    # Backpressure (docs/decisions.md §19). Queued jobs are capped by count and by work
+    # (the sum over queued jobs of n_sites × time_limit_s, "site-seconds"); a submit past
+    # either is a 503 with Retry-After. 1000 jobs is a day of 90-second jobs for one
+    # worker; the work cap (None: two of the largest jobs a client may send, max_sites ×
+    # max_time_limit_s × 2 = 7.2e8 site-seconds) stops a few huge jobs queueing hours.
+    max_queued_jobs: int = Field(1_000, ge=1)
+    max_queued_work: float | None = Field(None, gt=0)
+    # Synchronous solves one API (or gRPC) process waits on at once; the next is a 503 at
+    # once. 8 leaves most of the 40 threads of the API's pool (32 of gRPC's) free.
+    sync_max_concurrent: int = Field(8, ge=1)
+    # Retry-After when Redis or the workers are out (no better estimate), and the cap on
+    # the estimates of a full queue or full sync slots.
+    retry_after_s: float = Field(5.0, gt=0)
+    retry_after_max_s: float = Field(600.0, gt=0)
+    # /readyz answers 503 when its Redis checks take longer than this.
+    ready_timeout_s: float = Field(1.0, gt=0)
 
     # Jobs.
     job_timeout_margin_s: float = Field(60.0, ge=0)
@@ -70,6 +95,24 @@ class Settings(BaseSettings):
     # package). Only the host chooses files: clients cannot pass a path.
     pomo_checkpoint: str | None = None
     gcn_checkpoint: str | None = None
+
+    # The embedded Redis of `dttgf serve` (no DTTGF_REDIS_URL): its maxmemory in bytes,
+    # policy noeviction as in docker-compose.yml (a write past it is refused, never a job
+    # evicted; a submit then answers 503). 1 GiB holds the 512 MiB of caches
+    # (cache_max_memory_bytes) and hundreds of large jobs; 0: no limit.
+    redis_maxmemory_bytes: int = Field(1024 * 1024 * 1024, ge=0)
+
+    def body_limit(self) -> int:
+        """The body size limit in bytes: ``max_body_bytes``, or derived from ``max_sites``."""
+        if self.max_body_bytes is not None:
+            return self.max_body_bytes
+        return self.max_sites * BODY_BYTES_PER_SITE + 1024 * 1024
+
+    def queued_work_limit(self) -> float:
+        """``max_queued_work``, or two of the largest jobs a client may send."""
+        if self.max_queued_work is not None:
+            return self.max_queued_work
+        return 2.0 * self.max_sites * self.max_time_limit_s
 
 
 @lru_cache

@@ -24,7 +24,7 @@ from pydantic import ValidationError
 from app.core.config import Settings, get_settings
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
-from app.service.errors import field_path, grpc_code_name
+from app.service.errors import field_path, grpc_code_name, retry_after
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import (
     TERMINAL,
@@ -176,6 +176,15 @@ def result_msg(r: PlanResult, file: Export | None = None) -> pb.PlanResult:
     return msg
 
 
+def _abort(context: grpc.ServicerContext, exc: DTTGFError) -> None:
+    """Abort with the error's code (errors.py); a 503's Retry-After as the trailing
+    metadata ``retry-after`` (whole seconds)."""
+    wait = retry_after(exc)
+    if wait is not None:
+        context.set_trailing_metadata((("retry-after", str(wait)),))
+    context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
+
+
 def _mapped(fn: Callable) -> Callable:
     """Translate service errors to gRPC status codes (the one mapping in errors.py)."""
 
@@ -188,7 +197,7 @@ def _mapped(fn: Callable) -> Callable:
             field = field_path(err.get("loc", ()))
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"{field}: {err.get('msg')}")
         except DTTGFError as exc:
-            context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
+            _abort(context, exc)
 
     return wrapper
 
@@ -253,7 +262,7 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
             try:
                 view = self.svc.view(request.job_id)
             except DTTGFError as exc:
-                context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
+                _abort(context, exc)
             key = (view.status, view.progress.stage, view.progress.fraction,
                    view.progress.best_length_m, view.progress.tour_version)
             if key != last:

@@ -7,7 +7,12 @@ library's hierarchy is the service's too; REST and gRPC translate with
 
 from __future__ import annotations
 
+import logging
+import math
+
 from dttgf_core.errors import DTTGFError, InvalidInputError, TooLargeError
+
+log = logging.getLogger("dttgf.service")
 
 
 class BadRequestError(DTTGFError):
@@ -55,7 +60,53 @@ class UnsupportedMediaTypeError(BadRequestError):
 
 
 class ServiceUnavailableError(DTTGFError):
-    """Redis is unreachable, or no worker answered in time."""
+    """The service cannot take the request now (503 / UNAVAILABLE): Redis is unreachable
+    or full, no worker answered in time, the queue or the synchronous solves are full.
+
+    ``retry_after_s`` is when to try again: the REST handler sends it as ``Retry-After``
+    (whole seconds, at least 1) and the gRPC mapping as the trailing metadata
+    ``retry-after`` (:func:`retry_after`)."""
+
+    def __init__(self, message: str, *, retry_after_s: float | None = None) -> None:
+        self.retry_after_s = retry_after_s
+        super().__init__(message)
+
+
+class StoreUnavailableError(ServiceUnavailableError):
+    """Redis (the job store) cannot be reached or refused the command. The client is
+    told only that; the Redis error itself goes to the log (:func:`store_error`)."""
+
+
+class StoreFullError(StoreUnavailableError):
+    """Redis reached its ``maxmemory`` (policy noeviction) and refuses writes."""
+
+
+class QueueFullError(ServiceUnavailableError):
+    """The job queue holds as many jobs, or as much work, as the settings allow
+    (``max_queued_jobs``, ``max_queued_work``); ``retry_after_s`` estimates when a
+    place frees up."""
+
+
+class SyncBusyError(ServiceUnavailableError):
+    """As many synchronous solves as ``sync_max_concurrent`` run in this process."""
+
+
+# What a client is told when Redis fails (the details are logged, never shown).
+STORE_UNREACHABLE = "the job store is unreachable; retry later"
+STORE_FULL = ("the job store is full (Redis reached its maxmemory); retry later, when "
+              "finished jobs have expired, or ask the operator to raise Redis's maxmemory")
+
+
+def store_error(exc: BaseException, retry_after_s: float | None = None) -> StoreUnavailableError:
+    """The client-facing error for a Redis failure ``exc``, which is logged here with its
+    details (host, port, Redis's own message): raise the result ``from None``."""
+    import redis
+
+    if isinstance(exc, redis.exceptions.OutOfMemoryError):
+        log.error("redis refused a write: %s", exc)
+        return StoreFullError(STORE_FULL, retry_after_s=retry_after_s)
+    log.error("redis error: %s: %s", type(exc).__name__, exc)
+    return StoreUnavailableError(STORE_UNREACHABLE, retry_after_s=retry_after_s)
 
 
 _HTTP: list[tuple[type[BaseException], int]] = [
@@ -94,6 +145,15 @@ def grpc_code_name(exc: BaseException) -> str:
         if isinstance(exc, cls):
             return code
     return "INTERNAL"
+
+
+def retry_after(exc: BaseException) -> int | None:
+    """Whole seconds a client should wait before retrying (None: no advice), for the
+    ``Retry-After`` header and the gRPC ``retry-after`` trailing metadata."""
+    s = getattr(exc, "retry_after_s", None)
+    if s is None or not math.isfinite(s):
+        return None
+    return max(1, math.ceil(s))
 
 
 def error_field(exc: BaseException) -> str | None:

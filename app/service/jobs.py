@@ -25,12 +25,16 @@ from rq import Queue
 
 from app.core.config import Settings
 from app.service import codec
+from app.service.admission import Admission, SyncSlots
+from app.service.body import parse_plan
 from app.service.errors import (
     BestTourNotReadyError,
     JobLostError,
     ResultNotReadyError,
     ServiceUnavailableError,
+    store_error,
 )
+from app.service.limits import check_client_params, client_maxima, host_only_params
 from app.service.listing import list_jobs
 from app.service.plans import (
     job_fleet,
@@ -115,11 +119,11 @@ def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> Non
     # Queued before it is enqueued: a worker that takes it at once must not skip it.
     store.update(job_id, status="queued", progress={}, lost_worker=h.get("worker", "?"),
                  rq_job=rq_job_id(job_id, attempts))
+    if queue_name == store.settings.queue_name:
+        # Admitted before: counted as queued again without the check.
+        Admission(store.r, store.settings).admit(
+            job_id, int(h.get("n", 0)), float(h["params"]["time_limit_s"]), force=True)
     enqueue(store.r, store.settings, job_id, queue_name, h["params"], attempt=attempts)
-
-
-# Solver parameters that pick files, devices or threads on the worker host.
-HOST_SOLVER_PARAMS = frozenset({"checkpoint", "device", "threads"})
 
 
 class PlannerService:
@@ -131,28 +135,36 @@ class PlannerService:
         self.store = JobStore(r, settings)
         self.queue = Queue(settings.queue_name, connection=r)
         self.sync_queue = Queue(settings.sync_queue_name, connection=r)
+        self.admission = Admission(r, settings)
+        self.sync_slots = SyncSlots(settings.sync_max_concurrent, settings.retry_after_max_s)
+
+    def _store_error(self, exc: BaseException) -> ServiceUnavailableError:
+        return store_error(exc, self.settings.retry_after_s)
+
+    # ------------------------------------------------------------ request bodies
+    def read_plan(self, body: bytes, *, sync: bool = False) -> PlanRequest:
+        """A PlanRequest from its JSON ``body``, counting the sites while streaming so that
+        too many are a TooLargeError (413, field ``sites``) before any model is built
+        (:mod:`app.service.body`); pydantic's ValidationError for an invalid body. CPU
+        bound: the API calls it off its event loop."""
+        limit = self.settings.sync_max_sites if sync else self.settings.max_sites
+        return parse_plan(body, limit, "a synchronous solve" if sync else "a job")
 
     # ------------------------------------------------------------ validation
     def validate(self, req: PlanRequest, *, sync: bool = False) -> dict[str, Any]:
         """Checks that need settings or registries; returns the job parameters."""
         from dttgf_core.decoders import DECODERS
-        from dttgf_core.params import build_params
         from dttgf_core.subsolvers import SUBSOLVERS
 
         n = len(req.sites)
         limit = self.settings.sync_max_sites if sync else self.settings.max_sites
         if n > limit:
             where = "synchronous solve" if sync else "a job"
-            raise TooLargeError(f"sites: {n} sites exceed the limit of {limit} for {where}")
-        for field, reg, name, params in (("solver", SUBSOLVERS, req.solver, req.solver_params),
-                                          ("decoder", DECODERS, req.decoder, req.decoder_params)):
-            cls = reg.params_class(name)  # raises UnknownNameError naming the field
-            if field == "solver":
-                for key in sorted(set(params or {}) & HOST_SOLVER_PARAMS):
-                    raise InvalidInputError(f"solver_params.{key}",
-                                            "chosen by the server's settings, not by clients")
-            if cls is not None:
-                build_params(cls, f"{field}_params", params or {})
+            raise TooLargeError(f"sites: {n} sites exceed the limit of {limit} for {where}",
+                                field="sites")
+        # Host-only parameters, types and the clients' bounds (app/service/limits.py).
+        check_client_params("solver", SUBSOLVERS, req.solver, req.solver_params)
+        check_client_params("decoder", DECODERS, req.decoder, req.decoder_params)
         tl = req.time_limit_s
         if tl is None:
             tl = self.settings.default_time_limit_s
@@ -201,12 +213,24 @@ class PlannerService:
         worker busy with another job, kernel loading); past it the job is
         cancelled and ServiceUnavailableError raised.
         """
-        job_id, params = self._submit(req, sync=True)
-        return self.wait(job_id, run_allowance(params) + self.settings.sync_wait_margin_s)
+        params = self.validate(req, sync=True)
+        wait_s = run_allowance(params) + self.settings.sync_wait_margin_s
+        # A slot of this process's sync_max_concurrent, or a 503 at once (SyncBusyError).
+        with self.sync_slots.hold(wait_s):
+            job_id, params = self._submit(req, sync=True, params=params)
+            return self.wait(job_id, wait_s)
 
-    def _submit(self, req: PlanRequest, *, sync: bool) -> tuple[str, dict[str, Any]]:
-        params = self.validate(req, sync=sync)
+    def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any] | None = None,
+                owner: str | None = None) -> tuple[str, dict[str, Any]]:
+        """Validate (unless ``params`` are given), admit and queue. ``owner`` is the seam
+        for per-key quotas (another issue): admission will count each owner's jobs."""
+        if params is None:
+            params = self.validate(req, sync=sync)
         job_id = uuid.uuid4().hex
+        if not sync:
+            # The queue cap (app/service/admission.py): QueueFullError, 503 + Retry-After.
+            self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]),
+                                 owner=owner)
         coords = stored_coords(req)
         extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
         ids = req.site_ids()
@@ -230,7 +254,9 @@ class PlannerService:
             p.execute()
             enqueue(self.r, self.settings, job_id, queue.name, params)
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            if not sync:
+                self.admission.release(job_id, owner)
+            raise self._store_error(exc) from None
         return job_id, params
 
     def max_job_age_s(self) -> float:
@@ -247,7 +273,7 @@ class PlannerService:
         try:
             return list_jobs(self.r, jobs_key(owner), limit, cursor)
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            raise self._store_error(exc) from None
 
     def best(self, job_id: str) -> BestTour:
         """The best tour so far: the result's once the job has one, else the one its
@@ -256,7 +282,7 @@ class PlannerService:
         try:
             raw = self.r.hgetall(best_key(job_id))
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            raise self._store_error(exc) from None
         best = {as_text(k): v for k, v in raw.items()}
         version = int(as_text(best["version"])) if "version" in best else 0
         res = h.get("result")
@@ -304,7 +330,7 @@ class PlannerService:
             elif status == "running":
                 self.r.set(cancel_key(job_id), b"1", ex=self.settings.pending_ttl_s)
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            raise self._store_error(exc) from None
         return self.view(job_id)
 
     def result(self, job_id: str, *, route: int | None = None) -> PlanResult:
@@ -333,7 +359,7 @@ class PlannerService:
         try:
             blob = self.r.get(sites_key(job_id))
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            raise self._store_error(exc) from None
         if blob is None:
             raise JobLostError(job_id)
         arrays = codec.unpack(as_bytes(blob))
@@ -358,7 +384,8 @@ class PlannerService:
                 self.cancel(job_id)
                 raise ServiceUnavailableError(
                     f"no worker finished job {job_id} within {timeout_s:.0f} s "
-                    f"(status {view.status}); it was cancelled")
+                    f"(status {view.status}); it was cancelled",
+                    retry_after_s=self.settings.retry_after_s)
             time.sleep(delay)
             delay = min(0.1, delay * 1.5)
 
@@ -370,9 +397,10 @@ class PlannerService:
             running = self.r.scard(RUNNING)
             queued = self.queue.count + self.sync_queue.count
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            raise self._store_error(exc) from None
         if not workers:
-            raise ServiceUnavailableError("no worker is alive")
+            raise ServiceUnavailableError("no worker is alive",
+                                          retry_after_s=self.settings.retry_after_s)
         return {"redis": "ok", "workers": sorted(workers), "queued": queued, "running": running}
 
 
@@ -382,20 +410,19 @@ def catalog() -> Catalog:
     from dttgf_core.params import describe_params
     from dttgf_core.subsolvers import SUBSOLVERS
 
-    def infos(reg: Registry[Any], default_kind: str,
-              hidden: frozenset[str]) -> list[SolverInfo]:
+    def infos(reg: Registry[Any], default_kind: str) -> list[SolverInfo]:
         out = []
         for name in reg.names():
             cls = reg.params_class(name)
             params = describe_params(cls) if cls else {}
+            # Host-only parameters are refused from clients, so not listed to them.
+            hidden = host_only_params(cls)
             out.append(SolverInfo(name=name, kind=reg.kind(name) or default_kind,
                                   params={k: v for k, v in params.items() if k not in hidden},
-                                  stops=reg.stops(name)))
+                                  maxima=client_maxima(cls), stops=reg.stops(name)))
         return out
 
-    # Host-only solver parameters are refused from clients, so not listed to them.
-    return Catalog(solvers=infos(SUBSOLVERS, "unknown", HOST_SOLVER_PARAMS),
-                   decoders=infos(DECODERS, "decoder", frozenset()))
+    return Catalog(solvers=infos(SUBSOLVERS, "unknown"), decoders=infos(DECODERS, "decoder"))
 
 
 def stored_coords(req: PlanRequest) -> np.ndarray:

@@ -10,6 +10,8 @@ from pydantic import (
     ConfigDict,
     Field,
     PlainValidator,
+    StrictBool,
+    StrictFloat,
     StrictInt,
     WithJsonSchema,
     field_validator,
@@ -32,39 +34,75 @@ MAX_VEHICLES = 1_000          # physical vehicles, over every type
 MAX_SORTIES = 10_000          # routes one vehicle may fly one after the other
 MAX_DISTANCE_M = 20_000_000.0  # half the Earth's circumference
 MAX_SPEED_M_S = 1_000.0
+# Planar coordinates, metres from any origin: 100,000 km, far beyond any patrol area, and
+# small enough that every squared distance stays exact to well under a millimetre (a
+# span of 1e308 overflows to inf and the plan's length to NaN).
+MAX_PLANAR_M = 1e8
+MAX_SITE_ID_CHARS = 256
 
 # The formats of dttgf_core.export.FORMATS, spelled out for the OpenAPI enum (a test
 # keeps them equal).
 ExportFormat = Literal["geojson", "qgc-plan", "wpl", "csv"]
 
 
+def _site_id(v: object) -> SiteId | None:
+    if v is None or (isinstance(v, int) and not isinstance(v, bool)):
+        return v
+    if isinstance(v, str) and v.strip() and len(v) <= MAX_SITE_ID_CHARS:
+        return v
+    if isinstance(v, str):
+        raise ValueError("id must not be empty" if not v.strip() else
+                         f"id has {len(v)} characters; the most is {MAX_SITE_ID_CHARS}")
+    raise ValueError(f"expected an integer or a string id, got {_short(v)}")
+
+
+def _short(v: object) -> str:
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+# An id is an integer or a non-empty string; one error naming the field (not one per
+# member of the union), and never a bool.
+SiteIdField = Annotated[SiteId | None, PlainValidator(_site_id), WithJsonSchema(
+    {"anyOf": [{"type": "integer"}, {"type": "string", "minLength": 1,
+                                     "maxLength": MAX_SITE_ID_CHARS}, {"type": "null"}]})]
+
+# A site is geographic (lat and lon numbers, no x/y) or planar (x and y, no lat/lon):
+# said in the schema too, so that a generated request ({}, {lat: 1}) is what the
+# validator accepts (schemathesis).
+_SITE_KINDS: dict[str, Any] = {"anyOf": [
+    {"required": ["lat", "lon"], "properties": {
+        "lat": {"type": "number"}, "lon": {"type": "number"},
+        "x": {"type": "null"}, "y": {"type": "null"}}},
+    {"required": ["x", "y"], "properties": {
+        "x": {"type": "number"}, "y": {"type": "number"},
+        "lat": {"type": "null"}, "lon": {"type": "null"}}}]}
+
+
 class Site(BaseModel):
-    """One patrol site: ``{id?, lat, lon}`` (WGS84 degrees) or ``{id?, x, y}`` (metres)."""
+    """One patrol site: ``{id?, lat, lon}`` (WGS84 degrees) or ``{id?, x, y}`` (metres).
+
+    Numbers are JSON numbers (strict: not strings, not booleans; an integer is fine)."""
 
     # One example per kind: a generated example with all four coordinates is refused.
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
         {"id": "tower-3", "lat": 59.35, "lon": 18.1, "alt_m": 60, "hold_s": 20},
-        {"id": 17, "x": 1250.0, "y": -340.5}]})
+        {"id": 17, "x": 1250.0, "y": -340.5}], **_SITE_KINDS})
 
-    id: SiteId | None = None
-    lat: float | None = Field(None, ge=-90.0, le=90.0, allow_inf_nan=False)
-    lon: float | None = Field(None, ge=-180.0, le=180.0, allow_inf_nan=False)
-    x: float | None = Field(None, allow_inf_nan=False)
-    y: float | None = Field(None, allow_inf_nan=False)
-    alt_m: float | None = Field(
+    id: SiteIdField = None
+    lat: StrictFloat | None = Field(None, ge=-90.0, le=90.0, allow_inf_nan=False)
+    lon: StrictFloat | None = Field(None, ge=-180.0, le=180.0, allow_inf_nan=False)
+    x: StrictFloat | None = Field(None, ge=-MAX_PLANAR_M, le=MAX_PLANAR_M, allow_inf_nan=False,
+                            description="metres; |x| at most 1e8")
+    y: StrictFloat | None = Field(None, ge=-MAX_PLANAR_M, le=MAX_PLANAR_M, allow_inf_nan=False,
+                            description="metres; |y| at most 1e8")
+    alt_m: StrictFloat | None = Field(
         None, ge=MIN_ALT_M, le=MAX_ALT_M, allow_inf_nan=False,
         description="flight altitude at this site, metres above home (exports; unset: the "
         "exporter's default altitude)")
-    hold_s: float | None = Field(
+    hold_s: StrictFloat | None = Field(
         None, ge=0.0, le=MAX_HOLD_S, allow_inf_nan=False,
         description="loiter seconds at this site (route durations and mission exports)")
-
-    @field_validator("id")
-    @classmethod
-    def _id_not_empty(cls, v: SiteId | None) -> SiteId | None:
-        if isinstance(v, str) and not v.strip():
-            raise ValueError("id must not be empty")
-        return v
 
     @model_validator(mode="after")
     def _one_kind(self) -> Site:
@@ -126,14 +164,14 @@ class VehicleSpec(BaseModel):
         "start", description='"start" (closed route back to its start, the default), a site '
         "(a depot where the route ends), or null (an open path that ends at its last "
         'waypoint). A site whose id is the string "start" cannot be named here')
-    max_distance_m: float | None = Field(
+    max_distance_m: StrictFloat | None = Field(
         None, gt=0, le=MAX_DISTANCE_M, allow_inf_nan=False,
         description="the range of one route in metres (geodesic for lat/lon sites), the "
         "flight back included when closed")
     max_sites: StrictInt | None = Field(
         None, ge=1, le=1_000_000, description="the most waypoints (mission items) one route "
         "may have, its start and end not counted")
-    speed_m_s: float | None = Field(None, gt=0, le=MAX_SPEED_M_S, allow_inf_nan=False,
+    speed_m_s: StrictFloat | None = Field(None, gt=0, le=MAX_SPEED_M_S, allow_inf_nan=False,
                                     description="cruise speed, for route durations")
     sorties: Sorties = Field(
         "auto", description='routes one vehicle may fly one after the other: "auto" (as many '
@@ -169,7 +207,10 @@ def plan_examples() -> dict[str, dict[str, Any]]:
 
 
 class PlanRequest(BaseModel):
-    """A site set to plan: one closed tour from home, or the routes of a fleet."""
+    """A site set to plan: one closed tour from home, or the routes of a fleet.
+
+    Types are strict, as JSON has them: numbers are numbers (not "1.5"), booleans are
+    true/false (not 1 or "true"); an integer is fine where a number is expected."""
 
     model_config = ConfigDict(
         extra="forbid",
@@ -184,7 +225,7 @@ class PlanRequest(BaseModel):
             "objective": "min_max", "time_limit_s": 5}]})
 
     sites: list[Site] = Field(..., min_length=1)
-    home: SiteId | None = Field(
+    home: SiteRef = Field(
         None, description="index (int) or id of the launch site; the tour starts and ends "
         "there, and so do the routes of every vehicle that names no start")
     vehicles: list[VehicleSpec] | None = Field(
@@ -196,12 +237,12 @@ class PlanRequest(BaseModel):
         "lengths, min_max the longest vehicle workload (the sum of its sorties)")
     solver: str = defaults.SOLVER
     decoder: str = defaults.DECODER
-    warmup: bool | None = None
-    time_limit_s: float | None = Field(None, gt=0, allow_inf_nan=False)
-    deterministic: bool = Field(
+    warmup: StrictBool | None = None
+    time_limit_s: StrictFloat | None = Field(None, gt=0, allow_inf_nan=False)
+    deterministic: StrictBool = Field(
         False, description="turn time_limit_s into a fixed work budget, so the same request "
         "gives the same tour on any machine load (the run may take more or less time)")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    seed: StrictInt = Field(0, ge=0, le=2**31 - 1)
     solver_params: dict[str, Any] | None = None
     decoder_params: dict[str, Any] | None = None
 
@@ -417,7 +458,10 @@ class ParsedSites(BaseModel):
 class SolverInfo(BaseModel):
     name: str
     kind: str
-    params: dict[str, Any]
+    params: dict[str, Any] = Field(description="every parameter a client may set, with "
+                                   "its default")
+    maxima: dict[str, int | float] = Field(default_factory=dict, description="the largest value "
+                                     "this service takes for a parameter, where it has one")
     stops: str | None = Field(None, description="what ends the search (decoders)")
 
 

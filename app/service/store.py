@@ -7,7 +7,10 @@ parameters, the queue it was sent to, the result and its ``length_m``) beside
 one, ``dttgf:job:<id>:best`` (the best tour so far: a hash of ``tour``, binary, its
 ``length``, ``stage`` and ``version``). Every job is in the sorted set ``dttgf:jobs``
 (score: its ``created_at``), the index of ``GET /v1/jobs``. Running jobs are in
-the set ``dttgf:running`` and hold a lease key renewed by their worker;
+the set ``dttgf:running`` and hold a lease key renewed by their worker; queued (async)
+jobs are in ``dttgf:queued`` (a sorted set, score: when their queued TTL ends) and
+``dttgf:queued:jobs`` (a hash, ``"<n_sites> <time_limit_s>"`` each), the admission
+control's view of the queue (:mod:`app.service.admission`);
 workers announce themselves with ``dttgf:worker:<name>`` keys. The stage
 caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
 """
@@ -15,6 +18,7 @@ caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
 from __future__ import annotations
 
 import json
+import re
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -23,11 +27,30 @@ import redis
 from redis.typing import EncodableT, FieldT
 
 from app.core.config import Settings
-from app.service.errors import JobLostError, JobNotFoundError, ServiceUnavailableError
+from app.service.errors import (
+    JobLostError,
+    JobNotFoundError,
+    ServiceUnavailableError,
+    store_error,
+)
 
 RUNNING = "dttgf:running"
 # The index of every job, newest last by score = created_at (GET /v1/jobs).
 JOBS = "dttgf:jobs"
+# Queued async jobs: member job id, score the time its queued TTL ends; and their sizes.
+QUEUED = "dttgf:queued"
+QUEUED_JOBS = "dttgf:queued:jobs"
+
+# A job id is what submit makes (uuid4().hex); anything else is unknown without asking Redis.
+JOB_ID = re.compile(r"[0-9a-f]{32}")
+
+
+def check_job_id(job_id: str) -> None:
+    """JobNotFoundError for a string that cannot be a job id (before any Redis call)."""
+    if not JOB_ID.fullmatch(job_id):
+        shown = job_id if len(job_id) <= 64 else job_id[:61] + "..."
+        raise JobNotFoundError(shown, f"no job with id {shown!r} (job ids are 32 "
+                               "lowercase hex digits)")
 
 
 def jobs_key(owner: str | None = None) -> str:
@@ -37,6 +60,15 @@ def jobs_key(owner: str | None = None) -> str:
     if owner is not None:
         raise NotImplementedError("jobs have no owner yet (API keys)")
     return JOBS
+
+
+def queued_keys(owner: str | None = None) -> tuple[str, str]:
+    """The sorted set and hash of the queued jobs that admission control counts
+    (:mod:`app.service.admission`). Per-key quotas (another issue) will count an owner's
+    queued jobs in keys of its own beside these; until then ``owner`` must be None."""
+    if owner is not None:
+        raise NotImplementedError("jobs have no owner yet (API keys)")
+    return QUEUED, QUEUED_JOBS
 
 
 def job_key(job_id: str) -> str:
@@ -129,6 +161,23 @@ return 1
 """
 
 
+# Queued -> running in one step: a job cancelled after its worker read it stays cancelled.
+_START = """
+if redis.call('HGET', KEYS[1], 'status') ~= 'queued' then return 0 end
+redis.call('HSET', KEYS[1], unpack(ARGV, 2))
+redis.call('SADD', KEYS[2], ARGV[1])
+return 1
+"""
+
+
+def release_queued(p: redis.client.Pipeline, job_id: str) -> None:
+    """Take ``job_id`` out of the admission control's queued jobs (in pipeline ``p``):
+    when it starts, ends, or is cancelled. Idempotent."""
+    zset, sizes = queued_keys()
+    p.zrem(zset, job_id)
+    p.hdel(sizes, job_id)
+
+
 def _flat(fields: Mapping[FieldT, EncodableT]) -> list[EncodableT]:
     return [x for kv in fields.items() for x in kv]
 
@@ -148,12 +197,14 @@ class JobStore:
         self.settings = settings
         self._hset_existing = r.register_script(_HSET_EXISTING)
         self._put_best = r.register_script(_PUT_BEST)
+        self._start = r.register_script(_START)
 
     def get(self, job_id: str) -> dict[str, Any]:
+        check_job_id(job_id)
         try:
             raw = self.r.hgetall(job_key(job_id))
         except redis.RedisError as exc:
-            raise ServiceUnavailableError(f"redis: {exc}") from None
+            raise store_error(exc, self.settings.retry_after_s) from None
         if not raw:
             raise JobNotFoundError(job_id)
         h = _decode(raw)
@@ -180,27 +231,39 @@ class JobStore:
         raw = self.r.hget(best_key(job_id), "version")
         return int(as_text(raw)) if raw is not None else 0
 
-    def start(self, job_id: str, worker: str, attempts: int) -> None:
-        """Mark the job running on ``worker`` (its lease is the worker's to keep)."""
+    def start(self, job_id: str, worker: str, attempts: int) -> bool:
+        """Mark the job running on ``worker`` (its lease is the worker's to keep), only if
+        it is still queued: False, writing nothing, when it was cancelled (or lost) since
+        the worker read it. It leaves the admission control's queued jobs."""
         fields: dict[FieldT, EncodableT] = {"status": "running", "started_at": str(time.time()),
                                             "worker": worker, "attempts": str(attempts)}
         p = self.r.pipeline()
-        self._hset_existing(keys=[job_key(job_id)], args=_flat(fields), client=p)
-        p.sadd(RUNNING, job_id)
-        p.execute()
+        self._start(keys=[job_key(job_id), RUNNING], args=[job_id, *_flat(fields)], client=p)
+        release_queued(p, job_id)
+        started = p.execute()[0]
+        return bool(started)
 
     def finish(self, job_id: str, status: str, **fields: Any) -> None:
         """Move to a terminal state and start the result TTL on every key of the job.
-        A job whose hash is gone stays gone (nothing is written but the clean-up)."""
+        A job whose hash is gone stays gone (nothing is written but the clean-up).
+
+        The sites live on only beside a result, whose exports need them (a cancelled
+        running job keeps its best plan as its result, and its sites); a job that ends
+        without one (cancelled while queued, failed) drops them at once."""
         ttl = self.settings.result_ttl_s
         enc = _encode(fields)
         enc.update(status=status, finished_at=str(time.time()))
         p = self.r.pipeline()
         self._hset_existing(keys=[job_key(job_id)], args=_flat(enc), client=p)
-        for key in (job_key(job_id), sites_key(job_id), best_key(job_id)):
+        for key in (job_key(job_id), best_key(job_id)):
             p.expire(key, ttl)
+        if fields.get("result") is not None:
+            p.expire(sites_key(job_id), ttl)
+        else:
+            p.delete(sites_key(job_id))
         p.delete(cancel_key(job_id), lease_key(job_id))
         p.srem(RUNNING, job_id)
+        release_queued(p, job_id)
         p.execute()
 
 

@@ -17,7 +17,7 @@ from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.decoders.tours import tour_length, two_opt
 from dttgf_core.graph import Heatmap, knn_lists
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params
 
 _construct = lazy_module("dttgf_core.decoders._kernels.construct")
 
@@ -28,7 +28,7 @@ class GreedyParams:
     or_opt: add Or-opt moves to that local search."""
 
     two_opt: bool = True
-    k: int = 10
+    k: int = bounded(50, default=10)
     or_opt: bool = True
 
     def __post_init__(self) -> None:

@@ -54,7 +54,7 @@ from dttgf_core._lazy import lazy_module
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params, host_only
 
 _cand = lazy_module("dttgf_core.decoders._kernels.candidates")
 _construct = lazy_module("dttgf_core.decoders._kernels.construct")
@@ -112,20 +112,20 @@ class LSParams:
     takes roughly its time limit there.
     """
 
-    k: int = 5
+    k: int = bounded(20, default=5)
     candidates: Literal["alpha", "heatmap", "knn"] = "alpha"
-    kopt: int = 5
-    kopt_chain: int = 3
-    ascent_iters: int = 300
-    window: int | None = None
-    accept: float = 0.05
-    lk_depth: int = 0
-    lk_breadth: int = 3
-    threads: int = 1
-    time_budget: float | None = None
-    stall_kicks: int | None = None
-    max_kicks: int | None = None
-    kick_rate: float = 2000.0
+    kopt: int = bounded(6, default=5)
+    kopt_chain: int = bounded(10, default=3)
+    ascent_iters: int = bounded(10_000, default=300)
+    window: int | None = bounded(10_000, default=None)
+    accept: float = bounded(10.0, default=0.05)
+    lk_depth: int = bounded(20, default=0)
+    lk_breadth: int = bounded(10, default=3)
+    threads: int = host_only(default=1)
+    time_budget: float | None = bounded(3_600.0, default=None)
+    stall_kicks: int | None = bounded(10_000_000, default=None)
+    max_kicks: int | None = bounded(10_000_000, default=None)
+    kick_rate: float = bounded(200_000.0, default=2000.0)
 
     def __post_init__(self) -> None:
         if self.k < 2:

@@ -26,7 +26,7 @@ from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.decoders.tours import sample_tour, tour_length, two_opt
 from dttgf_core.graph import Heatmap, knn_lists
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params
 
 _rng = lazy_module("dttgf_core._kernels.rng")
 
@@ -44,10 +44,10 @@ class Sample2OptParams:
     where it sets the sample count (an explicit ``samples`` still caps it).
     or_opt: add Or-opt moves to the 2-opt local search."""
 
-    samples: int | None = None
-    k: int = 10
+    samples: int | None = bounded(100_000, default=None)
+    k: int = bounded(50, default=10)
     or_opt: bool = True
-    sample_rate: float = 500_000.0
+    sample_rate: float = bounded(50_000_000.0, default=500_000.0)
 
     def __post_init__(self) -> None:
         if self.samples is not None and self.samples < 1:

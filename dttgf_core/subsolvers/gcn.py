@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
 from dttgf_core.nn.config import GCN_VERSION as VERSION
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params, host_only
 from dttgf_core.subsolvers.base import SUBSOLVERS
 from dttgf_core.subsolvers.learned import (
     LearnedParamsMixin,
@@ -35,11 +35,11 @@ class GcnParams(LearnedParamsMixin):
     ``dttgf train gcn`` (None: the bundled weights). device: cpu | cuda | auto
     (None: the process default). threads: torch intra-op threads."""
 
-    batch_size: int = 256
-    checkpoint: str | None = None
-    device: str | None = None
-    threads: int | None = None
-    subgraph_size: int = 50
+    batch_size: int = bounded(256, default=256)
+    checkpoint: str | None = host_only(default=None)
+    device: str | None = host_only(default=None)
+    threads: int | None = host_only(default=None)
+    subgraph_size: int = bounded(100, default=50)
 
     def __post_init__(self) -> None:
         self.check_common()

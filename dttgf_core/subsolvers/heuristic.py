@@ -11,7 +11,7 @@ if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
 from dttgf_core._lazy import lazy_module
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params
 from dttgf_core.subsolvers.base import SUBSOLVERS
 
 _kernels = lazy_module("dttgf_core.subsolvers._kernels")
@@ -26,8 +26,8 @@ class HeuristicParams:
     """iterations: ILS kicks per sub-graph (see ``DEFAULT_ITERATIONS``).
     subgraph_size: |Vsub| (the paper's 100)."""
 
-    iterations: int = DEFAULT_ITERATIONS
-    subgraph_size: int = 100
+    iterations: int = bounded(10_000, default=DEFAULT_ITERATIONS)
+    subgraph_size: int = bounded(200, default=100)
 
     def __post_init__(self) -> None:
         if self.iterations < 0:

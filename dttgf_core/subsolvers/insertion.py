@@ -11,7 +11,7 @@ if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
 from dttgf_core._lazy import lazy_module
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params
 from dttgf_core.subsolvers.base import SUBSOLVERS
 
 _kernels = lazy_module("dttgf_core.subsolvers._kernels")
@@ -19,7 +19,7 @@ _kernels = lazy_module("dttgf_core.subsolvers._kernels")
 
 @dataclass(frozen=True)
 class InsertionParams:
-    subgraph_size: int = 100
+    subgraph_size: int = bounded(200, default=100)
 
     def __post_init__(self) -> None:
         if self.subgraph_size < 4:

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
 from dttgf_core.nn.config import POMO_VERSION as VERSION
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params, host_only
 from dttgf_core.subsolvers.base import SUBSOLVERS
 from dttgf_core.subsolvers.learned import (
     LearnedParamsMixin,
@@ -38,13 +38,13 @@ class PomoParams(LearnedParamsMixin):
     device: cpu | cuda | auto (None: the process default, ``DTTGF_TORCH_DEVICE``
     in workers). threads: torch intra-op threads (None: OMP_NUM_THREADS)."""
 
-    augment: int = 8
-    starts: int | None = None
-    batch_size: int = 64
-    checkpoint: str | None = None
-    device: str | None = None
-    threads: int | None = None
-    subgraph_size: int = 100
+    augment: int = bounded(8, default=8)
+    starts: int | None = bounded(200, default=None)
+    batch_size: int = bounded(128, default=64)
+    checkpoint: str | None = host_only(default=None)
+    device: str | None = host_only(default=None)
+    threads: int | None = host_only(default=None)
+    subgraph_size: int = bounded(200, default=100)
 
     def __post_init__(self) -> None:
         if not 1 <= self.augment <= 8:

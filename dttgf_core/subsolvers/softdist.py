@@ -17,7 +17,7 @@ import numpy as np
 if TYPE_CHECKING:
     from dttgf_core.sampling import SubgraphBatch
 
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params
 from dttgf_core.subsolvers.base import SUBSOLVERS
 
 # The SoftDist paper's tuned temperatures (n, tau).
@@ -42,9 +42,9 @@ def default_tau(n: int) -> float:
 class SoftDistParams:
     """k: neighbours per row. tau: temperature on the parent's unit square (None: tau(n))."""
 
-    k: int = 10
+    k: int = bounded(200, default=10)
     tau: float | None = None
-    subgraph_size: int = 50
+    subgraph_size: int = bounded(200, default=50)
 
     def __post_init__(self) -> None:
         if self.k < 1:

@@ -137,7 +137,7 @@ def test_framework_errors_are_problems_too() -> None:
         r = c.get("/v1/no-such-route")
         assert r.status_code == 404 and "/v1/no-such-route" in r.json()["detail"]
         r2 = c.put("/v1/solvers")
-        assert r2.status_code == 405 and r2.headers["allow"] == "GET"
+        assert r2.status_code == 405 and r2.headers["allow"] == "GET, OPTIONS"
         r3 = c.post("/v1/jobs", content=b"\xff\xfe{", headers={
             "content-type": "application/json"})
         assert r3.status_code == 400 and "UTF-8" in r3.json()["detail"]

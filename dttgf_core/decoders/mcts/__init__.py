@@ -73,7 +73,7 @@ from dttgf_core.callbacks import SearchContext
 from dttgf_core.decoders.base import DECODERS, grid_side
 from dttgf_core.decoders.tours import sample_tour, tour_length
 from dttgf_core.graph import Heatmap, knn_lists
-from dttgf_core.params import build_params
+from dttgf_core.params import bounded, build_params, host_only
 
 _kernels = lazy_module("dttgf_core.decoders.mcts._kernels")
 _rng = lazy_module("dttgf_core._kernels.rng")
@@ -110,21 +110,21 @@ class MCTSParams:
     swaps) per nominal second and search in deterministic mode
     (``SearchContext.work_s``), where the budget is that many lock-step rounds."""
 
-    T: float | None = 0.1
+    T: float | None = bounded(10.0, default=0.1)
     alpha: float = 1.0
     beta: float = 10.0
-    H: int = 10
-    max_depth: int = 10
-    candidates: int = 10
-    min_candidates: int = 5
+    H: int = bounded(100, default=10)
+    max_depth: int = bounded(50, default=10)
+    candidates: int = bounded(50, default=10)
+    min_candidates: int = bounded(50, default=5)
     p_min: float = 1e-4
-    patience: int | Literal["auto"] | None = "auto"
-    max_restarts: int | None = None
+    patience: int | Literal["auto"] | None = bounded(1_000_000, default="auto")
+    max_restarts: int | None = bounded(1_000_000, default=None)
     first_gain: bool = True
     both_ends: bool = True
     gain_prune: bool = False
-    threads: int = 2
-    work_rate: float = 2e8
+    threads: int = host_only(default=2)
+    work_rate: float = bounded(2e10, default=2e8)
 
     def __post_init__(self) -> None:
         if self.T is not None and not self.T > 0:
