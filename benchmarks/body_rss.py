@@ -8,6 +8,9 @@ the process's resident memory before and its peak (``VmHWM``), and the longest
 
     python benchmarks/body_rss.py --src . --redis redis://127.0.0.1:6379/13
 
+The server inherits the environment (``DTTGF_MAX_BODY_BYTES=33554432`` keeps the body
+limit of 32 MiB, so that a 32 MiB body reaches the site count).
+
 Not a test: the numbers go in the report of the change that moves them.
 """
 
@@ -39,10 +42,11 @@ def _status_kb(pid: int, key: str) -> int:
     raise KeyError(key)
 
 
-def body(mib: float) -> tuple[bytes, int]:
-    """``{"sites": [{"x":123,"y":456}, ...]}`` of at most ``mib`` MiB, and its site count."""
+def body(mib: float, sites: int | None = None) -> tuple[bytes, int]:
+    """``{"sites": [{"x":123,"y":456}, ...]}`` of at most ``mib`` MiB (or of ``sites``
+    sites), and its site count."""
     item = b'{"x":123,"y":456}'
-    n = int((mib * 1024 * 1024 - 16) // (len(item) + 1))
+    n = sites if sites is not None else int((mib * 1024 * 1024 - 16) // (len(item) + 1))
     return b'{"sites":[' + b",".join([item] * n) + b"]}", n
 
 
@@ -51,6 +55,9 @@ def main() -> int:
     ap.add_argument("--src", default=".", help="the checkout to run (PYTHONPATH)")
     ap.add_argument("--redis", default="redis://127.0.0.1:6379/13")
     ap.add_argument("--mb", type=float, default=32.0)
+    ap.add_argument("--sites", type=int, default=None,
+                    help="send this many sites instead (e.g. 100000: a valid job, queued "
+                    "on a queue no worker serves)")
     args = ap.parse_args()
     port = _port()
     env = {**os.environ, "PYTHONPATH": os.path.abspath(args.src), "DTTGF_REDIS_URL": args.redis,
@@ -66,7 +73,7 @@ def main() -> int:
                 break
             except OSError:
                 time.sleep(0.05)
-        data, n = body(args.mb)
+        data, n = body(args.mb, args.sites)
         rss0 = _status_kb(proc.pid, "VmRSS")
         stop = threading.Event()
         worst = [0.0]
@@ -89,6 +96,10 @@ def main() -> int:
                 status, text = resp.status, resp.read()[:200]
         except urllib.error.HTTPError as exc:
             status, text = exc.code, exc.read()[:200]
+        except urllib.error.URLError as exc:
+            # A 413 from Content-Length alone: the server answers and closes while the
+            # body is still being sent.
+            status, text = 0, f"connection closed while sending: {exc.reason}".encode()
         elapsed = time.perf_counter() - t
         time.sleep(0.3)
         stop.set()

@@ -128,6 +128,8 @@ def test_cancel_queued_job_never_runs(redis_client: redis.Redis, pool: WorkerPoo
         view = c.get(f"/v1/jobs/{job['job_id']}").json()
         assert view["status"] == "cancelled" and view["started_at"] is None
         assert c.get(f"/v1/jobs/{job['job_id']}/result").status_code == 409
+        # No result, so nothing to export: its sites went when it was cancelled.
+        assert not redis_client.exists(sites_key(job["job_id"]))
 
 
 def test_cancel_running_job_keeps_best_tour(client: TestClient, pool: WorkerPool) -> None:
@@ -147,6 +149,9 @@ def test_cancel_running_job_keeps_best_tour(client: TestClient, pool: WorkerPool
     assert time.monotonic() - t < 2.5
     res = client.get(f"/v1/jobs/{job['job_id']}/result").json()
     assert res["status"] == "cancelled" and is_permutation(np.array(res["tour_indices"]), 3000)
+    # Its best plan is its result, so it keeps its sites: the exports still work.
+    csv = client.get(f"/v1/jobs/{job['job_id']}/result?format=csv")
+    assert csv.status_code == 200 and len(csv.text.splitlines()) > 3000
 
 
 def test_repeat_hits_the_caches(client: TestClient, redis_client: redis.Redis,

@@ -165,3 +165,18 @@ def test_jobs_outlive_an_api_crash_and_a_restart_of_serve(tmp_path: Path) -> Non
         assert _get(f"{again.base}/v1/jobs/{job}/result")["tour"] == tour
     finally:
         again.stop()
+
+
+def test_the_embedded_redis_has_a_maxmemory_and_never_evicts(tmp_path: Path) -> None:
+    import redis
+
+    from app.serve import start_embedded_redis
+
+    url, proc = start_embedded_redis(tmp_path, maxmemory=123_456_789)
+    try:
+        r = redis.Redis.from_url(url)
+        assert r.config_get("maxmemory") == {"maxmemory": "123456789"}
+        assert r.config_get("maxmemory-policy") == {"maxmemory-policy": "noeviction"}
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

@@ -87,3 +87,51 @@ def test_a_lost_job_gets_no_tour_and_stops(job) -> None:
     assert cb.lost and cb.should_stop() and cb.tour_version == 0
     assert not r.exists(best_key(job_id)) and not r.exists(job_key(job_id))
     assert not cb.wants_tour()
+
+
+def test_failures_tell_clients_only_what_is_meant_for_them() -> None:
+    """One burst worker runs four jobs of a parked queue: a job that plans keeps its sites;
+    one that fails on a bug records a generic message (the traceback goes to the worker's
+    log); one that fails with a DTTGFError keeps its message; one cancelled while queued
+    dropped its sites at once and never runs. Every job left the admission control's
+    queued jobs (docs/decisions.md §19)."""
+    import subprocess
+
+    from app.service.jobs import PlannerService
+    from app.service.schemas import PlanRequest
+    from app.service.store import queued_keys, sites_key
+    from tests.app.conftest import WorkerPool
+    from workers.jobs import INTERNAL_ERROR
+
+    r = redis.Redis.from_url(REDIS_URL)
+    queue = "dttgf-test-worker-failures"
+    s = make_settings(queue_name=queue)
+    svc = PlannerService(r, s)
+    req = PlanRequest(sites=[{"x": float(i), "y": float(i * i % 11)} for i in range(20)],
+                      time_limit_s=0.2)
+    ok, bug, gone, cancelled = (svc.submit(req).job_id for _ in range(4))
+    r.set(sites_key(bug), b"not a codec blob", keepttl=True)
+    r.delete(sites_key(gone))
+    svc.cancel(cancelled)
+    assert not r.exists(sites_key(cancelled))  # no result: nothing to export
+    proc = WorkerPool(r).start({"DTTGF_QUEUE_NAME": queue}, burst=True)
+    try:
+        _, err = proc.communicate(timeout=600)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    log = err.decode(errors="replace")
+    assert svc.view(ok).status == "succeeded"
+    assert r.ttl(sites_key(ok)) > 0  # the result's exports need them
+    failed = svc.view(bug)
+    assert failed.status == "failed" and failed.error is not None
+    assert failed.error.type == "InternalError"
+    assert failed.error.message == INTERNAL_ERROR.format(bug)
+    assert f"job {bug} failed" in log and "Traceback" in log
+    lost = svc.view(gone).error
+    assert lost is not None and lost.message == "the job's sites expired before it ran"
+    view = svc.view(cancelled)
+    assert view.status == "cancelled" and view.started_at is None
+    zset, sizes = queued_keys()
+    for job_id in (ok, bug, gone, cancelled):
+        assert not r.hexists(sizes, job_id) and r.zscore(zset, job_id) is None
