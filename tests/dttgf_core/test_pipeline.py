@@ -132,7 +132,7 @@ def test_cancel_returns_best_so_far():
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [({"solver": "nope"}, "solver"), ({"decoder": "nope"}, "decoder"),
-     ({"time_limit": -1}, "time_limit"), ({"solver_params": {"k": 0}}, "solver_params"),
+     ({"time_limit": -1}, "time_limit"), ({"solver_params": {"k": 0}}, "solver_params.k"),
      ({"warmup_params": {"beta2": 1}}, "warmup_params.beta2")],
 )
 def test_bad_arguments_name_the_field(kwargs, field):

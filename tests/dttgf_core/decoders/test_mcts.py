@@ -207,7 +207,7 @@ def test_small_instances_reach_the_optimum(n, gain_prune):
                                          ("patience", 0), ("max_restarts", 0),
                                          ("threads", 0)])
 def test_bad_params_name_the_field(field, value):
-    with pytest.raises(InvalidInputError, match=rf"decoder_params: {field} must"):
+    with pytest.raises(InvalidInputError, match=rf"decoder_params\.{field}: {field} must"):
         get_decoder("mcts", **{field: value})
 
 

@@ -45,4 +45,4 @@ def test_solve_with_mixed_types_and_a_tight_range(coords):
 def test_solve_reports_bad_routing_params(coords):
     with pytest.raises(InvalidInputError) as info:
         solve(coords[:20], fleet=Fleet((Vehicle(count=2),)), routing_params={"k": 0})
-    assert info.value.field == "routing_params"
+    assert info.value.field == "routing_params.k"
