@@ -24,8 +24,10 @@ from pydantic import ValidationError
 from app.core.config import Settings, get_settings
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
+from app.grpc.guard import Guard
 from app.service.errors import field_path, grpc_code_name
 from app.service.jobs import PlannerService, catalog
+from app.service.jsontext import json_object
 from app.service.schemas import (
     TERMINAL,
     BestTour,
@@ -37,7 +39,7 @@ from app.service.schemas import (
     RouteResult,
 )
 from app.service.store import connect
-from dttgf_core.errors import DTTGFError, InvalidInputError
+from dttgf_core.errors import DTTGFError, TooLargeError
 
 if TYPE_CHECKING:
     from dttgf_core.export import Export
@@ -50,20 +52,16 @@ _STATUS = {"queued": pb.JOB_STATUS_QUEUED, "running": pb.JOB_STATUS_RUNNING,
            "cancelled": pb.JOB_STATUS_CANCELLED}
 
 
-def _json_obj(text: str, field: str) -> dict[str, Any] | None:
-    if not text:
-        return None
-    try:
-        val = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(field, f"not JSON: {exc}") from None
-    if not isinstance(val, dict):
-        raise InvalidInputError(field, "expected a JSON object")
-    return val
+def to_plan_request(msg: pb.PlanRequest, max_sites: int | None = None,
+                    where: str = "a job") -> PlanRequest:
+    """pb.PlanRequest -> the REST schema (pydantic validates both the same way).
 
-
-def to_plan_request(msg: pb.PlanRequest) -> PlanRequest:
-    """pb.PlanRequest -> the REST schema (pydantic validates both the same way)."""
+    ``max_sites``: more sites than this are refused (TooLargeError, as the service's
+    validation would) before any is converted, so an oversized message never becomes
+    millions of dicts and models."""
+    n = len(msg.sites)
+    if max_sites is not None and n > max_sites:
+        raise TooLargeError(f"sites: {n} sites exceed the limit of {max_sites} for {where}")
     sites = []
     for s in msg.sites:
         d: dict[str, Any] = {}
@@ -88,8 +86,8 @@ def to_plan_request(msg: pb.PlanRequest) -> PlanRequest:
     if msg.HasField("time_limit_s"):
         body["time_limit_s"] = msg.time_limit_s
     body["deterministic"] = msg.deterministic
-    body["solver_params"] = _json_obj(msg.solver_params_json, "solver_params_json")
-    body["decoder_params"] = _json_obj(msg.decoder_params_json, "decoder_params_json")
+    body["solver_params"] = json_object(msg.solver_params_json, "solver_params_json")
+    body["decoder_params"] = json_object(msg.decoder_params_json, "decoder_params_json")
     return PlanRequest(**body)
 
 
@@ -200,7 +198,8 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
 
     @_mapped
     def SubmitJob(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.Job:
-        return job_msg(self.svc.submit(to_plan_request(request)))
+        return job_msg(self.svc.submit(
+            to_plan_request(request, self.svc.settings.max_sites)))
 
     @_mapped
     def GetJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.Job:
@@ -221,7 +220,8 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
 
     @_mapped
     def Plan(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.PlanResult:
-        return result_msg(self.svc.solve_now(to_plan_request(request)))
+        return result_msg(self.svc.solve_now(to_plan_request(
+            request, self.svc.settings.sync_max_sites, "synchronous solve")))
 
     @_mapped
     def ListSolvers(self, request: pb.ListSolversRequest,
@@ -300,10 +300,16 @@ def build_server(settings: Settings | None = None, port: int | None = None,
     if ":" in host and not host.startswith("["):
         host = f"[{host}]"  # an IPv6 address in host:port form
     svc = PlannerService(connect(settings), settings)
-    limit = settings.grpc_max_message_bytes
-    server = grpc.server(futures.ThreadPoolExecutor(max_workers=settings.grpc_threads),
-                         options=[("grpc.max_receive_message_length", limit),
-                                  ("grpc.max_send_message_length", limit)])
+    # Bounded: a message over the receive limit is refused before it is parsed; long
+    # calls take at most grpc_stream_limit() of the threads (app/grpc/guard.py); calls
+    # past the concurrent limit, queued for a thread, are refused at once.
+    server = grpc.server(
+        futures.ThreadPoolExecutor(max_workers=settings.grpc_threads,
+                                   thread_name_prefix="grpc"),
+        interceptors=[Guard(settings.grpc_stream_limit(), settings.grpc_max_streams_per_peer)],
+        options=[("grpc.max_receive_message_length", settings.grpc_receive_limit()),
+                 ("grpc.max_send_message_length", settings.grpc_max_send_message_bytes)],
+        maximum_concurrent_rpcs=settings.grpc_concurrent_rpc_limit())
     pb_grpc.add_RoutePlannerServicer_to_server(RoutePlannerServicer(svc), server)
     hs = health.HealthServicer()
     health_pb2_grpc.add_HealthServicer_to_server(hs, server)

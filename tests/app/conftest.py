@@ -149,3 +149,45 @@ def job_field(r: redis.Redis, job_id: str, name: str) -> str:
     raw = r.hget(job_key(job_id), name)
     assert raw is not None, f"job {job_id} has no {name!r}"
     return as_text(raw)
+
+
+def _hex_address(text: str) -> str:
+    """A /proc/net/tcp* address (hex, 32-bit words in host order) as text."""
+    import ipaddress
+
+    raw = bytes.fromhex(text)
+    words = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+    addr = ipaddress.ip_address(words)
+    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
+        return str(addr.ipv4_mapped)
+    return str(addr)
+
+
+def listening_addresses(pid: int) -> set[tuple[str, int]]:
+    """(address, port) of every listening TCP socket that process ``pid`` holds open."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    found = set()
+    for table in ("tcp", "tcp6"):
+        with open(f"/proc/{pid}/net/{table}") as fh:
+            for line in fh.readlines()[1:]:
+                cols = line.split()
+                if cols[3] == "0A" and cols[9] in inodes:  # 0A: LISTEN
+                    addr, port = cols[1].split(":")
+                    found.add((_hex_address(addr), int(port, 16)))
+    return found
+
+
+def refuses(host: str, port: int) -> bool:
+    """Whether a TCP connection to host:port is refused."""
+    try:
+        socket.create_connection((host, port), timeout=2).close()
+    except ConnectionRefusedError:
+        return True
+    return False

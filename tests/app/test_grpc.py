@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -20,7 +22,15 @@ from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import SERVICE_NAME, build_server
 from app.service.store import worker_key
-from tests.app.conftest import WorkerPool, free_port, make_settings, redis_server_binary
+from tests.app.conftest import (
+    ENV,
+    WorkerPool,
+    free_port,
+    listening_addresses,
+    make_settings,
+    redis_server_binary,
+    refuses,
+)
 from tests.naive import is_permutation
 
 
@@ -77,7 +87,20 @@ def test_cancel_during_watch(stub: pb_grpc.RoutePlannerStub, pool: WorkerPool) -
      (pb.PlanRequest(sites=[pb.Site(lat=91, lon=0)]), "sites[0].lat"),
      (pb.PlanRequest(sites=[pb.Site(x=1, y=2)], solver="nope"), "solver"),
      (pb.PlanRequest(sites=[pb.Site(x=1, y=2)], decoder_params_json="{oops"),
-      "decoder_params_json")],
+      "decoder_params_json"),
+     # 3,000 levels: Python's parser would raise RecursionError (UNKNOWN, before).
+     (pb.PlanRequest(sites=[pb.Site(x=1, y=2)],
+                     solver_params_json='{"a":' * 3000 + "1" + "}" * 3000),
+      "solver_params_json: JSON nested deeper than 16 levels"),
+     (pb.PlanRequest(sites=[pb.Site(x=1, y=2)], decoder_params_json="[" * 3000 + "]" * 3000),
+      "decoder_params_json: JSON nested deeper"),
+     # Deep enough to be refused, shallow enough to parse.
+     (pb.PlanRequest(sites=[pb.Site(x=1, y=2)],
+                     solver_params_json='{"a":' * 17 + "1" + "}" * 17),
+      "solver_params_json: JSON nested deeper than 16 levels"),
+     (pb.PlanRequest(sites=[pb.Site(x=1, y=2)],
+                     solver_params_json='{"a": "' + "x" * 70_000 + '"}'),
+      "solver_params_json: 70009 bytes of JSON exceed the limit of 65536")],
 )
 def test_invalid_argument_names_the_field(stub: pb_grpc.RoutePlannerStub, msg: pb.PlanRequest,
                                           needle: str) -> None:
@@ -110,16 +133,142 @@ def test_not_found_and_not_ready(stub: pb_grpc.RoutePlannerStub, redis_client: r
         server.stop(grace=None)
 
 
-def test_too_many_sites_is_resource_exhausted(redis_client: redis.Redis) -> None:
-    server, port, rep = build_server(make_settings(max_sites=20), port=0, host="127.0.0.1")
+@pytest.mark.parametrize(("n", "needle"), [
+    (21, "sites: 21 sites exceed the limit of 20 for a job"),
+    # Over the receive limit derived from max_sites (20 x 128 B + 1 MiB): refused by
+    # gRPC before the message is parsed.
+    (60_000, "Received message larger than max"),
+])
+def test_too_many_sites_is_resource_exhausted(redis_client: redis.Redis, n: int,
+                                              needle: str) -> None:
+    settings = make_settings(max_sites=20)
+    assert settings.grpc_receive_limit() == 20 * 128 + 1024 * 1024
+    server, port, rep = build_server(settings, port=0, host="127.0.0.1")
     try:
         with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
             with pytest.raises(grpc.RpcError) as err:
-                pb_grpc.RoutePlannerStub(ch).SubmitJob(request(21, 4))
+                pb_grpc.RoutePlannerStub(ch).SubmitJob(request(n, 4))
             assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+            assert needle in (err.value.details() or "")
     finally:
         rep.stop_event.set()
         server.stop(grace=None)
+
+
+@pytest.mark.parametrize(("method", "streaming", "message"), [
+    ("SubmitJob", False, "dttgf.v1.PlanRequest"),
+    ("GetJob", False, "dttgf.v1.JobRef"),
+    ("Plan", False, "dttgf.v1.PlanRequest"),
+    ("WatchJob", True, "dttgf.v1.JobRef"),
+])
+def test_undecodable_bytes_are_invalid_argument(channel: grpc.Channel, method: str,
+                                                streaming: bool, message: str) -> None:
+    path = f"/{SERVICE_NAME}/{method}"
+    # No serializers: the bytes go out as they are (a truncated length-delimited field).
+    call = channel.unary_stream(path) if streaming else channel.unary_unary(path)
+    with pytest.raises(grpc.RpcError) as err:
+        out = call(b"\x0a\xff\xff", timeout=10)
+        list(out) if streaming else None
+    assert err.value.code() == grpc.StatusCode.INVALID_ARGUMENT, err.value
+    assert f"request: not a valid {message} message" in (err.value.details() or "")
+
+
+class Parked:
+    """An in-process server whose jobs go to a queue no worker serves (they stay queued)."""
+
+    def __init__(self, host: str = "127.0.0.1", **settings: object) -> None:
+        self.settings = make_settings(queue_name="dttgf-test-grpc-parked", **settings)
+        self.server, self.port, self.rep = build_server(self.settings, port=0, host=host)
+        self.calls: list[grpc.Future] = []
+
+    def stub(self, host: str = "127.0.0.1") -> pb_grpc.RoutePlannerStub:
+        return pb_grpc.RoutePlannerStub(grpc.insecure_channel(f"{host}:{self.port}"))
+
+    def watch(self, stub: pb_grpc.RoutePlannerStub, job_id: str) -> grpc.Future:
+        """A WatchJob stream, open once its first update has come."""
+        call = stub.WatchJob(pb.JobRef(job_id=job_id), timeout=60)
+        self.calls.append(call)
+        assert next(call).job.status == pb.JOB_STATUS_QUEUED
+        return call
+
+    def close(self) -> None:
+        for c in self.calls:
+            c.cancel()
+        self.rep.stop_event.set()
+        self.server.stop(grace=None)
+
+
+def _refused(call: Iterator[pb.JobUpdate]) -> grpc.RpcError:
+    with pytest.raises(grpc.RpcError) as err:
+        next(call)
+    assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED, err.value
+    return err.value
+
+
+def test_streams_are_capped_and_unary_calls_keep_answering(redis_client: redis.Redis) -> None:
+    # 8 threads: at most 8 // 2 = 4 long calls; one client may hold them all here.
+    srv = Parked(grpc_threads=8, grpc_max_streams_per_peer=100)
+    assert srv.settings.grpc_stream_limit() == 4
+    try:
+        stub = srv.stub()
+        health = health_pb2_grpc.HealthStub(grpc.insecure_channel(f"127.0.0.1:{srv.port}"))
+        stub.ListSolvers(pb.ListSolversRequest(), timeout=60)  # its imports, once
+        jobs = [stub.SubmitJob(request(10, 20 + k)).job_id for k in range(5)]
+        held = [srv.watch(stub, j) for j in jobs[:4]]
+        t0 = time.monotonic()
+        assert stub.GetJob(pb.JobRef(job_id=jobs[4]), timeout=2).status == \
+            pb.JOB_STATUS_QUEUED
+        assert stub.ListSolvers(pb.ListSolversRequest(), timeout=2).decoders
+        assert health.Check(health_pb2.HealthCheckRequest(service=""), timeout=2)
+        assert time.monotonic() - t0 < 2
+        # The fifth long call is refused at once: a stream, and a synchronous Plan.
+        t0 = time.monotonic()
+        call = stub.WatchJob(pb.JobRef(job_id=jobs[4]), timeout=10)
+        err = _refused(call)
+        assert time.monotonic() - t0 < 2
+        assert "grpc_max_streams = 4" in (err.details() or "")
+        assert ("retry-after", "5") in tuple(call.trailing_metadata() or ())
+        with pytest.raises(grpc.RpcError) as plan_err:
+            stub.Plan(request(10, 30), timeout=10)
+        assert plan_err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+        # A stream the client gives up frees its slot, and so does one whose job ends.
+        held[0].cancel()
+        stub.CancelJob(pb.JobRef(job_id=jobs[1]))
+        assert [u.job.status for u in held[1]][-1] == pb.JOB_STATUS_CANCELLED
+        deadline = time.monotonic() + 5
+        opened = 0
+        while opened < 2:
+            call = stub.WatchJob(pb.JobRef(job_id=jobs[4]), timeout=60)
+            try:
+                next(call)
+            except grpc.RpcError as exc:
+                assert exc.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+                assert time.monotonic() < deadline, "a finished stream kept its slot"
+                time.sleep(0.05)
+                continue
+            srv.calls.append(call)
+            opened += 1
+        _refused(stub.WatchJob(pb.JobRef(job_id=jobs[4]), timeout=10))
+    finally:
+        srv.close()
+
+
+def test_one_client_gets_at_most_its_share_of_streams(redis_client: redis.Redis) -> None:
+    # "localhost" binds 127.0.0.1 and ::1: two client addresses on one machine.
+    srv = Parked(host="localhost", grpc_threads=8, grpc_max_streams_per_peer=2)
+    try:
+        v4, v6 = srv.stub("127.0.0.1"), srv.stub("[::1]")
+        job = v4.SubmitJob(request(10, 40)).job_id
+        srv.watch(v4, job)
+        srv.watch(v4, job)
+        err = _refused(v4.WatchJob(pb.JobRef(job_id=job), timeout=10))
+        assert "grpc_max_streams_per_peer = 2" in (err.details() or "")
+        assert "127.0.0.1" in (err.details() or "")
+        # Another address has its own share, and unary calls are never counted.
+        srv.watch(v6, job)
+        assert v4.GetJob(pb.JobRef(job_id=job), timeout=2).job_id == job
+    finally:
+        srv.close()
 
 
 def test_health_and_unavailable_when_redis_down(tmp_path: Path) -> None:
@@ -242,3 +391,24 @@ def test_grpc_listens_on_the_configured_host_only(redis_client: redis.Redis) -> 
     finally:
         rep.stop_event.set()
         server.stop(grace=0)
+
+
+@pytest.mark.parametrize(("host", "other"), [("127.0.0.1", "127.0.0.2"), ("::1", "127.0.0.1")])
+def test_a_server_process_listens_on_grpc_host_only(redis_client: redis.Redis, host: str,
+                                                     other: str) -> None:
+    """``python -m app.grpc`` (as ``dttgf serve`` and the image run it) with
+    DTTGF_GRPC_HOST: its one listening socket is on that address, and another local
+    address of the machine is refused (a [::] or 0.0.0.0 socket would answer it)."""
+    port = free_port()
+    env = {**os.environ, **ENV, "DTTGF_GRPC_HOST": host, "DTTGF_GRPC_PORT": str(port)}
+    p = subprocess.Popen([sys.executable, "-m", "app.grpc"], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        target = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+        with grpc.insecure_channel(target) as ch:
+            grpc.channel_ready_future(ch).result(timeout=60)
+        assert listening_addresses(p.pid) == {(host, port)}
+        assert refuses(other, port)
+    finally:
+        p.terminate()
+        p.wait(timeout=10)

@@ -15,7 +15,7 @@ import urllib.request
 from pathlib import Path
 from queue import Empty, Queue
 
-from tests.app.conftest import free_port, redis_server_binary
+from tests.app.conftest import free_port, listening_addresses, redis_server_binary, refuses
 
 
 class Serve:
@@ -27,7 +27,8 @@ class Serve:
         env = {k: v for k, v in os.environ.items() if not k.startswith("DTTGF_")}
         cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
                "--workers", str(workers), "--data-dir", str(data_dir)]
-        cmd += ["--grpc-port", str(free_port())] if grpc else []
+        self.grpc_port = free_port() if grpc else None
+        cmd += ["--grpc-port", str(self.grpc_port)] if grpc else []
         self.p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.PIPE, text=True)
         self.base = f"http://127.0.0.1:{self.port}"
@@ -103,6 +104,15 @@ def test_serve_says_when_it_is_ready(tmp_path: Path) -> None:
         assert re.search(r"ready after \d+ s", text)
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/readyz", timeout=5) as resp:
             assert resp.status == 200
+        # gRPC listens on serve's host (127.0.0.1 by default) only: not on [::].
+        [grpc_pid] = srv.children("app.grpc")
+        assert srv.grpc_port is not None
+        deadline = time.monotonic() + 60
+        while not listening_addresses(grpc_pid):
+            assert time.monotonic() < deadline, "the gRPC server never listened"
+            time.sleep(0.2)
+        assert listening_addresses(grpc_pid) == {("127.0.0.1", srv.grpc_port)}
+        assert refuses("127.0.0.2", srv.grpc_port)
         # The second worker starts after the first is ready, and registers too.
         deadline = time.monotonic() + 120
         while True:
