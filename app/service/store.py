@@ -17,9 +17,12 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
+from urllib.parse import parse_qs, unquote
 
 import redis
+from redis.sentinel import Sentinel
 from redis.typing import EncodableT, FieldT
 
 from app.core.config import Settings
@@ -78,15 +81,107 @@ def heat_key(digest: str) -> str:
     return f"dttgf:heat:{digest}"
 
 
+SENTINEL_SCHEME = "redis+sentinel"
+SENTINEL_PORT = 26379
+
+
+@dataclass(frozen=True)
+class SentinelURL:
+    """``redis+sentinel://[[user]:password@]host[:port][,host[:port]...]/master[/db]
+    [?sentinel_password=...&sentinel_username=...]``: the sentinels to ask (port 26379
+    when left out; IPv6 hosts in brackets), the name they monitor the master by, the
+    database, the credentials of the master (and its replicas) and, if the sentinels
+    require their own, theirs."""
+
+    sentinels: tuple[tuple[str, int], ...]
+    master: str
+    db: int = 0
+    username: str | None = None
+    password: str | None = None
+    sentinel_username: str | None = None
+    sentinel_password: str | None = None
+
+
+def parse_sentinel_url(url: str) -> SentinelURL:
+    """A ``redis+sentinel://`` URL; ValueError saying what is wrong with it."""
+
+    def bad(why: str) -> ValueError:
+        return ValueError(f"DTTGF_REDIS_URL: {why} (expected {SENTINEL_SCHEME}://"
+                          "[[user]:password@]host[:port][,host[:port]...]/master[/db])")
+
+    scheme, sep, rest = url.partition("://")
+    if not sep or scheme != SENTINEL_SCHEME:
+        raise bad(f"not a {SENTINEL_SCHEME}:// URL")
+    rest, _, query = rest.partition("?")
+    netloc, _, path = rest.partition("/")
+    userinfo, at, hosts = netloc.rpartition("@")
+    username = password = None
+    if at:
+        user, colon, pw = userinfo.partition(":")
+        username = unquote(user) or None
+        password = unquote(pw) if colon else None
+    sentinels: list[tuple[str, int]] = []
+    for item in hosts.split(","):
+        if item.startswith("["):
+            host, bracket, tail = item[1:].partition("]")
+            if not bracket or (tail and not tail.startswith(":")):
+                raise bad(f"malformed IPv6 sentinel {item!r}")
+            port_text = tail[1:]
+        else:
+            host, _, port_text = item.partition(":")
+        if not host:
+            raise bad(f"a sentinel without a host in {hosts!r}")
+        try:
+            port = int(port_text) if port_text else SENTINEL_PORT
+        except ValueError:
+            raise bad(f"sentinel port {port_text!r} is not a number") from None
+        if not 0 < port < 65536:
+            raise bad(f"sentinel port {port} is out of range")
+        sentinels.append((host, port))
+    parts = [unquote(p) for p in path.split("/")] if path else []
+    if not parts or not parts[0] or len(parts) > 2:
+        raise bad("the path must be /master or /master/db")
+    db = 0
+    if len(parts) == 2 and parts[1]:
+        if not parts[1].isdigit():
+            raise bad(f"database {parts[1]!r} is not a number")
+        db = int(parts[1])
+    options = parse_qs(query, keep_blank_values=True)
+    unknown = set(options) - {"sentinel_password", "sentinel_username"}
+    if unknown:
+        raise bad(f"unknown option(s) {', '.join(sorted(unknown))}")
+    return SentinelURL(
+        sentinels=tuple(sentinels), master=parts[0], db=db, username=username,
+        password=password,
+        sentinel_username=options.get("sentinel_username", [None])[-1] or None,
+        sentinel_password=options.get("sentinel_password", [None])[-1] or None)
+
+
 def connect(settings: Settings, *, blocking: bool = False) -> redis.Redis:
-    """A client for ``settings.redis_url`` (bytes responses: RQ needs them).
+    """A client for ``settings.redis_url`` (bytes responses: RQ needs them): a
+    ``redis://``, ``rediss://`` or ``unix://`` URL, or a ``redis+sentinel://`` one
+    (:func:`parse_sentinel_url`), whose client asks the sentinels for the master's
+    address on every new connection and so follows a failover by itself (a command on a
+    connection to a dead or demoted master fails; the next one reconnects).
 
     ``blocking`` clients (the worker's queue connection) have no read timeout:
-    RQ waits on the queue with a blocking pop longer than any sane timeout.
+    RQ waits on the queue with a blocking pop longer than any sane timeout. The
+    sentinels are always asked with ``redis_socket_timeout_s``.
     """
     if not settings.redis_url:
         raise ServiceUnavailableError("DTTGF_REDIS_URL is not set (dttgf serve starts one)")
     timeout = None if blocking else settings.redis_socket_timeout_s
+    if settings.redis_url.startswith(SENTINEL_SCHEME + "://"):
+        u = parse_sentinel_url(settings.redis_url)
+        sentinel = Sentinel(
+            u.sentinels, sentinel_kwargs={
+                "socket_timeout": settings.redis_socket_timeout_s,
+                "socket_connect_timeout": settings.redis_socket_timeout_s,
+                "username": u.sentinel_username, "password": u.sentinel_password})
+        return sentinel.master_for(
+            u.master, db=u.db, username=u.username, password=u.password,
+            socket_timeout=timeout, socket_connect_timeout=settings.redis_socket_timeout_s,
+            health_check_interval=30)
     return redis.Redis.from_url(settings.redis_url, socket_timeout=timeout,
                                 socket_connect_timeout=settings.redis_socket_timeout_s,
                                 health_check_interval=30)
