@@ -21,9 +21,17 @@ def _pointers() -> list[tuple[Path, int]]:
     return out
 
 
+# Section numbers taken by a branch that is not merged yet (19: written on another branch
+# beside 20): the sections may skip them until it lands.
+RESERVED = {19}
+
+
 def test_every_decision_pointer_names_a_section() -> None:
-    sections = {int(n) for n in re.findall(r"^## (\d+)\. ", DECISIONS.read_text(), re.M)}
-    assert sections == set(range(1, len(sections) + 1)), "sections are numbered 1..N"
+    numbers = [int(n) for n in re.findall(r"^## (\d+)\. ", DECISIONS.read_text(), re.M)]
+    assert len(numbers) == len(set(numbers)), f"a section number is used twice: {numbers}"
+    sections = set(numbers)
+    assert sections | RESERVED == set(range(1, max(sections | RESERVED) + 1)), \
+        "sections are numbered 1..N"
     pointers = _pointers()
     assert pointers, "the modules that implement a decision point to it"
     missing = [(str(p.relative_to(ROOT)), n) for p, n in pointers if n not in sections]

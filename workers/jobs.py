@@ -13,7 +13,7 @@ import redis
 from app.core.config import Settings, get_settings
 from app.service import codec
 from app.service.cache import RedisStageCache
-from app.service.plans import check_cover, job_fleet, name_site, route_results
+from app.service.plans import check_cover, input_warnings, job_fleet, name_site, route_results
 from app.service.schemas import PlanResult
 from app.service.store import JobStore, as_bytes, cancel_key, sites_key
 from dttgf_core import geo
@@ -221,5 +221,6 @@ def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,
         seed=res.seed, warmup=res.stats.warmup, deterministic=res.stats.deterministic,
         timings={k: round(v, 6) for k, v in res.timings.items()},
         cache={"triangulation": res.stats.graph_cached, "heatmap": res.stats.heatmap_cached},
-        objective=params.get("objective", "min_total"), routes=routes, totals=totals)
+        objective=params.get("objective", "min_total"), routes=routes, totals=totals,
+        warnings=input_warnings(raw, is_geo, ids))
     return result, cb.tour_version

@@ -31,6 +31,7 @@ from app.service.jsontext import json_object
 from app.service.schemas import (
     TERMINAL,
     BestTour,
+    InputWarning,
     JobList,
     JobSummary,
     JobView,
@@ -162,7 +163,8 @@ def result_msg(r: PlanResult, file: Export | None = None) -> pb.PlanResult:
         timings=r.timings,
         triangulation_cache_hit=r.cache.get("triangulation", False),
         heatmap_cache_hit=r.cache.get("heatmap", False),
-        routes=[route_msg(x) for x in r.routes], objective=r.objective)
+        routes=[route_msg(x) for x in r.routes], objective=r.objective,
+        warnings=[warning_msg(w) for w in r.warnings])
     if r.totals is not None:
         t = r.totals
         msg.totals.CopyFrom(pb.Totals(length_m=t.length_m, max_route_m=t.max_route_m,
@@ -171,6 +173,14 @@ def result_msg(r: PlanResult, file: Export | None = None) -> pb.PlanResult:
     if file is not None:
         msg.file.CopyFrom(pb.File(data=file.data, media_type=file.media_type,
                                   filename=file.filename))
+    return msg
+
+
+def warning_msg(w: InputWarning) -> pb.InputWarning:
+    msg = pb.InputWarning(code=w.code, site="" if w.site is None else str(w.site),
+                          detail=w.detail)
+    if w.row is not None:
+        msg.row = w.row
     return msg
 
 

@@ -2,8 +2,9 @@
 specs into a :class:`~dttgf_core.routing.Fleet`, a solved :class:`~dttgf_core.routing.Plan`
 into the result's routes, and a stored result back into a Plan for the exporters.
 
-Workers call :func:`job_fleet` and :func:`route_results`; the API (REST and gRPC) calls
-:func:`job_fleet` (submit-time checks) and :func:`plan_for_export` / :func:`site_table`.
+Workers call :func:`job_fleet`, :func:`route_results` and :func:`input_warnings`; the API
+(REST and gRPC) calls :func:`job_fleet` (submit-time checks) and :func:`plan_for_export` /
+:func:`site_table`.
 Nothing here imports numba or scipy: pyproj and the exporters are imported when used.
 
 Lengths: geographic sites are planned on an azimuthal equidistant plane centred on them
@@ -22,7 +23,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from app.service.schemas import RouteResult, SiteId, Totals
+from app.service.schemas import InputWarning, RouteResult, SiteId, Totals
+from dttgf_core.checks import site_warnings
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.routing.model import Fleet, Plan, Route, single_vehicle
 from dttgf_core.routing.spec import fleet_from_spec
@@ -170,3 +172,13 @@ def site_arrays(alt_m: Sequence[float | None], hold_s: Sequence[float | None]
         if any(v is not None for v in vals):
             out[name] = np.array([np.nan if v is None else v for v in vals], dtype=np.float64)
     return out
+
+
+def input_warnings(raw: np.ndarray, is_geo: bool,
+                   ids: Sequence[SiteId] | None) -> list[InputWarning]:
+    """The result's warnings: :func:`dttgf_core.checks.site_warnings` of the stored
+    coordinates (lat/lon degrees or x/y metres), each site named by its id (else row)."""
+    return [InputWarning(code=w.code,
+                         site=None if w.row is None else ids[w.row] if ids else w.row,
+                         row=w.row, detail=w.detail)
+            for w in site_warnings(raw, geographic=is_geo, ids=ids)]

@@ -346,6 +346,10 @@ class PlanResult(BaseModel):
         default_factory=list, description="the plan, ordered by vehicle then sortie: "
         "without vehicles one closed route from home (the tour)")
     totals: Totals | None = None
+    warnings: list[InputWarning] = Field(
+        default_factory=list, description="sites that look wrong though they are valid "
+        "(lat and lon swapped, far from all the others), each named with the numbers "
+        "(dttgf_core.checks); the plan visits them all the same")
 
 
 class BestTour(BaseModel):
@@ -428,3 +432,20 @@ class Catalog(BaseModel):
 
 def finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else x
+
+
+class InputWarning(BaseModel):
+    """A site that looks wrong though it is valid (PlanResult.warnings)."""
+
+    code: Literal["lat_lon_swapped", "far_outlier", "more_warnings"] = Field(
+        description="lat_lon_swapped: far from the other sites, and near them with lat and "
+        "lon swapped; far_outlier: far from the other sites (more than 10 times their "
+        "median distance from their median centre, and over 10 km); more_warnings: how "
+        "many more sites were flagged than are listed")
+    site: SiteId | None = Field(description="the site's id, else its 0-based row; null "
+                                "for more_warnings")
+    row: int | None = Field(description="the site's 0-based row in the request's sites")
+    detail: str = Field(description="what is wrong, with the distances")
+
+
+PlanResult.model_rebuild()

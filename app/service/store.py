@@ -166,7 +166,7 @@ def connect(settings: Settings, *, blocking: bool = False) -> redis.Redis:
 
     ``blocking`` clients (the worker's queue connection) have no read timeout:
     RQ waits on the queue with a blocking pop longer than any sane timeout. The
-    sentinels are always asked with ``redis_socket_timeout_s``.
+    sentinels are always asked with ``redis_socket_timeout_s`` (docs/decisions.md §20).
     """
     if not settings.redis_url:
         raise ServiceUnavailableError("DTTGF_REDIS_URL is not set (dttgf serve starts one)")

@@ -412,3 +412,24 @@ def test_a_server_process_listens_on_grpc_host_only(redis_client: redis.Redis, h
     finally:
         p.terminate()
         p.wait(timeout=10)
+
+
+def test_results_warn_about_a_swapped_site(stub: pb_grpc.RoutePlannerStub, client: TestClient,
+                                           pool: WorkerPool) -> None:
+    """The issue's case: one site with lat and lon swapped is planned (a tour of
+    thousands of km) and the result says which site and why, over gRPC and REST."""
+    rng = np.random.default_rng(9)
+    sites = [pb.Site(id=f"t{i}", lat=59.33 + float(a), lon=18.06 + float(b))
+             for i, (a, b) in enumerate(rng.normal(0, 0.02, (30, 2)))]
+    sites[4].lat, sites[4].lon = sites[4].lon, sites[4].lat
+    res = stub.Plan(pb.PlanRequest(sites=sites, time_limit_s=0.5), timeout=60)
+    assert res.length_m > 10_000_000
+    [w] = res.warnings
+    assert (w.code, w.site, w.row) == ("lat_lon_swapped", "t4", 4)
+    assert w.detail.startswith("sites[4] (id 't4') at lat 18.")
+    body = client.get(f"/v1/jobs/{res.job_id}/result").json()
+    assert body["warnings"] == [{"code": "lat_lon_swapped", "site": "t4", "row": 4,
+                                 "detail": w.detail}]
+    # A compact request has none.
+    clean = stub.Plan(request(30, 10, time_limit_s=0.3), timeout=60)
+    assert list(clean.warnings) == []

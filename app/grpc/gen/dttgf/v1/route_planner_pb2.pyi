@@ -199,7 +199,7 @@ class JobUpdate(_message.Message):
     def __init__(self, job: _Optional[_Union[Job, _Mapping]] = ...) -> None: ...
 
 class PlanResult(_message.Message):
-    __slots__ = ("job_id", "status", "tour_ids", "tour_indices", "length_m", "n_sites", "solver", "decoder", "seed", "warmup", "timings", "triangulation_cache_hit", "heatmap_cache_hit", "deterministic", "routes", "totals", "objective", "file")
+    __slots__ = ("job_id", "status", "tour_ids", "tour_indices", "length_m", "n_sites", "solver", "decoder", "seed", "warmup", "timings", "triangulation_cache_hit", "heatmap_cache_hit", "deterministic", "routes", "totals", "objective", "file", "warnings")
     class TimingsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -225,6 +225,7 @@ class PlanResult(_message.Message):
     TOTALS_FIELD_NUMBER: _ClassVar[int]
     OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
     FILE_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     job_id: str
     status: JobStatus
     tour_ids: _containers.RepeatedScalarFieldContainer[str]
@@ -243,7 +244,20 @@ class PlanResult(_message.Message):
     totals: Totals
     objective: str
     file: File
-    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ..., deterministic: _Optional[bool] = ..., routes: _Optional[_Iterable[_Union[Route, _Mapping]]] = ..., totals: _Optional[_Union[Totals, _Mapping]] = ..., objective: _Optional[str] = ..., file: _Optional[_Union[File, _Mapping]] = ...) -> None: ...
+    warnings: _containers.RepeatedCompositeFieldContainer[InputWarning]
+    def __init__(self, job_id: _Optional[str] = ..., status: _Optional[_Union[JobStatus, str]] = ..., tour_ids: _Optional[_Iterable[str]] = ..., tour_indices: _Optional[_Iterable[int]] = ..., length_m: _Optional[float] = ..., n_sites: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., seed: _Optional[int] = ..., warmup: _Optional[bool] = ..., timings: _Optional[_Mapping[str, float]] = ..., triangulation_cache_hit: _Optional[bool] = ..., heatmap_cache_hit: _Optional[bool] = ..., deterministic: _Optional[bool] = ..., routes: _Optional[_Iterable[_Union[Route, _Mapping]]] = ..., totals: _Optional[_Union[Totals, _Mapping]] = ..., objective: _Optional[str] = ..., file: _Optional[_Union[File, _Mapping]] = ..., warnings: _Optional[_Iterable[_Union[InputWarning, _Mapping]]] = ...) -> None: ...
+
+class InputWarning(_message.Message):
+    __slots__ = ("code", "site", "row", "detail")
+    CODE_FIELD_NUMBER: _ClassVar[int]
+    SITE_FIELD_NUMBER: _ClassVar[int]
+    ROW_FIELD_NUMBER: _ClassVar[int]
+    DETAIL_FIELD_NUMBER: _ClassVar[int]
+    code: str
+    site: str
+    row: int
+    detail: str
+    def __init__(self, code: _Optional[str] = ..., site: _Optional[str] = ..., row: _Optional[int] = ..., detail: _Optional[str] = ...) -> None: ...
 
 class BestTour(_message.Message):
     __slots__ = ("job_id", "status", "version", "stage", "length_m", "tour_indices")
