@@ -155,7 +155,12 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     sites = read_sites(args.input, args.format, args.instance)
     geo = sites.kind == "geo"
     if geo:
+        from dttgf_core.checks import site_warnings
         from dttgf_core.geo import geodesic_plan, project, route_length
+
+        # Planar units are the caller's, so the checks' 10 km bound means nothing there.
+        for w in site_warnings(sites.coords, geographic=True, ids=sites.ids):
+            print(f"dttgf: warning: {w.detail}", file=sys.stderr)
 
         # Solve on a local metric plane, so --vehicles distances are metres.
         coords = project(sites.lat, sites.lon)

@@ -209,6 +209,18 @@ def geo_csv(tmp_path):
     return p
 
 
+def test_cli_warns_about_a_swapped_site(tmp_path, capsys):
+    p = tmp_path / "sites.csv"
+    p.write_text(GEO_CSV.replace("d,47.365,8.56", "d,8.56,47.365"))
+    assert main(["solve", str(p), "--out", str(tmp_path / "r.json"), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "dttgf: warning: sites[4] (id 'd') at lat 8.56, lon 47.365 is " in err
+    assert "with lat and lon swapped it would be" in err
+    assert main(["solve", str(geo_csv(tmp_path)), "--out", str(tmp_path / "r.json"),
+                 "-q"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
 def test_cli_geo_sites_report_geodesic_routes(tmp_path):
     out = tmp_path / "r.json"
     assert main(["solve", str(geo_csv(tmp_path)), "--out", str(out), "-q", "--home", "c"]) == 0
