@@ -3,6 +3,8 @@
 The servicer only maps messages to the REST schemas and calls the same
 service layer (:class:`app.service.jobs.PlannerService`), so jobs are shared
 with REST. Errors map to gRPC codes through :func:`app.service.errors.grpc_code_name`.
+Every call passes :class:`app.grpc.guard.Guard` first (long calls capped, undecodable
+requests INVALID_ARGUMENT), under the size limits of :func:`build_server`.
 """
 
 from __future__ import annotations

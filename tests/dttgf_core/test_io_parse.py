@@ -50,15 +50,16 @@ def _same_table(a: SiteTable, b: SiteTable) -> None:
 
 
 @st.composite
-def csv_files(draw: st.DrawFn) -> tuple[str, list[tuple], list[str | None]]:
+def csv_files(draw: st.DrawFn, bad_only: bool = False
+              ) -> tuple[str, list[tuple], list[str | None]]:
     """A lat/lon CSV with an id column: its text, the good rows (id, lat, lon, alt, hold)
-    and per data row the bad kind (None: good)."""
+    and per data row the bad kind (None: good; ``bad_only``: every row is bad)."""
     n = draw(st.integers(1, 25))
     lines = ["id,lat,lon,alt_m,hold_s"]
     good: list[tuple] = []
     kinds: list[str | None] = []
     for k in range(n):
-        choices = [None, *sorted(CSV_BAD)]
+        choices = [*([] if bad_only else [None]), *sorted(CSV_BAD)]
         if not good:
             choices.remove("dup")
         kind = draw(st.sampled_from(choices))
@@ -134,10 +135,11 @@ def test_strict_csv_is_the_file_reader(f, fmt) -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(csv_files())
+@given(csv_files(bad_only=True))
 def test_nothing_valid_raises_naming_the_first_rejection(f) -> None:
     text, good, _kinds = f
-    assume(not good)
+    # Drawn bad only: an assume(not good) filtered out too many files (a flaky health check).
+    assert not good
     with pytest.raises(InvalidInputError, match="no valid site in upload") as err:
         parse_sites(text, lenient=True)
     assert err.value.field == "upload:2"
