@@ -138,7 +138,8 @@ def test_strict_csv_is_the_file_reader(f, fmt) -> None:
 @given(csv_files(bad_only=True))
 def test_nothing_valid_raises_naming_the_first_rejection(f) -> None:
     text, good, _kinds = f
-    assume(not good)
+    # Drawn bad only: an assume(not good) filtered out too many files (a flaky health check).
+    assert not good
     with pytest.raises(InvalidInputError, match="no valid site in upload") as err:
         parse_sites(text, lenient=True)
     assert err.value.field == "upload:2"
