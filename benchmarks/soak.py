@@ -6,10 +6,12 @@ killed, and an account of every job at the end.
 It starts ``dttgf serve --workers 2`` on free ports with a private ``--data-dir`` and
 waits for ``/readyz``. Client threads then submit ``--jobs`` valid jobs over REST (20-500
 sites, planar and lat/lon, some with a fleet with ``max_distance_m``/``max_sites``, time
-limits 0.2-1 s, some ``deterministic``, some cancelled a moment after they were accepted)
+limits 0.2-1 s, some ``deterministic``, some cancelled: half right after they were
+accepted, half once seen running, those with a 3 s limit so that the cancel lands mid-way)
 and a few invalid requests (4xx expected; not counted as accepted), keeping at most
 ``--backlog`` accepted jobs unfinished, so that the faults land on a service under steady
-load. Faults while it runs:
+load (just before the API kill and the Redis restart ``--fault-burst`` more submissions
+are let through, and the fault waits for one to be on the wire). Faults while it runs:
 
 * every ``--kill-every`` s (10) one worker child of serve gets SIGKILL (a worker that is
   running a job first; with ``--kill-policy keep-one``, the default, only while another
@@ -113,7 +115,7 @@ def make_job(rng: random.Random, idx: int, sizes: tuple[int, int],
     body: dict[str, Any] = {"sites": sites, "time_limit_s": tl, "seed": idx}
     spec: dict[str, Any] = {"idx": idx, "n": n, "kind": "geo" if geo else "planar",
                             "ids": ids, "time_limit_s": tl, "fleet": None,
-                            "deterministic": False, "cancel_after_s": None}
+                            "deterministic": False, "cancel": None}
     if rng.random() < p_fleet:
         far = max(_dist_m(sites[0], s) for s in sites)
         count = rng.randint(1, 3)
@@ -128,7 +130,12 @@ def make_job(rng: random.Random, idx: int, sizes: tuple[int, int],
     if rng.random() < 0.5:
         body["home"] = "s0" if ids else 0
     if rng.random() < p_cancel:
-        spec["cancel_after_s"] = round(rng.uniform(0.0, 1.5), 2)
+        # Half are cancelled while queued (right after they were accepted), half while
+        # running: those get a 3 s time limit, so that the cancel lands mid-way.
+        when = rng.choice(["queued", "running"])
+        if when == "running":
+            body["time_limit_s"] = spec["time_limit_s"] = 3.0
+        spec["cancel"] = {"when": when, "after_s": round(rng.uniform(0.0, 0.5), 2)}
     return spec, body
 
 
@@ -200,6 +207,8 @@ class Soak:
         self.faults_idle = threading.Event()  # the fault thread has nothing more to do
         self.closed = threading.Event()  # every process is stopped
         self.pending: list[tuple[dict[str, Any], Any]] = []
+        self.burst = 0  # submissions allowed past the backlog (just before a fault)
+        self.inflight = 0  # POSTs on the wire
         self.n_valid = args.jobs
         self._rclients: dict[str, redis.Redis] = {}
         self.api_kills = 0
@@ -259,6 +268,8 @@ class Soak:
         deadline = time.monotonic() + self.a.submit_timeout
         delay = 0.2
         while not self.stop.is_set():
+            with self.lock:
+                self.inflight += 1
             try:
                 if isinstance(body, bytes):
                     resp = c.post("/v1/jobs", content=body,
@@ -269,6 +280,9 @@ class Soak:
                 with self.lock:
                     self.stats.conn_errors += 1
                 resp = None
+            finally:
+                with self.lock:
+                    self.inflight -= 1
             if resp is not None and resp.status_code < 500:
                 return resp
             if resp is not None:
@@ -290,6 +304,9 @@ class Soak:
                     if not self.pending:
                         return
                     full = len(self.active) >= self.a.backlog
+                    if full and self.burst > 0:
+                        self.burst -= 1
+                        full = False
                     item = None if full else self.pending.pop(0)
                 if item is None:
                     time.sleep(0.05)
@@ -312,8 +329,8 @@ class Soak:
                     continue
                 job_id = resp.json()["job_id"]
                 rec = JobRec(spec, body, job_id, time.monotonic())
-                if spec["cancel_after_s"] is not None:
-                    rec.cancel_due = t + spec["cancel_after_s"]
+                if spec["cancel"] is not None and spec["cancel"]["when"] == "queued":
+                    rec.cancel_due = t + spec["cancel"]["after_s"]
                 with self.lock:
                     self.jobs[job_id] = rec
                     self.active.add(job_id)
@@ -366,6 +383,9 @@ class Soak:
         st, att = v["status"], int(v.get("attempts", 0))
         if not rec.seen or rec.seen[-1][1:] != (st, att):
             rec.seen.append((self.now(), st, att))
+        want = rec.spec["cancel"]
+        if st == "running" and want is not None and rec.cancel_due is None:
+            rec.cancel_due = time.monotonic() + want["after_s"]
         if st in TERMINAL:
             rec.terminal_at = time.monotonic()
             with self.lock:
@@ -469,9 +489,11 @@ class Soak:
             n = self.accepted_count()
             if not api_done and n >= api_at:
                 api_done = True
+                self.while_submitting()
                 self.kill_api()
             if not redis_done and n >= redis_at:
                 redis_done = True
+                self.while_submitting()
                 self.restart_redis()
                 next_kill = time.monotonic() + self.a.kill_every
             if self.a.kill_every > 0 and time.monotonic() >= next_kill:
@@ -484,6 +506,19 @@ class Soak:
             if self.faults_done.is_set() and self.drained():
                 return
             time.sleep(0.1)
+
+    def while_submitting(self) -> None:
+        """Let ``--fault-burst`` submissions past the backlog and wait (up to 10 s) until
+        one is on the wire: the API kill and the Redis restart must hit submits too, not
+        only polls."""
+        with self.lock:
+            self.burst = self.a.fault_burst
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not self.stop.is_set():
+            with self.lock:
+                if self.inflight > 0 or not self.pending:
+                    return
+            time.sleep(0.002)
 
     def drained(self) -> bool:
         with self.lock:
@@ -598,17 +633,19 @@ class Soak:
         fail_types: Counter = Counter()
         attempts: Counter = Counter()
         lost, twice, wrong, reopened = [], [], [], []
-        cancel_req = cancel_done = cancel_late = 0
+        cancels: dict[str, Counter] = {w: Counter() for w in ("queued", "running")}
         for rec in self.jobs.values():
             f = rec.final or {}
             st = f.get("status", "?")
             att = int(f.get("attempts", 0) or 0)
             attempts[att] += 1
             hist = per_job.get(rec.job_id, {})
-            if rec.spec["cancel_after_s"] is not None:
-                cancel_req += 1
-                cancel_done += st == "cancelled"
-                cancel_late += st == "succeeded"
+            if rec.spec["cancel"] is not None:
+                cc = cancels[rec.spec["cancel"]["when"]]
+                cc["requested"] += 1
+                cc["sent"] += rec.cancel_sent_at is not None
+                cc[st] += 1
+                cc["with a verified result"] += rec.check == "ok"
             if st == "succeeded":
                 c = "succeeded, result verified" if rec.check == "ok" else \
                     "succeeded, result WRONG"
@@ -622,7 +659,7 @@ class Soak:
                 else:
                     c = "failed WITHOUT a reason"
             elif st == "cancelled":
-                c = "cancelled (requested)" if rec.spec["cancel_after_s"] is not None \
+                c = "cancelled (requested)" if rec.spec["cancel"] is not None \
                     else "cancelled WITHOUT a request"
                 if rec.check not in ("ok", "no result"):
                     wrong.append({"job_id": rec.job_id, "check": rec.check})
@@ -645,7 +682,7 @@ class Soak:
                                  "history": hist.get("events", [])})
             rows.append({"job_id": rec.job_id, **{k: rec.spec[k] for k in (
                 "idx", "n", "kind", "ids", "time_limit_s", "deterministic",
-                "cancel_after_s")}, "fleet": bool(rec.spec["fleet"]), "status": st,
+                "cancel")}, "fleet": bool(rec.spec["fleet"]), "status": st,
                 "attempts": att, "error": (f.get("error") or {}).get("type"),
                 "check": rec.check, "starts": hist.get("starts"),
                 "result_writes": hist.get("result_writes"),
@@ -664,8 +701,7 @@ class Soak:
             "lost": len(lost), "ran_twice_to_completion": len(twice),
             "terminal_state_changed": len(reopened),
             "attempts": {str(k): v for k, v in sorted(attempts.items())},
-            "cancel": {"requested": cancel_req, "cancelled": cancel_done,
-                       "finished_first": cancel_late},
+            "cancel": {w: dict(c) for w, c in cancels.items()},
             "invalid": {"sent": len(inv), "answered_4xx": sum(
                 1 for _, c in inv if c is not None and 400 <= c < 500),
                 "codes": [[w, c] for w, c in inv]},
@@ -898,9 +934,8 @@ def table(rep: dict[str, Any]) -> str:
         ("terminal state seen to change", rep["terminal_state_changed"]),
         ("attempts (runs started) per job", ", ".join(
             f"{k}: {v}" for k, v in rep["attempts"].items())),
-        ("cancel requests: cancelled / finished first",
-         f"{rep['cancel']['requested']}: {rep['cancel']['cancelled']} / "
-         f"{rep['cancel']['finished_first']}"),
+        *((f"cancel requests, {w}", ", ".join(f"{k} {v}" for k, v in c.items()) or "-")
+          for w, c in rep["cancel"].items()),
         ("invalid requests answered 4xx", f"{rep['invalid']['answered_4xx']} of "
                                           f"{rep['invalid']['sent']}"),
         ("submits given up", rep["submits_given_up"]),
@@ -958,6 +993,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="restart Redis once this fraction is accepted (negative: never)")
     ap.add_argument("--redis-down-s", type=float, default=8.0,
                     help="seconds Redis (or serve) stays down; 8 > the 6 s lease")
+    ap.add_argument("--fault-burst", type=int, default=8,
+                    help="submissions let past the backlog just before the API kill and "
+                    "the Redis restart, so that those land on submits in flight")
     ap.add_argument("--poll-s", type=float, default=0.5)
     ap.add_argument("--submit-timeout", type=float, default=180.0)
     ap.add_argument("--deadline", type=float, default=5400.0,
