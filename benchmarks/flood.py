@@ -49,6 +49,7 @@ from typing import Any
 import grpc
 import httpx
 import numpy as np
+import redis
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
@@ -353,9 +354,10 @@ class Flood:
         with ThreadPoolExecutor(4) as ex:
             list(ex.map(one, range(jobs)))
         submit_s = time.perf_counter() - t
+        # Read from Redis: /readyz may answer 503 here (see BENCHMARKS.md).
+        r = redis.Redis.from_url(self.serve.redis_url(), socket_timeout=10)
+        queue = {"queued": r.llen("rq:queue:dttgf"), "running": r.scard("dttgf:running")}
         with httpx.Client(base_url=self.serve.base, timeout=30) as c:
-            ready = c.get("/readyz")
-            queue = ready.json() if ready.status_code == 200 else {"status": ready.status_code}
             # Cancel everything accepted, then wait for every one to be terminal.
             t_cancel = time.perf_counter()
             for j in accepted:
@@ -374,7 +376,7 @@ class Flood:
         return {"sent": f"{jobs} x {n} sites, time_limit_s 3600",
                 "codes": dict(codes), "retry_after": dict(retry_after),
                 "submit_s": round(submit_s, 1),
-                "queue_after_submit": {k: queue.get(k) for k in ("queued", "running")},
+                "queue_after_submit": queue,
                 "cancel_to_all_terminal_s": round(cancel_s, 1),
                 "not_terminal_after_cancel": len(left)}
 

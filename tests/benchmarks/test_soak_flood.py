@@ -36,22 +36,25 @@ def _temp_dirs(prefix: str) -> set[str]:
     return {p.name for p in Path(os.environ.get("TMPDIR", "/tmp")).glob(prefix + "*")}
 
 
-def test_soak_tiny(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("mode", "jobs"), [("external", 10), ("embedded", 6)])
+def test_soak_tiny(tmp_path: Path, mode: str, jobs: int) -> None:
+    """external: serve on the soak's own Redis, restarted with SHUTDOWN; embedded:
+    serve's own Redis, so the whole serve is restarted."""
     out = tmp_path / "soak.json"
     before = _temp_dirs("dttgf-soak-")
-    p = _run(["benchmarks.soak", "--jobs", "12", "--kill-every", "3", "--redis-down-s", "2",
-              "--settle-s", "2", "--min-tl", "0.1", "--max-tl", "0.3", "--max-sites", "120",
-              "--p-cancel", "0.2", "--invalid", "3", "--backlog", "4", "--out", str(out)],
-             timeout=400)
+    p = _run(["benchmarks.soak", "--mode", mode, "--jobs", str(jobs), "--kill-every", "3",
+              "--redis-down-s", "2", "--settle-s", "2", "--min-tl", "0.1", "--max-tl", "0.3",
+              "--max-sites", "120", "--p-cancel", "0.2", "--invalid", "3", "--backlog", "4",
+              "--out", str(out)], timeout=400)
     assert p.returncode == 0, p.stdout[-4000:] + p.stderr[-4000:]
     rep = json.loads(out.read_text())
-    assert rep["accepted"] == 12
-    assert sum(rep["classes"].values()) == 12, rep["classes"]
+    assert rep["accepted"] == jobs
+    assert sum(rep["classes"].values()) == jobs, rep["classes"]
     f = rep["faults"]
     assert f["worker_kills"] >= 1 and f["api_kills"] == 1 and f["redis_restarts"] == 1, f
     assert rep["invalid"]["sent"] == 3 and rep["invalid"]["answered_4xx"] == 3, rep["invalid"]
     assert rep["aof"]["commands"] > 0 and not rep["aof"]["notes"], rep["aof"]
-    assert len(rep["jobs"]) == 12 and all(j["starts"] is not None for j in rep["jobs"])
+    assert len(rep["jobs"]) == jobs and all(j["starts"] is not None for j in rep["jobs"])
     assert "| **lost**" in p.stdout and "ran twice to completion" in p.stdout
     assert _temp_dirs("dttgf-soak-") == before, "the soak left its temp directory"
 
