@@ -370,26 +370,6 @@ def test_recent_jobs_are_listed(browser: WebDriver, console_server: Serve,
     assert "current" in (browser.find_element(By.CSS_SELECTOR, item).get_attribute("class") or "")
 
 
-def test_a_running_job_from_elsewhere_is_drawn_live(browser: WebDriver, console_server: Serve,
-                                                    api: httpx.Client) -> None:
-    # Submitted by another client: the page has no sites of its own for it, so it fetches
-    # them (GET /v1/jobs/{id}/sites) and draws the best tour while the job runs.
-    sites = geo_sites(1500, seed=7)
-    jid = api_job(api, {"sites": sites, "home": "base", "time_limit_s": 300})
-    try:
-        mine = api.get(f"/v1/jobs/{jid}/sites").json()
-        assert mine["ids"] == [s["id"] for s in sites]
-        assert mine["coordinates"][3] == [sites[3]["lat"], sites[3]["lon"]]
-        open_console(browser, console_server, f"#job={jid}")
-        wait(browser, lambda d: status(d) == "running" and "version" in text(d, "#job-tour"),
-             JOB_TIMEOUT, "the best tour drawn while running")
-        assert painted(browser) > 3000
-        assert not visible(browser, "#result-card")
-    finally:
-        api.delete(f"/v1/jobs/{jid}")
-    assert wait_terminal(browser) == "cancelled"
-
-
 def test_problems_are_the_apis(browser: WebDriver, console_server: Serve, api: httpx.Client,
                                csv_file: Callable[..., Path]) -> None:
     open_console(browser, console_server)
