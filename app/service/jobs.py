@@ -99,8 +99,10 @@ def run_allowance(params: dict[str, Any]) -> float:
 
 
 def enqueue(r: redis.Redis, settings: Settings, job_id: str, queue_name: str,
-            params: dict[str, Any], *, attempt: int = 0) -> None:
-    """Queue ``workers.jobs.plan(job_id)`` on ``queue_name``.
+            params: dict[str, Any], *, attempt: int = 0,
+            pipeline: redis.client.Pipeline | None = None) -> None:
+    """Queue ``workers.jobs.plan(job_id)`` on ``queue_name`` (inside ``pipeline`` when
+    given: the caller's transaction then writes the job and its queue entry together).
 
     RQ kills the run after :func:`run_allowance` plus ``job_timeout_margin_s``
     and drops it if it waited ``pending_ttl_s`` in the queue (the job's keys
@@ -110,7 +112,7 @@ def enqueue(r: redis.Redis, settings: Settings, job_id: str, queue_name: str,
     Queue(queue_name, connection=r).enqueue_call(
         PLAN_FUNC, args=(job_id,), job_id=rq_job_id(job_id, attempt), timeout=timeout,
         result_ttl=0, failure_ttl=settings.result_ttl_s, ttl=settings.pending_ttl_s,
-        at_front=attempt > 0)
+        at_front=attempt > 0, pipeline=pipeline)
 
 
 def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> None:
@@ -252,8 +254,10 @@ class PlannerService:
             # older than any job can live are trimmed here, expired ones while listing.
             p.zadd(index, {job_id: now})
             p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
+            # In the same MULTI: a submit that fails leaves no job without its queue entry
+            # (found by the soak: Redis stopping between the two left one queued forever).
+            enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p)
             p.execute()
-            enqueue(self.r, self.settings, job_id, queue.name, params)
         except redis.RedisError as exc:
             if not sync:
                 self.admission.release(job_id, owner)

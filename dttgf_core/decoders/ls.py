@@ -245,7 +245,9 @@ def held_karp_pi(pool: EdgeSet, iters: int, step: float,
                 plan = new_plan
                 if plan > done and track[0] > 0.0:
                     decay = (0.01 * step / track[0]) ** (1.0 / (plan - done))
-            chunk *= 2
+            # Doubling, but about a second a chunk at most: the budget is re-planned
+            # that often and a chunk never runs long past it.
+            chunk = max(1, min(chunk * 2, int(1.0 / per_round)))
     return best, float(track[1])
 
 

@@ -371,3 +371,32 @@ def test_host_checkpoint_setting_reaches_the_solver(tmp_path: Path) -> None:
         "augment": 2, "checkpoint": str(tmp_path / "p.pt")}
     assert host_solver_params(s, "gcn", {}) == {}
     assert host_solver_params(Settings(), "pomo", {"augment": 2}) == {"augment": 2}
+
+
+def test_a_failed_submit_leaves_nothing_behind(redis_client: redis.Redis,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """The job, its sites, its index entry and its queue entry are one transaction: when
+    Redis fails during the submit, the client gets a 503 and no half-written job stays
+    queued forever (the soak found one when Redis stopped between two round trips)."""
+    from rq import Queue
+
+    import app.service.jobs as jobs_mod
+    from app.service.store import JOBS
+
+    queue = "dttgf-test-atomic-submit"
+    real = jobs_mod.enqueue
+
+    def failing(*args: object, **kw: object) -> None:
+        real(*args, **kw)  # type: ignore[arg-type]
+        raise redis.ConnectionError("Redis went away mid-submit")
+
+    before = set(redis_client.keys("dttgf:job:*"))
+    monkeypatch.setattr(jobs_mod, "enqueue", failing)
+    with TestClient(create_app(make_settings(queue_name=queue))) as c:
+        r = c.post("/v1/jobs", json={"sites": [{"x": 0, "y": 0}, {"x": 1, "y": 2},
+                                                {"x": 3, "y": 1}]})
+    assert r.status_code == 503, r.text
+    assert set(redis_client.keys("dttgf:job:*")) == before
+    assert Queue(queue, connection=redis_client).count == 0
+    listed = {m.decode() for m in redis_client.zrange(JOBS, 0, -1)}
+    assert not listed - {k.decode().split(":")[2] for k in before}

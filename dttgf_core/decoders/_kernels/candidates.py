@@ -124,7 +124,9 @@ def one_tree(n, eu, ev, w, in_tree, deg):
     return total, True
 
 
-@nb.njit(cache=True)
+# nogil: one chunk can run for seconds at 100k sites, and a worker's lease and heartbeat
+# threads must keep running meanwhile (a held GIL let a lease lapse: the job ran twice).
+@nb.njit(cache=True, nogil=True)
 def ascent_rounds(n, eu, ev, d, rounds, decay, pi, vprev, best, track):
     """``rounds`` rounds of the Held-Karp subgradient ascent on the 1-tree bound.
 
