@@ -243,6 +243,9 @@ class PlannerService:
         index = jobs_key()
         try:
             p = self.r.pipeline()
+            # MULTI now: RQ's enqueue into a given pipeline opens the transaction itself
+            # unless the caller has, which it may not do after commands are queued.
+            p.multi()
             p.set(sites_key(job_id), codec.pack(coords=coords, **extras), ex=ttl)
             p.hset(job_key(job_id), mapping={
                 "status": "queued", "created_at": str(now), "n": str(len(req.sites)),

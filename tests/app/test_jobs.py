@@ -391,6 +391,7 @@ def test_a_failed_submit_leaves_nothing_behind(redis_client: redis.Redis,
         raise redis.ConnectionError("Redis went away mid-submit")
 
     before = set(redis_client.keys("dttgf:job:*"))
+    index_before = set(redis_client.zrange(JOBS, 0, -1))
     monkeypatch.setattr(jobs_mod, "enqueue", failing)
     with TestClient(create_app(make_settings(queue_name=queue))) as c:
         r = c.post("/v1/jobs", json={"sites": [{"x": 0, "y": 0}, {"x": 1, "y": 2},
@@ -398,5 +399,13 @@ def test_a_failed_submit_leaves_nothing_behind(redis_client: redis.Redis,
     assert r.status_code == 503, r.text
     assert set(redis_client.keys("dttgf:job:*")) == before
     assert Queue(queue, connection=redis_client).count == 0
-    listed = {m.decode() for m in redis_client.zrange(JOBS, 0, -1)}
-    assert not listed - {k.decode().split(":")[2] for k in before}
+    assert set(redis_client.zrange(JOBS, 0, -1)) == index_before
+    # The control: the same submit with the real enqueue is queued, job and queue entry.
+    monkeypatch.setattr(jobs_mod, "enqueue", real)
+    with TestClient(create_app(make_settings(queue_name=queue))) as c:
+        ok = c.post("/v1/jobs", json={"sites": [{"x": 0, "y": 0}, {"x": 1, "y": 2},
+                                                 {"x": 3, "y": 1}]})
+    assert ok.status_code == 202, ok.text
+    assert Queue(queue, connection=redis_client).count == 1
+    assert redis_client.exists(job_key(ok.json()["job_id"]))
+    Queue(queue, connection=redis_client).empty()

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 from queue import Empty, Queue
@@ -182,7 +183,7 @@ def test_the_embedded_redis_has_a_maxmemory_and_never_evicts(tmp_path: Path) -> 
 
     from app.serve import start_embedded_redis
 
-    url, proc = start_embedded_redis(tmp_path, maxmemory=123_456_789)
+    url, proc, _cmd = start_embedded_redis(tmp_path, maxmemory=123_456_789)
     try:
         r = redis.Redis.from_url(url)
         assert r.config_get("maxmemory") == {"maxmemory": "123456789"}
@@ -190,3 +191,47 @@ def test_the_embedded_redis_has_a_maxmemory_and_never_evicts(tmp_path: Path) -> 
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_serve_restarts_its_redis_and_the_service_comes_back(tmp_path: Path) -> None:
+    """The embedded Redis shut down under serve: serve starts it again on the same port and
+    data (its AOF), the API and the worker reconnect, old jobs are still there and new ones
+    run."""
+    import redis
+
+    redis_server_binary()
+    srv = Serve(tmp_path / "state", grpc=False)
+    try:
+        text = srv.wait_line("dttgf: ready after")
+        m = re.search(r"embedded Redis at (redis://127\.0\.0\.1:\d+/0)", text)
+        assert m, text
+        sites = [{"x": float((i * 37) % 101), "y": float((i * 53) % 97)} for i in range(40)]
+
+        def run_job() -> str:
+            deadline = time.monotonic() + 180
+            while True:  # a client retries the 503 while Redis comes back
+                try:
+                    job = _post(srv.base + "/v1/jobs", {"sites": sites,
+                                                        "time_limit_s": 0.3})["job_id"]
+                    break
+                except urllib.error.HTTPError as exc:
+                    assert exc.code == 503 and time.monotonic() < deadline, srv.text()
+                    time.sleep(0.5)
+            while True:
+                with contextlib.suppress(OSError):
+                    if _get(f"{srv.base}/v1/jobs/{job}")["status"] == "succeeded":
+                        return str(job)
+                assert time.monotonic() < deadline, srv.text()
+                time.sleep(0.2)
+
+        first = run_job()
+        (worker,) = srv.children("-m workers")
+        with contextlib.suppress(redis.ConnectionError):
+            redis.Redis.from_url(m.group(1)).shutdown()  # saves nothing new: AOF is on
+        srv.wait_line("dttgf: embedded Redis exited", timeout=30)
+        second = run_job()
+        assert _get(f"{srv.base}/v1/jobs/{first}")["status"] == "succeeded"
+        assert second != first
+        assert srv.children("-m workers") == [worker], "the worker was restarted"
+    finally:
+        srv.stop()
