@@ -45,7 +45,9 @@ def test_soak_tiny(tmp_path: Path, mode: str, jobs: int) -> None:
     p = _run(["benchmarks.soak", "--mode", mode, "--jobs", str(jobs), "--kill-every", "3",
               "--redis-down-s", "2", "--settle-s", "2", "--min-tl", "0.1", "--max-tl", "0.3",
               "--max-sites", "120", "--p-cancel", "0.2", "--invalid", "3", "--backlog", "4",
-              "--out", str(out)], timeout=400)
+              # Bounded: a job still not terminal at the deadline is counted as lost (the
+              # full soak's figures say whether any is; this checks the script and counts).
+              "--deadline", "150", "--out", str(out)], timeout=400)
     assert p.returncode == 0, p.stdout[-4000:] + p.stderr[-4000:]
     rep = json.loads(out.read_text())
     assert rep["accepted"] == jobs
