@@ -20,8 +20,8 @@ before). The sum is over at most ``max_queued_jobs`` members, the cap itself.
 Synchronous solves are not counted here: each API process bounds its own
 (``sync_max_concurrent``, :class:`SyncSlots`).
 
-Per-key quotas (another issue) will pass ``owner`` and count the owner's queued jobs in
-keys of its own (:func:`~app.service.store.queued_keys`) in the same script.
+Per-key quotas (issue 19) can count a key's queued jobs in keys of their own
+(:func:`~app.service.store.queued_keys`) in the same script.
 """
 
 from __future__ import annotations
@@ -85,14 +85,14 @@ class Admission:
         self._workers: tuple[float, int] = (-math.inf, 0)
 
     def admit(self, job_id: str, n_sites: int, time_limit_s: float, *,
-              owner: str | None = None, force: bool = False) -> None:
+              force: bool = False) -> None:
         """Count ``job_id`` as queued, or raise QueueFullError (nothing written) when the
         queue is full. ``force``: count it without the check (a retried job)."""
         s = self.settings
         now = time.time()
         try:
             ok, why, count, work, sum_n, sum_tl = self._admit(
-                keys=list(queued_keys(owner)),
+                keys=list(queued_keys()),
                 args=[repr(now), job_id, str(int(n_sites)), repr(float(time_limit_s)),
                       repr(now + s.pending_ttl_s), str(s.max_queued_jobs),
                       repr(float(s.queued_work_limit())), "1" if force else "0"])
@@ -113,9 +113,9 @@ class Admission:
                    f"retry in about {math.ceil(wait)} s, or send a smaller job")
         raise QueueFullError(msg, retry_after_s=wait)
 
-    def release(self, job_id: str, owner: str | None = None) -> None:
+    def release(self, job_id: str) -> None:
         """Stop counting ``job_id`` (its submit failed after it was admitted)."""
-        zset, sizes = queued_keys(owner)
+        zset, sizes = queued_keys()
         with contextlib.suppress(redis.RedisError):
             p = self.r.pipeline()
             p.zrem(zset, job_id)

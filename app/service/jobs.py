@@ -223,17 +223,15 @@ class PlannerService:
             job_id, params = self._submit(req, sync=True, params=params)
             return self.wait(job_id, wait_s)
 
-    def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any] | None = None,
-                owner: str | None = None) -> tuple[str, dict[str, Any]]:
-        """Validate (unless ``params`` are given), admit and queue. ``owner`` is the seam
-        for per-key quotas (another issue): admission will count each owner's jobs."""
+    def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any] | None = None
+                ) -> tuple[str, dict[str, Any]]:
+        """Validate (unless ``params`` are given), admit and queue."""
         if params is None:
             params = self.validate(req, sync=sync)
         job_id = uuid.uuid4().hex
         if not sync:
             # The queue cap (app/service/admission.py): QueueFullError, 503 + Retry-After.
-            self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]),
-                                 owner=owner)
+            self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]))
         coords = stored_coords(req)
         extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
         ids = req.site_ids()
@@ -263,7 +261,7 @@ class PlannerService:
             p.execute()
         except redis.RedisError as exc:
             if not sync:
-                self.admission.release(job_id, owner)
+                self.admission.release(job_id)
             raise self._store_error(exc) from None
         return job_id, params
 
@@ -272,14 +270,12 @@ class PlannerService:
         ``pending_ttl_s``, then ``result_ttl_s`` from its end."""
         return float(self.settings.pending_ttl_s + self.settings.result_ttl_s)
 
-    def list_jobs(self, limit: int = 20, cursor: str | None = None, *,
-                  owner: str | None = None) -> JobList:
+    def list_jobs(self, limit: int = 20, cursor: str | None = None) -> JobList:
         """Recent jobs, newest first, ``limit`` (1..100) a page; ``cursor``: the
         ``next_cursor`` of the previous page (opaque; malformed: InvalidInputError naming
-        ``cursor``). ``owner`` is the seam for API keys (another issue): the jobs of one
-        owner will come from that owner's index (:func:`app.service.store.jobs_key`)."""
+        ``cursor``)."""
         try:
-            return list_jobs(self.r, jobs_key(owner), limit, cursor)
+            return list_jobs(self.r, jobs_key(), limit, cursor)
         except redis.RedisError as exc:
             raise self._store_error(exc) from None
 

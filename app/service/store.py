@@ -56,21 +56,15 @@ def check_job_id(job_id: str) -> None:
                                "lowercase hex digits)")
 
 
-def jobs_key(owner: str | None = None) -> str:
-    """The sorted set that lists ``owner``'s jobs. API keys (another issue) will list
-    each owner's jobs from an index of its own, written beside :data:`JOBS` at submit;
-    until then every job is in the one index and ``owner`` must be None."""
-    if owner is not None:
-        raise NotImplementedError("jobs have no owner yet (API keys)")
+def jobs_key() -> str:
+    """The sorted set that lists the jobs (``GET /v1/jobs``). Every job is in this one
+    index; API keys (issue 19) will need an index per key beside it."""
     return JOBS
 
 
-def queued_keys(owner: str | None = None) -> tuple[str, str]:
+def queued_keys() -> tuple[str, str]:
     """The sorted set and hash of the queued jobs that admission control counts
-    (:mod:`app.service.admission`). Per-key quotas (another issue) will count an owner's
-    queued jobs in keys of its own beside these; until then ``owner`` must be None."""
-    if owner is not None:
-        raise NotImplementedError("jobs have no owner yet (API keys)")
+    (:mod:`app.service.admission`), one set for the whole service."""
     return QUEUED, QUEUED_JOBS
 
 
