@@ -117,10 +117,12 @@ class BenchRow:
 
 def run_bench(set_name: str, *, data_dir: str | Path | None = None, count: int | None = 16,
               solver: str = defaults.SOLVER, decoder: str = defaults.DECODER,
-              warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
+              warmup: bool | None = defaults.WARMUP,
+              time_limit: float | None = defaults.TIME_LIMIT, seed: int = defaults.SEED,
               solver_params: dict[str, Any] | None = None,
               decoder_params: dict[str, Any] | None = None,
-              progress: bool = False, deterministic: bool = False) -> BenchRow:
+              progress: bool = False,
+              deterministic: bool = defaults.DETERMINISTIC) -> BenchRow:
     """Solve the first ``count`` instances of a set and summarise.
 
     ``data_dir`` (else ``$DTTGF_DATA_DIR``) is resolved by :func:`resolve_data_dir`.

@@ -51,9 +51,10 @@ class ProgressBar:
         self._bar.close()
 
 
-def _bool_opt(p: argparse.ArgumentParser, name: str, help_: str) -> None:
+def _bool_opt(p: argparse.ArgumentParser, name: str, help_: str,
+              default: bool | None = None) -> None:
     p.add_argument(f"--{name}", dest=name, action=argparse.BooleanOptionalAction,
-                   default=None, help=help_)
+                   default=default, help=help_)
 
 
 def _json_params(text: str | None, what: str) -> dict:
@@ -166,12 +167,12 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         coords = project(sites.lat, sites.lon)
     else:
         coords = sites.coords
-    home = 0 if args.home is None else site_row(_site_ref(args.home), sites.ids, sites.n,
-                                                 "--home")
+    home = defaults.HOME if args.home is None else site_row(
+        _site_ref(args.home), sites.ids, sites.n, "--home")
     fleet = None
     if args.vehicles is not None:
         vehicles, objective = _vehicles(args.vehicles)
-        fleet = fleet_from_spec(vehicles, args.objective or objective or "min_total",
+        fleet = fleet_from_spec(vehicles, args.objective or objective or defaults.OBJECTIVE,
                                 ids=sites.ids, n=sites.n)
     elif args.objective is not None:
         raise InvalidInputError("--objective", "needs --vehicles")
@@ -320,15 +321,16 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
                             f"(default {defaults.SOLVER})")
         p.add_argument("--decoder", default=defaults.DECODER,
                        help=f"decoder: {', '.join(DECODERS.names())} (default {defaults.DECODER})")
-        _bool_opt(p, "warmup", "pseudo-RL warm-up (default: on for one-stage solvers)")
-        p.add_argument("--time-limit", type=float, default=None, metavar="SEC",
+        _bool_opt(p, "warmup", "pseudo-RL warm-up (default: on for one-stage solvers)",
+                  defaults.WARMUP)
+        p.add_argument("--time-limit", type=float, default=defaults.TIME_LIMIT, metavar="SEC",
                        help="wall-clock budget for planning, used in full by every decoder "
                             "but greedy (see below; default: none); the first load of the "
                             "compiled kernels comes before it")
-        p.add_argument("--deterministic", action="store_true",
+        p.add_argument("--deterministic", action="store_true", default=defaults.DETERMINISTIC,
                        help="make --time-limit a fixed work budget: the same call gives the "
                             "same tour on any machine load (it may take more or less time)")
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--seed", type=int, default=defaults.SEED)
         p.add_argument("--solver-params", metavar="JSON", help='e.g. \'{"k": 8}\'')
         p.add_argument("--decoder-params", metavar="JSON", help='e.g. \'{"max_kicks": 5000}\'')
         p.add_argument("-q", "--quiet", action="store_true", help="no progress output")

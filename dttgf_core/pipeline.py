@@ -178,14 +178,15 @@ def build_heatmap(unit: np.ndarray, graph: EdgeSet, solver: SubSolver, *,
 
 
 def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defaults.DECODER,
-          warmup: bool | None = None, time_limit: float | None = None, seed: int = 0,
+          warmup: bool | None = defaults.WARMUP, time_limit: float | None = defaults.TIME_LIMIT,
+          seed: int = defaults.SEED,
           callbacks: Callbacks | None = None,
           solver_params: dict[str, Any] | None = None,
           decoder_params: dict[str, Any] | None = None,
           warmup_params: dict[str, Any] | None = None,
           sampling_params: dict[str, Any] | None = None,
-          cache: StageCache | None = None, deterministic: bool = False,
-          home: int = 0, fleet: Fleet | None = None,
+          cache: StageCache | None = None, deterministic: bool = defaults.DETERMINISTIC,
+          home: int = defaults.HOME, fleet: Fleet | None = None,
           routing_params: dict[str, Any] | None = None,
           hold_s: np.ndarray | None = None) -> SolveResult:
     """Plan a tour with DTTGF.

@@ -12,6 +12,8 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from dttgf_core import defaults
+
 # A site's share of the derived body limit: a 64-character id and every optional field
 # (alt_m, hold_s) at full float precision, pretty-printed, fit in it.
 BODY_BYTES_PER_SITE = 320
@@ -57,7 +59,7 @@ class Settings(BaseSettings):
     # The sites themselves are counted while the JSON is streamed (docs/decisions.md §19).
     max_body_bytes: int | None = Field(None, ge=1024)
     sync_max_sites: int = Field(2_000, ge=1)
-    default_time_limit_s: float = Field(10.0, gt=0)
+    default_time_limit_s: float = Field(defaults.SERVICE_TIME_LIMIT_S, gt=0)
     max_time_limit_s: float = Field(3600.0, gt=0)
 
     # Backpressure (docs/decisions.md §19). Queued jobs are capped by count and by work

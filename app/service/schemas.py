@@ -233,16 +233,21 @@ class PlanRequest(BaseModel):
         description="the fleet (vehicle types); left out: one vehicle, one closed tour "
         "from home through every site")
     objective: Literal["min_total", "min_max"] = Field(
-        "min_total", description="with vehicles: min_total minimises the sum of route "
+        defaults.OBJECTIVE, description="with vehicles: min_total minimises the sum of route "
         "lengths, min_max the longest vehicle workload (the sum of its sorties)")
     solver: str = defaults.SOLVER
     decoder: str = defaults.DECODER
-    warmup: StrictBool | None = None
-    time_limit_s: StrictFloat | None = Field(None, gt=0, allow_inf_nan=False)
+    warmup: StrictBool | None = defaults.WARMUP
+    time_limit_s: StrictFloat | None = Field(
+        defaults.TIME_LIMIT, gt=0, allow_inf_nan=False,
+        description="seconds for planning; left out: the host's default_time_limit_s "
+        f"(DTTGF_DEFAULT_TIME_LIMIT_S, {defaults.SERVICE_TIME_LIMIT_S:g} unless changed), "
+        "as a queued job must end")
     deterministic: StrictBool = Field(
-        False, description="turn time_limit_s into a fixed work budget, so the same request "
-        "gives the same tour on any machine load (the run may take more or less time)")
-    seed: StrictInt = Field(0, ge=0, le=2**31 - 1)
+        defaults.DETERMINISTIC, description="turn time_limit_s into a fixed work budget, so "
+        "the same request gives the same tour on any machine load (the run may take more or "
+        "less time)")
+    seed: StrictInt = Field(defaults.SEED, ge=0, le=2**31 - 1)
     solver_params: dict[str, Any] | None = None
     decoder_params: dict[str, Any] | None = None
 
@@ -284,9 +289,9 @@ class PlanRequest(BaseModel):
             else None
 
     def home_index(self) -> int:
-        """The 0-based index of the home site (0 when none is given)."""
+        """The 0-based index of the home site (defaults.HOME, 0, when none is given)."""
         if self.home is None:
-            return 0
+            return defaults.HOME
         if isinstance(self.home, int) and not isinstance(self.home, bool):
             ids = [s.id for s in self.sites]
             if self.home in ids:

@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from dttgf_core import defaults
 from dttgf_core.errors import InvalidInputError
 
 Objective = Literal["min_total", "min_max"]
@@ -103,7 +104,7 @@ class Fleet:
     """
 
     vehicles: tuple[Vehicle, ...]
-    objective: Objective = "min_total"
+    objective: Objective = defaults.OBJECTIVE
 
     def __post_init__(self) -> None:
         if not self.vehicles:

@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from dttgf_core import defaults
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.routing.model import OBJECTIVES, End, Fleet, Objective, Vehicle
 
@@ -44,7 +45,7 @@ def site_row(ref: object, ids: Sequence[object] | None, n: int, field: str) -> i
     raise InvalidInputError(field, f"{ref!r} is not the id of any site")
 
 
-def fleet_from_spec(vehicles: Sequence[dict[str, Any]], objective: str = "min_total", *,
+def fleet_from_spec(vehicles: Sequence[dict[str, Any]], objective: str = defaults.OBJECTIVE, *,
                     ids: Sequence[object] | None, n: int) -> Fleet:
     """Build a :class:`Fleet` from JSON-like vehicle dicts (keys :data:`VEHICLE_KEYS`).
 
