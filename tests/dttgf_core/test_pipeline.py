@@ -121,6 +121,24 @@ def test_time_limit_is_honoured(decoder: str) -> None:
     assert res.stats.time_limit_hit or decoder == "greedy"
 
 
+@pytest.mark.parametrize("n", [8, 300])
+@pytest.mark.parametrize("decoder", DECODERS.names())
+def test_a_time_limit_is_a_budget_to_use(decoder: str, n: int) -> None:
+    # Small instances, where every decoder's own bound (kicks, samples, stale restarts,
+    # mcts's T·n = 0.8 s at 8 sites) ends long before the limit: under a time limit only
+    # the limit may end the search. greedy is the exception it documents: it stops at its
+    # local optimum, by its own rule, so the clock does not change its tour.
+    c = np.random.default_rng(n).random((n, 2))
+    res = solve(c, decoder=decoder, time_limit=2.5, seed=3)
+    if decoder == "greedy":
+        assert "local optimum" in (DECODERS.stops(decoder) or "")
+        assert np.array_equal(res.tour, solve(c, decoder=decoder, seed=3).tour)
+        return
+    assert res.stats.time_limit_hit
+    before = sum(t for stage, t in res.timings.items() if stage != "decode")
+    assert res.timings["decode"] >= 2.5 - before - 0.05
+
+
 def test_cancel_returns_best_so_far():
     rec = Recorder(stop_after=0.3)
     c = np.random.default_rng(3).random((5000, 2))

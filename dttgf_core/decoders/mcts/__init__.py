@@ -29,15 +29,16 @@ Decisions where the paper leaves room (the measurements behind them are in BENCH
 * Which heatmap suits mcts depends on n and budget (BENCHMARKS.md compares ``softdist``
   with ``gcn`` + warm-up).
 
-Stopping: the time budget is T·n seconds (``T=None``: none of its own), capped by the
-context's deadline; a cancel stops too. ``patience`` ends the search after that many
-consecutive restarts that did not improve the best tour, ``max_restarts`` after that
-many restarts in all (None: no limit). The default ``patience="auto"`` is
-:data:`AUTO_PATIENCE` stale restarts for a call without a deadline, so that such a call
-ends once the search stalls, long before T·n, and no patience at all under a deadline:
-a time limit the caller gives is a budget to use, and twenty stale restarts in a row come
-well before convergence. An integer applies in both cases; ``None`` never stops on
-staleness (the paper's whole T·n budget).
+Stopping: a time limit the caller gives is a budget to use, so under a deadline (or a
+deterministic work budget) only that budget and a cancel end the search by default. The
+two bounds of its own, ``T`` (a time budget of T·n seconds) and ``patience`` (that many
+consecutive restarts that did not improve the best tour), default to ``"auto"``: the
+paper's :data:`AUTO_T` seconds a node and :data:`AUTO_PATIENCE` stale restarts for a
+call without a time limit, so that such a call ends once the search stalls, and neither
+under one, where twenty stale restarts in a row come well before convergence and T·n is
+shorter than the limit at small n (0.1 s a node is 3 s for 30 sites). A number given
+explicitly applies in every mode; ``None`` turns the bound off. ``max_restarts`` ends
+the search after that many restarts in all (None: no limit).
 
 Wall clock: numba cannot read the clock, so the search runs in chunks of a bounded
 amount of work (``_CHUNK_WORK``); between chunks Python checks the deadline and the
@@ -82,8 +83,10 @@ _rng = lazy_module("dttgf_core._kernels.rng")
 # on one core, so deadlines and cancels are seen within that, and a search that
 # ends its restart early in a round leaves the other thread alone only briefly.
 _CHUNK_WORK = 1_000_000
-# Stale restarts that end a search without a deadline (``patience="auto"``).
+# Stale restarts, and seconds per node, that end a search without a deadline
+# (``patience="auto"``, ``T="auto"``; the paper's T).
 AUTO_PATIENCE = 20
+AUTO_T = 0.1
 # Work charged per node for drawing a tour.
 _SAMPLE_WORK = 10
 
@@ -92,9 +95,10 @@ _NEW, _TWO_OPT, _MCTS, _DONE = range(4)
 
 @dataclass(frozen=True)
 class MCTSParams:
-    """T: seconds per node, the budget is T·n (None: only the deadline, patience
-    and max_restarts stop). alpha: weight of the exploration term of Z.
-    beta: scale of the W update. H: an MCTS step draws up to H·n actions.
+    """T: seconds per node, a budget of T·n (None: only the time limit, patience and
+    max_restarts stop; "auto": AUTO_T without a time limit, none under one).
+    alpha: weight of the exploration term of Z. beta: scale of the W update.
+    H: an MCTS step draws up to H·n actions.
     max_depth: the deepest k-opt action. candidates: candidate slots per node;
     min_candidates: pad rows up to this many with nearest neighbours; p_min:
     the smallest P of a heatmap candidate. patience: stop after this many
@@ -110,7 +114,7 @@ class MCTSParams:
     swaps) per nominal second and search in deterministic mode
     (``SearchContext.work_s``), where the budget is that many lock-step rounds."""
 
-    T: float | None = bounded(10.0, default=0.1)
+    T: float | Literal["auto"] | None = bounded(10.0, default="auto")
     alpha: float = 1.0
     beta: float = 10.0
     H: int = bounded(100, default=10)
@@ -127,7 +131,10 @@ class MCTSParams:
     work_rate: float = bounded(2e10, default=2e8)
 
     def __post_init__(self) -> None:
-        if self.T is not None and not self.T > 0:
+        if isinstance(self.T, str):
+            if self.T != "auto":
+                raise ValueError(f"T must be a number > 0, 'auto' or None, got {self.T!r}")
+        elif self.T is not None and not self.T > 0:
             raise ValueError(f"T must be > 0 (or None), got {self.T}")
         if not self.alpha >= 0:
             raise ValueError(f"alpha must be >= 0, got {self.alpha}")
@@ -286,20 +293,24 @@ class MCTS:
         if n < 4:
             return np.arange(n, dtype=np.int32)
         stop_at = np.inf if ctx.deadline is None else ctx.deadline
+        # A time limit (a deadline, or deterministic mode's work budget) is the budget;
+        # the "auto" bounds stand in for it only when the caller gave none.
+        budgeted = ctx.deadline is not None or ctx.work_s is not None
         patience = p.patience
         if patience == "auto":
-            patience = AUTO_PATIENCE if ctx.deadline is None else None
-        if p.T is not None:
-            stop_at = min(stop_at, t_start + p.T * n)
+            patience = None if budgeted else AUTO_PATIENCE
+        T = p.T
+        if T == "auto":
+            T = None if budgeted else AUTO_T
+        if T is not None:
+            stop_at = min(stop_at, t_start + T * n)
         max_rounds: int | None = None
         if ctx.work_s is not None:
-            # Deterministic mode: the nominal seconds (capped by T·n) become a count of
-            # lock-step rounds, used in full; no clock is read.
-            nominal = ctx.work_s if p.T is None else min(ctx.work_s, p.T * n)
+            # Deterministic mode: the nominal seconds (capped by an explicit T·n) become a
+            # count of lock-step rounds, used in full; no clock is read.
+            nominal = ctx.work_s if T is None else min(ctx.work_s, T * n)
             max_rounds = max(1, math.ceil(nominal * p.work_rate / _CHUNK_WORK))
             stop_at = np.inf
-            if p.patience == "auto":
-                patience = None
 
         def out_of_time() -> bool:
             return ctx.should_stop() or time.monotonic() >= stop_at
@@ -364,8 +375,9 @@ class MCTS:
 
 @DECODERS.register(
     "mcts", params_class=MCTSParams, kind="decoder",
-    stops="the time limit or T*n seconds, whichever comes first; without a time limit "
-          "also after 20 restarts in a row without a new best (patience \"auto\"); in "
-          "deterministic mode min(time limit, T*n) x work_rate work units")
+    stops="the time limit, used in full; without one, after 20 restarts in a row "
+          "without a new best (patience \"auto\") or T*n seconds (T \"auto\": 0.1 s a "
+          "node); in deterministic mode time limit x work_rate work units; an explicit "
+          "T, patience or max_restarts ends it earlier in any mode")
 def _make(**params: object) -> MCTS:
     return MCTS(build_params(MCTSParams, "decoder_params", params))
