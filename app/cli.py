@@ -40,10 +40,24 @@ def _unavailable(command: str, missing: list[str]) -> Callable[[argparse.Namespa
     return run
 
 
+def serve_options(a: argparse.Namespace) -> tuple[str, int, int]:
+    """``dttgf serve``'s host, port and gRPC port: the given ones, else the settings'.
+
+    Read here, not when the parser is built, so that ``dttgf solve`` does not import
+    pydantic-settings and read the environment (a tenth of a second of every call).
+    """
+    from app.core.config import get_settings
+
+    s = get_settings()
+    return (s.api_host if a.host is None else a.host, s.api_port if a.port is None else a.port,
+            s.grpc_port if a.grpc_port is None else a.grpc_port)
+
+
 def _serve(a: argparse.Namespace) -> int:
     from app.serve import serve
 
-    return serve(a.host, a.port, a.workers, a.grpc_port, a.data_dir)
+    host, port, grpc_port = serve_options(a)
+    return serve(host, port, a.workers, grpc_port, a.data_dir)
 
 
 def _worker(a: argparse.Namespace) -> int:
@@ -71,14 +85,11 @@ def _extend(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
             p.set_defaults(func=_unavailable(name, missing))
         return
 
-    from app.core.config import get_settings
-
-    s = get_settings()
     p = sub.add_parser("serve", help=_COMMANDS["serve"])
-    p.add_argument("--host", default=s.api_host)
-    p.add_argument("--port", type=int, default=s.api_port)
+    p.add_argument("--host", help="default: DTTGF_API_HOST")
+    p.add_argument("--port", type=int, help="default: DTTGF_API_PORT")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--grpc-port", type=int, default=s.grpc_port)
+    p.add_argument("--grpc-port", type=int, help="default: DTTGF_GRPC_PORT")
     p.add_argument("--data-dir", type=Path, default=None,
                    help="where the embedded Redis keeps its append-only file (ignored with "
                    "DTTGF_REDIS_URL); default $DTTGF_STATE_DIR, else "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import io
 import json
 import sys
@@ -13,6 +14,13 @@ from typing import TYPE_CHECKING, Any
 
 from dttgf_core import defaults
 from dttgf_core.errors import DTTGFError, InvalidInputError
+
+# When this command's own code started: the origin of ``startup_s``, what a call spends
+# before planning. The console script imports this module first, so its first ``main``
+# counts from here (imports included); a later ``main`` in the same process from its call.
+_STARTED = time.perf_counter()
+_CALLS = 0
+_started = _STARTED
 
 if TYPE_CHECKING:
     from dttgf_core.io import SiteTable
@@ -69,17 +77,27 @@ def _json_params(text: str | None, what: str) -> dict:
     return val
 
 
-def _load_kernels(args: argparse.Namespace, routing: bool = False) -> None:
+def _load_kernels(args: argparse.Namespace, routing: bool = False) -> float:
     """Load the chosen solver's and decoder's kernels (and with ``routing`` the fleet
-    kernels) before ``--time-limit`` starts (:func:`dttgf_core.pipeline.load_kernels`)."""
+    kernels) before ``--time-limit`` starts (:func:`dttgf_core.pipeline.load_kernels`).
+    Returns seconds."""
     from dttgf_core.pipeline import load_kernels
 
-    secs = load_kernels(solver=args.solver, decoder=args.decoder, warmup=args.warmup,
+    return load_kernels(solver=args.solver, decoder=args.decoder, warmup=args.warmup,
                         solver_params=_json_params(args.solver_params, "solver-params"),
                         decoder_params=_json_params(args.decoder_params, "decoder-params"),
                         routing=routing)
-    if not args.quiet:
-        print(f"kernels loaded in {secs:.2f}s (not counted in --time-limit)", file=sys.stderr)
+
+
+def _startup(kernels_s: float | None, quiet: bool) -> dict[str, float]:
+    """What the call spent before planning: ``total`` from this command's start (imports,
+    reading the sites, ``kernels``: their loading, done only under a time limit), none of
+    it in ``--time-limit`` (docs/decisions.md §25)."""
+    total = time.perf_counter() - _started
+    if kernels_s is not None and not quiet:
+        print(f"kernels loaded in {kernels_s:.2f}s, planning starts {total:.2f}s after the "
+              "command (neither counted in --time-limit)", file=sys.stderr)
+    return {"total": total, "kernels": kernels_s or 0.0}
 
 
 def _site_ref(text: str) -> int | str:
@@ -181,9 +199,10 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
         # A bad suffix fails before the solve, not after it.
         format_for_suffix(Path(args.export).suffix)
-    if args.time_limit is not None:
-        _load_kernels(args, routing=fleet is not None)
+    kernels_s = _load_kernels(args, routing=fleet is not None) \
+        if args.time_limit is not None else None
     bar = ProgressBar(args.time_limit, enabled=not args.quiet)
+    startup = _startup(kernels_s, args.quiet)
     try:
         res = solve(coords, solver=args.solver, decoder=args.decoder, warmup=args.warmup,
                     time_limit=args.time_limit, seed=args.seed, callbacks=bar,
@@ -201,6 +220,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     doc = {"n": sites.n, "tour": res.tour.tolist(), "length": length,
            "solver": res.solver, "decoder": res.decoder, "seed": res.seed,
            "deterministic": res.stats.deterministic, "timings": res.timings,
+           "startup_s": startup,
            # Geographic sites: every length in geodesic metres; planar: input units.
            "kind": sites.kind, "unit": "m" if geo else "input",
            "routes": _route_doc(plan, sites),
@@ -223,7 +243,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from dttgf_core.bench import run_bench
 
     if args.time_limit is not None:
-        _load_kernels(args)
+        secs = _load_kernels(args)
+        if not args.quiet:
+            print(f"kernels loaded in {secs:.2f}s (not counted in --time-limit)",
+                  file=sys.stderr)
     t = time.perf_counter()
     row = run_bench(args.set, data_dir=Path(args.data) if args.data else None,
                     count=args.count, solver=args.solver, decoder=args.decoder,
@@ -390,10 +413,19 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, extend: Extend | None = None) -> int:
+    global _CALLS, _started
+    _started = _STARTED if _CALLS == 0 else time.perf_counter()
+    _CALLS += 1
     ap = build_parser(extend)
     args = ap.parse_args(argv)
     try:
-        return int(args.func(args))
+        rc = int(args.func(args))
+        if argv is None:
+            # The console script, about to exit: the interpreter's last collections would
+            # walk every object numba and scipy made (0.2 s and more of each call, measured
+            # in BENCHMARKS.md); frozen objects are left to the process's end instead.
+            gc.freeze()
+        return rc
     except DTTGFError as exc:
         print(f"dttgf: error: {exc}", file=sys.stderr)
         return 2

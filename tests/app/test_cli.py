@@ -46,7 +46,18 @@ def test_serve_options_default_to_the_settings():
     from app.core.config import get_settings
 
     ap = cli.core_cli.build_parser(cli._extend)
-    args = ap.parse_args(["serve"])
-    assert (args.host, args.port, args.grpc_port) == (get_settings().api_host,
-                                                     get_settings().api_port,
-                                                     get_settings().grpc_port)
+    s = get_settings()
+    assert cli.serve_options(ap.parse_args(["serve"])) == (s.api_host, s.api_port,
+                                                           s.grpc_port)
+    given = ap.parse_args(["serve", "--host", "127.0.0.9", "--port", "1", "--grpc-port", "2"])
+    assert cli.serve_options(given) == ("127.0.0.9", 1, 2)
+
+
+def test_the_solve_command_does_not_read_the_service_settings():
+    # Building the parser for `dttgf solve` stays off pydantic-settings (its import is a
+    # tenth of a second of every CLI call).
+    code = ("import sys, app.cli\n"
+            "from dttgf_core import cli\n"
+            "cli.build_parser(app.cli._extend).parse_args(['solve', 'x.csv'])\n"
+            "assert 'pydantic_settings' not in sys.modules\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

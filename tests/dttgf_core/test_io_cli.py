@@ -48,7 +48,7 @@ def test_cli_solve_writes_json(tmp_path, capsys):
     assert doc["n"] == 5 and sorted(doc["tour"]) == list(range(5))
     # Today's keys, plus the routes every result carries (here the tour, from row 0).
     assert set(doc) == {"n", "tour", "length", "solver", "decoder", "seed", "deterministic",
-                        "timings", "kind", "unit", "routes", "totals"}
+                        "timings", "startup_s", "kind", "unit", "routes", "totals"}
     assert doc["kind"] == "planar" and doc["unit"] == "input"
     (route,) = doc["routes"]
     assert route["sites"][0] == "s0" and sorted(route["sites"]) == [f"s{i}" for i in range(5)]
@@ -82,10 +82,15 @@ def test_cli_loads_the_kernels_before_a_time_limit_starts(tmp_path, capsys):
     out = tmp_path / "r.json"
     assert main(["solve", str(csv), "--out", str(out), "--time-limit", "0.2"]) == 0
     assert "kernels loaded in" in capsys.readouterr().err
-    assert not json.loads(out.read_text())["deterministic"]
+    doc = json.loads(out.read_text())
+    assert not doc["deterministic"]
+    # What came before planning is reported, outside the limit's planning seconds.
+    startup = doc["startup_s"]
+    assert 0.0 < startup["kernels"] <= startup["total"]
     # Without a time limit there is nothing to protect: no extra run.
     assert main(["solve", str(csv), "--out", str(out)]) == 0
     assert "kernels loaded in" not in capsys.readouterr().err
+    assert json.loads(out.read_text())["startup_s"]["kernels"] == 0.0
 
 
 # --- sites: lat/lon CSV, GeoJSON points, planar files -----------------------------------
