@@ -6,6 +6,7 @@ import contextlib
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -64,8 +65,9 @@ def test_every_stage_gives_the_same_plan_under_load(decoder: str, fleet: str) ->
     # two threads where it has them, and a fleet: every stage runs, each timed differently
     # in the second call (slow polls and a busy thread), and the plans must be equal.
     c = np.random.default_rng(11).random((300, 2)) * 1000.0
-    kw = dict(solver="heuristic", decoder=decoder, warmup=True, time_limit=0.4, seed=9,
-              deterministic=True, fleet=FLEETS[fleet], decoder_params=_two_threads(decoder))
+    kw: dict[str, Any] = dict(solver="heuristic", decoder=decoder, warmup=True,
+                              time_limit=0.4, seed=9, deterministic=True,
+                              fleet=FLEETS[fleet], decoder_params=_two_threads(decoder))
     first = solve(c, **kw)
     with busy_thread():
         second = solve(c, callbacks=SlowPolls(), **kw)
