@@ -348,8 +348,9 @@ def build_parser(extend: Extend | None = None) -> argparse.ArgumentParser:
                   defaults.WARMUP)
         p.add_argument("--time-limit", type=float, default=defaults.TIME_LIMIT, metavar="SEC",
                        help="wall-clock budget for planning, used in full by every decoder "
-                            "but greedy (see below; default: none); the first load of the "
-                            "compiled kernels comes before it")
+                            "but greedy (see below; default: none). It starts once the "
+                            "sites are read and the compiled kernels loaded; the result's "
+                            "startup_s says how long that took")
         p.add_argument("--deterministic", action="store_true", default=defaults.DETERMINISTIC,
                        help="make --time-limit a fixed work budget: the same call gives the "
                             "same tour on any machine load (it may take more or less time)")
