@@ -28,10 +28,11 @@ rewrites every segment but the longest, and kicks cost O(window), not O(n).
 
 Threads: with ``threads=2`` two independent walks run in parallel (numba
 releases the GIL) and the worse adopts the better's tour after every chunk.
-Which walk wins a chunk depends on how far each got in wall time, so the
-result is not reproducible then; with ``threads=1`` (default) the same seed
-gives the same tour whenever the run ends by kick count or stall (the default
-without a time limit); a deadline ends it wherever the clock says.
+Under a deadline a chunk's size follows the measured kick rate, so which walk
+wins a chunk depends on the machine's load, and the deadline ends the run
+wherever the clock says: not reproducible. Without one (no time limit, or
+deterministic mode) a chunk is a fixed kick count, so the same seed gives the
+same tour on one thread or two whenever the run ends by kick count or stall.
 
 Deadlines: numba cannot read the clock, so the kicks run in chunks between deadline and
 cancel checks, sized without a deadline by n alone (reproducible) and under one by the
