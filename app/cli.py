@@ -44,7 +44,7 @@ def serve_options(a: argparse.Namespace) -> tuple[str, int, int]:
     """``dttgf serve``'s host, port and gRPC port: the given ones, else the settings'.
 
     Read here, not when the parser is built, so that ``dttgf solve`` does not import
-    pydantic-settings and read the environment (a tenth of a second of every call).
+    pydantic-settings and read the environment (BENCHMARKS.md, "Issue 17: CLI first call").
     """
     from app.core.config import get_settings
 

@@ -423,8 +423,8 @@ def main(argv: list[str] | None = None, extend: Extend | None = None) -> int:
         rc = int(args.func(args))
         if argv is None:
             # The console script, about to exit: the interpreter's last collections would
-            # walk every object numba and scipy made (0.2 s and more of each call, measured
-            # in BENCHMARKS.md); frozen objects are left to the process's end instead.
+            # walk every object numba and scipy made (BENCHMARKS.md, "Issue 17: CLI first
+            # call"); frozen objects are left to the process's end instead.
             gc.freeze()
         return rc
     except DTTGFError as exc:

@@ -54,8 +54,8 @@ def test_serve_options_default_to_the_settings():
 
 
 def test_the_solve_command_does_not_read_the_service_settings():
-    # Building the parser for `dttgf solve` stays off pydantic-settings (its import is a
-    # tenth of a second of every CLI call).
+    # Building the parser for `dttgf solve` stays off pydantic-settings, whose import
+    # every CLI call would pay.
     code = ("import sys, app.cli\n"
             "from dttgf_core import cli\n"
             "cli.build_parser(app.cli._extend).parse_args(['solve', 'x.csv'])\n"
