@@ -22,8 +22,8 @@ def _pointers() -> list[tuple[Path, int]]:
 
 
 # Section numbers taken by a branch that is not merged yet: the sections may skip them
-# until it lands (none now).
-RESERVED: set[int] = set()
+# until it lands (21-24: the branches beside issue 17's §25, written at the same time).
+RESERVED: set[int] = {21, 22, 23, 24}
 
 
 def test_every_decision_pointer_names_a_section() -> None:
