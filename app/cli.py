@@ -24,7 +24,8 @@ SERVICE_EXTRA = "pip install 'dttgf[service]'"
 SERVICE_MODULES = ("fastapi", "uvicorn", "pydantic_settings", "redis", "rq", "pyproj", "grpc")
 
 _COMMANDS = {"serve": "run Redis (embedded if unset), the API and workers",
-             "worker": "run one queue worker (same as python -m workers)"}
+             "worker": "run one queue worker (same as python -m workers)",
+             "keys": "add, list or revoke API keys (once one exists, every request needs one)"}
 
 
 def missing_service_modules() -> list[str]:
@@ -50,6 +51,12 @@ def _worker(a: argparse.Namespace) -> int:
     from workers.worker import main as worker_main
 
     return int(worker_main(a.rest))
+
+
+def _keys(a: argparse.Namespace) -> int:
+    from app.keys import run_keys
+
+    return run_keys(a)
 
 
 def _passthrough(sub: argparse._SubParsersAction, name: str, help_: str) -> argparse.ArgumentParser:
@@ -85,6 +92,9 @@ def _extend(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "$XDG_STATE_HOME/dttgf or ~/.local/state/dttgf")
     p.set_defaults(func=_serve)
     _passthrough(sub, "worker", _COMMANDS["worker"]).set_defaults(func=_worker)
+    from app.keys import add_keys_parser
+
+    add_keys_parser(sub, _COMMANDS["keys"]).set_defaults(func=_keys)
 
 
 def main(argv: list[str] | None = None) -> int:

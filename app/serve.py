@@ -206,6 +206,8 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None,
         lock = lock_data_dir(data_dir)
         url, redis_handle, redis_cmd = start_embedded_redis(data_dir,
                                                             settings.redis_maxmemory_bytes)
+        # For `dttgf keys`, which reads the same data directory to find this Redis.
+        (data_dir / "redis.url").write_text(url + "\n")
         print(f"dttgf: embedded Redis at {url}, data in {data_dir / 'redis'} (append-only "
               "file: jobs survive a restart; maxmemory "
               f"{settings.redis_maxmemory_bytes or 'unlimited'})", file=sys.stderr)

@@ -217,7 +217,7 @@ class Serve:
                 raise RuntimeError("dttgf serve exited:\n" + self.log_text()[-3000:])
             with contextlib.suppress(httpx.HTTPError, ValueError):
                 r = httpx.get(self.base + "/readyz", timeout=5)
-                if r.status_code == 200 and len(r.json().get("workers", [])) >= want:
+                if r.status_code == 200 and r.json().get("workers", 0) >= want:
                     return time.monotonic() - t
             time.sleep(0.25)
         raise RuntimeError("dttgf serve was not ready in time:\n" + self.log_text()[-3000:])

@@ -15,7 +15,14 @@ from app.service import codec
 from app.service.cache import RedisStageCache
 from app.service.plans import check_cover, input_warnings, job_fleet, name_site, route_results
 from app.service.schemas import PlanResult
-from app.service.store import JobStore, as_bytes, cancel_key, release_queued, sites_key
+from app.service.store import (
+    JobStore,
+    as_bytes,
+    cancel_key,
+    job_owner,
+    release_queued,
+    sites_key,
+)
 from dttgf_core import geo
 from dttgf_core.errors import DTTGFError, InvalidInputError
 from workers.runtime import Lease, current_connection, current_worker_name
@@ -151,16 +158,19 @@ def plan(job_id: str) -> None:
         h = store.get(job_id)
     except Exception:
         log.warning("job %s vanished before it ran", job_id)
+        # Its key's counts are left to expire with the job (their score is when its hash
+        # expired): the owner went with the hash.
         p = r.pipeline()
-        release_queued(p, job_id)
+        release_queued(p, job_id, None)
         p.execute()
         return
     if h["status"] != "queued":
         log.info("job %s is %s; not running it", job_id, h["status"])
         return
     me = current_worker_name()
+    owner = job_owner(h)
     lease = Lease(r, job_id, me, settings.lease_ttl_s)
-    if not store.start(job_id, me, int(h.get("attempts", 0)) + 1):
+    if not store.start(job_id, me, int(h.get("attempts", 0)) + 1, owner=owner):
         # Cancelled (or lost) between the read and the start: it stays as it is.
         log.info("job %s left the queue before it started; not running it", job_id)
         r.delete(lease.key)
@@ -170,7 +180,8 @@ def plan(job_id: str) -> None:
     try:
         result, tour_version = _run(r, settings, store, job_id, h)
         length_m = result.totals.length_m if result.totals is not None else result.length_m
-        store.finish(job_id, result.status, result=result.model_dump(), length_m=length_m,
+        store.finish(job_id, result.status, owner=owner, result=result.model_dump(),
+                     length_m=length_m,
                      progress={"stage": "done", "fraction": 1.0,
                                "best_length_m": result.length_m,
                                "elapsed_s": round(time.monotonic() - t_start, 3),
@@ -178,10 +189,11 @@ def plan(job_id: str) -> None:
     except DTTGFError as exc:
         # Meant for users (bad input found while planning, a missing model, ...).
         log.warning("job %s failed: %s", job_id, exc)
-        store.finish(job_id, "failed", error={"type": type(exc).__name__, "message": str(exc)})
+        store.finish(job_id, "failed", owner=owner,
+                     error={"type": type(exc).__name__, "message": str(exc)})
     except Exception:
         log.exception("job %s failed", job_id)
-        store.finish(job_id, "failed", error={"type": "InternalError",
+        store.finish(job_id, "failed", owner=owner, error={"type": "InternalError",
                                               "message": INTERNAL_ERROR.format(job_id)})
     finally:
         lease.stop()

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import redis
 
 from app.core.config import Settings
-from app.service.store import RUNNING, JobStore, as_text, lease_key, worker_key
+from app.service.store import RUNNING, JobStore, as_text, job_owner, lease_key, worker_key
 
 if TYPE_CHECKING:
     from rq.job import Job
@@ -215,7 +215,7 @@ class Reaper(_Loop):
                             attempts + 1)
                 retry(self.store, job_id, h, attempts)
             else:
-                self.store.finish(job_id, "failed", error={
+                self.store.finish(job_id, "failed", owner=job_owner(h), error={
                     "type": "worker_lost",
                     "message": f"the worker running the job died {attempts} times "
                                f"(last: {h.get('worker', '?')}); giving up"})

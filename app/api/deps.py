@@ -15,7 +15,8 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
 from app.core.config import Settings
-from app.service.errors import BadRequestError
+from app.service.access import Caller
+from app.service.errors import BadRequestError, RateLimitedError
 from app.service.jobs import PlannerService
 from app.service.schemas import PlanRequest
 from app.service.store import connect
@@ -35,6 +36,28 @@ def get_service(request: Request) -> PlannerService:
         settings: Settings = state.settings
         svc = state.service = PlannerService(connect(settings), settings)
     return svc
+
+
+def authorize(request: Request) -> Caller | None:
+    """The API key of a /v1 request (None: no key exists, the service is open), its
+    request counted against the key's rate: 401 or 429 otherwise. The key's RateLimit
+    fields go in ``request.state`` for :class:`app.api.main.RateLimitHeaders`, which adds
+    them to whatever response the request gets. A plain function: FastAPI runs it in its
+    thread pool (one Redis round trip, two for a keyed caller's rate)."""
+    svc = get_service(request)
+    try:
+        caller, rate = svc.authorize(request.headers.get("authorization"))
+    except RateLimitedError as exc:
+        request.state.ratelimit = exc.rate_headers
+        raise
+    if rate is not None:
+        request.state.ratelimit = rate.headers()
+    return caller
+
+
+def owner(caller: Caller | None) -> str | None:
+    """The name a caller's jobs are kept under (None: open mode, every job)."""
+    return caller.name if caller is not None else None
 
 
 _LIMITERS: weakref.WeakKeyDictionary[Any, dict[str, anyio.CapacityLimiter]] = \

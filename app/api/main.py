@@ -25,6 +25,7 @@ from app.api.routes import router
 from app.core.config import Settings, get_settings
 from app.service.errors import (
     ServiceUnavailableError,
+    UnauthorizedError,
     error_field,
     field_path,
     http_status,
@@ -98,6 +99,30 @@ class BodyLimit:
 
 class _TooLargeError(Exception):
     pass
+
+
+class RateLimitHeaders:
+    """ASGI middleware: the RateLimit fields of a keyed caller (put in the request's state
+    by :func:`app.api.deps.authorize`) on every response it gets, errors included."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        # Made here: the request's state must be this dict, not one made in a copy of scope.
+        state = scope.setdefault("state", {})
+
+        async def with_fields(msg: Message) -> None:
+            fields = state.get("ratelimit")
+            if msg["type"] == "http.response.start" and fields:
+                msg["headers"] = [*msg.get("headers", []),
+                                  *((k.lower().encode(), v.encode()) for k, v in fields.items())]
+            await send(msg)
+
+        await self.app(scope, receive, with_fields)
 
 
 # The documentation pages may load only what this server serves: ReDoc's bundle would
@@ -181,6 +206,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(Options, routes=app.router.routes)
     app.add_middleware(BodyLimit, limit=settings.body_limit())
     app.add_middleware(DocsPolicy, paths=("/docs", "/redoc"))
+    app.add_middleware(RateLimitHeaders)
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:
@@ -192,6 +218,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         wait = retry_after(exc)
         if wait is not None:
             resp.headers["Retry-After"] = str(wait)
+        if isinstance(exc, UnauthorizedError):
+            resp.headers["WWW-Authenticate"] = 'Bearer realm="dttgf"'
         return resp
 
     @app.exception_handler(Exception)
@@ -246,7 +274,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/readyz", tags=["health"], responses=problems(503))
     async def readyz(request: Request) -> dict[str, Any]:
         """Readiness: Redis is reachable and at least one worker is alive; with the
-        workers' names and the queued and running job counts. 503 when the checks take
+        number of live workers and the queued and running job counts (no worker names:
+        they carry hostnames and PIDs). Open to everyone, like /healthz. 503 when the checks take
         longer than DTTGF_READY_TIMEOUT_S (they run in threads of their own, never behind
         the thread pool of the request handlers)."""
         svc = get_service(request)

@@ -44,18 +44,25 @@ class Problem(BaseModel):
 # What each status means on this API, for the OpenAPI response descriptions.
 MEANINGS: dict[int, str] = {
     400: "the body could not be read (not JSON, not UTF-8, wrong content type)",
+    401: "an API key is needed (Authorization: Bearer <key>) and none was sent, or the key "
+         "is unknown or revoked",
     404: "no such job (or route), or its state was lost",
     405: "the path does not take this method",
-    409: "the job has no result (or tour) yet, or it failed",
+    409: "the job has no result (or tour) yet, or it failed; or the first request with "
+         "this Idempotency-Key is still being submitted",
     413: "the body, or the site count, exceeds the server's limit",
     415: "the body's content type is not one this operation reads",
-    422: "a field is invalid: detail and field name it (and the site)",
+    422: "a field is invalid: detail and field name it (and the site); or the "
+         "Idempotency-Key was used with a different request",
+    429: "the API key is over its request rate, or holds as many queued or running jobs "
+         "or as much queued work as its limits allow; Retry-After says when to retry",
     503: "the job store is unreachable or full, the queue is full, as many synchronous "
          "solves as the server runs at once are running, or no worker is alive; "
          "Retry-After says when to retry",
 }
 
-# The header that 503s (and 429s) carry (app/service/errors.py: retry_after).
+# The header that 503s, 429s and 409s of a submit in progress carry
+# (app/service/errors.py: retry_after).
 RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before retrying (an "
                                "estimate for a full queue)",
                                "schema": {"type": "integer", "minimum": 1}}}

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Request, Response, status
+from fastapi import APIRouter, Depends, Header, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import get_service, plan_body, sync_plan_body
+from app.api.deps import authorize, get_service, owner, plan_body, sync_plan_body
 from app.api.problems import problems
+from app.service.access import Caller
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import (
     BestTour,
@@ -27,8 +28,12 @@ from app.service.sites import MEDIA_TYPES as SITE_MEDIA_TYPES
 from app.service.sites import SiteFormat
 from dttgf_core.export import MEDIA_TYPES
 
-router = APIRouter(prefix="/v1")
+# Every /v1 route needs an API key once one exists, checked before the body is read
+# (router dependencies run first); routes that act for the caller name it too (FastAPI
+# runs the dependency once a request).
+router = APIRouter(prefix="/v1", dependencies=[Depends(authorize)])
 Service = Annotated[PlannerService, Depends(get_service)]
+Who = Annotated[Caller | None, Depends(authorize)]
 
 # The plan body is read by a dependency (counted while streamed, validated off the event
 # loop: app/api/deps.py), so the document gets its schema here; Swagger UI's "Try it out"
@@ -41,22 +46,37 @@ _PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
 
 
 @router.post("/jobs", status_code=status.HTTP_202_ACCEPTED, response_model=SubmitResponse,
-             tags=["jobs"], responses=problems(400, 413, 422, 503), openapi_extra=_PLAN_BODY)
-def submit_job(req: PlanBody, response: Response, svc: Service) -> SubmitResponse:
+             tags=["jobs"], responses=problems(400, 401, 409, 413, 422, 429, 503),
+             openapi_extra=_PLAN_BODY)
+def submit_job(
+    req: PlanBody, response: Response, svc: Service, caller: Who,
+    idempotency_key: Annotated[str | None, Header(
+        alias="Idempotency-Key", description="makes the submit safe to retry: a retry "
+        "with the same key (per API key, for DTTGF_IDEMPOTENCY_TTL_S) and the same request "
+        "answers with the first job (header Idempotent-Replayed: true) instead of a new "
+        "one; the same key with another request is a 422, a retry while the first is "
+        "still being submitted a 409 (IETF draft-ietf-httpapi-idempotency-key-header)")
+    ] = None,
+) -> SubmitResponse:
     """Validate a site set (and its fleet) and queue a planning job; 202 with the job id
     and its URL in `Location`. Everything that can be checked without planning is checked
     here (sites, home, vehicles, a site out of every start's range, too little capacity):
     an accepted job fails only if planning itself does. 503 with Retry-After when the
     queue holds DTTGF_MAX_QUEUED_JOBS jobs or DTTGF_MAX_QUEUED_WORK site-seconds of work
-    (sites × time_limit_s) already."""
-    view = svc.submit(req)
+    (sites × time_limit_s) already; 429 with Retry-After when the API key holds its
+    max_jobs queued or running jobs or its max_work of queued work."""
+    done = svc.submit_job(req, caller=caller, idempotency_key=idempotency_key)
+    view = done.view
     response.headers["Location"] = f"/v1/jobs/{view.job_id}"
+    if done.replayed:
+        response.headers["Idempotent-Replayed"] = "true"
     return SubmitResponse(job_id=view.job_id, status=view.status)
 
 
-@router.get("/jobs", response_model=JobList, tags=["jobs"], responses=problems(422, 503))
+@router.get("/jobs", response_model=JobList, tags=["jobs"],
+            responses=problems(401, 422, 429, 503))
 def list_jobs(
-    svc: Service,
+    svc: Service, caller: Who,
     limit: Annotated[int, Query(ge=1, le=100, description="jobs per page")] = 20,
     cursor: Annotated[str | None, Query(
         description="the next_cursor of the previous page (opaque); left out: the "
@@ -66,37 +86,37 @@ def list_jobs(
     other through next_cursor (null on the last page) and stay stable while new jobs
     arrive: those come before the first page, never inside the pages already walked.
     Jobs whose state has expired (result_ttl) are not listed. A malformed cursor is a 422
-    naming cursor."""
-    return svc.list_jobs(limit, cursor)
+    naming cursor. With API keys, a key lists its own jobs only."""
+    return svc.list_jobs(limit, cursor, owner=owner(caller))
 
 
 @router.get("/jobs/{job_id}", response_model=JobView, tags=["jobs"],
-            responses=problems(404, 503))
-def get_job(job_id: str, svc: Service) -> JobView:
+            responses=problems(401, 404, 429, 503))
+def get_job(job_id: str, svc: Service, caller: Who) -> JobView:
     """A job's status and progress: stage, fraction, best length so far, elapsed seconds
     (updated a few times a second while it runs), and its error once it failed;
     progress.tour_version says when GET /v1/jobs/{job_id}/best has a new tour."""
-    return svc.view(job_id)
+    return svc.view(job_id, owner=owner(caller))
 
 
 @router.get("/jobs/{job_id}/best", response_model=BestTour,
-            tags=["jobs"], responses=problems(404, 409, 503))
-def get_best_tour(job_id: str, svc: Service) -> BestTour:
+            tags=["jobs"], responses=problems(401, 404, 409, 429, 503))
+def get_best_tour(job_id: str, svc: Service, caller: Who) -> BestTour:
     """The best tour so far, as rows of the request's sites from home: while the job
     runs, the one its worker published last (at most one a second; its version is
     progress.tour_version, and length_m is in the planner's metres, projected for lat/lon
     sites); once it has finished with a result, the result's tour and length_m. 409 while
     no tour has been published yet, 404 for an unknown job."""
-    return svc.best(job_id)
+    return svc.best(job_id, owner=owner(caller))
 
 
 @router.get("/jobs/{job_id}/sites", response_model=JobSites, tags=["jobs"],
-            responses=problems(404, 503))
-def get_job_sites(job_id: str, svc: Service) -> JobSites:
+            responses=problems(401, 404, 429, 503))
+def get_job_sites(job_id: str, svc: Service, caller: Who) -> JobSites:
     """The job's sites as it stores them (ids and [lat, lon] or [x, y] in request order),
     so a client that did not submit the job (the console opening a job from the list) can
     draw its best tour while it runs. 404 for an unknown job, or one whose sites are gone."""
-    return svc.job_sites(job_id)
+    return svc.job_sites(job_id, owner=owner(caller))
 
 
 # The files of ?format= (beside the JSON result), for the OpenAPI document.
@@ -111,9 +131,9 @@ _FILES: dict[str, Any] = {
 @router.get("/jobs/{job_id}/result", response_model=PlanResult,
             responses={200: {"description": "the result (JSON), or with format= the file "
                              "(Content-Disposition names it)", "content": _FILES},
-                       **problems(404, 409, 422, 503)}, tags=["jobs"])
+                       **problems(401, 404, 409, 422, 429, 503)}, tags=["jobs"])
 def get_result(
-    job_id: str, svc: Service,
+    job_id: str, svc: Service, caller: Who,
     format: Annotated[ExportFormat | None, Query(
         description="a file instead of the JSON result: geojson (application/geo+json; "
         "routes as LineStrings, sites as Points), qgc-plan (QGroundControl .plan, "
@@ -128,29 +148,29 @@ def get_result(
     """The routes (and the tour, starting at home); 409 until the job has finished with
     a plan. A cancelled job's result is its best plan so far."""
     if format is None:
-        return svc.result(job_id, route=route)
-    f = svc.result_file(job_id, format, route)
+        return svc.result(job_id, route=route, owner=owner(caller))
+    f = svc.result_file(job_id, format, route, owner=owner(caller))
     return Response(content=f.data, media_type=f.media_type,
                     headers={"Content-Disposition": f'attachment; filename="{f.filename}"'})
 
 
 @router.delete("/jobs/{job_id}", response_model=JobView, tags=["jobs"],
-               responses=problems(404, 503))
-def cancel_job(job_id: str, svc: Service) -> JobView:
+               responses=problems(401, 404, 429, 503))
+def cancel_job(job_id: str, svc: Service, caller: Who) -> JobView:
     """Cancel a job (it is not deleted: it stays readable until its TTL). A queued job
     never runs; a running one stops within about a second and keeps its best plan so far
     as its result (status cancelled). Cancelling a finished job changes nothing."""
-    return svc.cancel(job_id)
+    return svc.cancel(job_id, owner=owner(caller))
 
 
 @router.post("/solve", response_model=PlanResult, tags=["plans"],
-             responses=problems(400, 413, 422, 503), openapi_extra=_PLAN_BODY)
-def solve_now(req: SyncPlanBody, svc: Service) -> PlanResult:
+             responses=problems(400, 401, 413, 422, 429, 503), openapi_extra=_PLAN_BODY)
+def solve_now(req: SyncPlanBody, svc: Service, caller: Who) -> PlanResult:
     """Plan a small site set synchronously (at most DTTGF_SYNC_MAX_SITES sites) and answer
     with the result: the same request and result as a job, without polling. 503 when no
     worker finishes it in its time limit plus a margin (it is then cancelled), and at
     once, with Retry-After, while DTTGF_SYNC_MAX_CONCURRENT solves wait already."""
-    return svc.solve_now(req)
+    return svc.solve_now(req, caller=caller)
 
 
 _SITE_BODY: dict[str, Any] = {"requestBody": {
@@ -159,7 +179,7 @@ _SITE_BODY: dict[str, Any] = {"requestBody": {
 
 
 @router.post("/sites/parse", response_model=ParsedSites, openapi_extra=_SITE_BODY,
-             tags=["sites"], responses=problems(400, 413, 415, 422))
+             tags=["sites"], responses=problems(400, 401, 413, 415, 422, 429))
 async def parse_sites(
     request: Request, svc: Service,
     format: Annotated[SiteFormat, Query(
@@ -179,7 +199,8 @@ async def parse_sites(
                                    request.headers.get("content-type"))
 
 
-@router.get("/solvers", response_model=Catalog, tags=["catalog"])
+@router.get("/solvers", response_model=Catalog, tags=["catalog"],
+            responses=problems(401, 429))
 def list_solvers() -> Catalog:
     """Every sub-solver and decoder with its kind, parameters (name, type, default) and,
     for decoders, what ends its search."""

@@ -87,8 +87,32 @@
     }
   }
 
+  // The API key (once the service has keys, every /v1 request needs one): kept in this
+  // tab's sessionStorage, or with "remember" in localStorage, never in the page's URL.
+  const KEY_ITEM = "dttgf.apiKey";
+  function apiKey() {
+    return sessionStorage.getItem(KEY_ITEM) || localStorage.getItem(KEY_ITEM) || "";
+  }
+  function setApiKey(key, remember) {
+    sessionStorage.removeItem(KEY_ITEM);
+    localStorage.removeItem(KEY_ITEM);
+    if (key) (remember ? localStorage : sessionStorage).setItem(KEY_ITEM, key);
+  }
+  function authHeaders() {
+    const key = apiKey();
+    return key ? { Authorization: `Bearer ${key}` } : {};
+  }
+  /** Open the key form, saying why (a 401's detail). */
+  function askForKey(why) {
+    const form = $("#key-form");
+    if (!form) return;
+    form.hidden = false;
+    $("#key-note").textContent = why || "";
+    $("#api-key").focus();
+  }
+
   async function request(method, path, body, contentType) {
-    const init = { method, headers: { Accept: "application/json, application/problem+json" } };
+    const init = { method, headers: { Accept: "application/json, application/problem+json", ...authHeaders() } };
     if (body !== undefined) {
       init.body = body;
       init.headers["Content-Type"] = contentType || "application/json";
@@ -101,6 +125,7 @@
     }
     const type = resp.headers.get("Content-Type") || "";
     const data = type.includes("json") ? await resp.json().catch(() => null) : null;
+    if (resp.status === 401) askForKey((data && data.detail) || "this service needs an API key");
     if (!resp.ok) throw new ApiError(resp.status, data || { detail: `HTTP ${resp.status} ${resp.statusText}` });
     return data;
   }
@@ -1169,6 +1194,48 @@
     $("#export-note").textContent = note.join(" ");
   }
 
+  /** With an API key a plain link cannot send it: fetch the file and save it from a blob. */
+  async function downloadWithKey(e) {
+    if (!apiKey()) return; // the link's own download
+    e.preventDefault();
+    const a = e.currentTarget;
+    try {
+      const resp = await fetch(a.href, { headers: authHeaders() });
+      if (!resp.ok) {
+        const data = await resp.json().catch(() => null);
+        if (resp.status === 401) askForKey(data && data.detail);
+        throw new ApiError(resp.status, data || { detail: `HTTP ${resp.status}` });
+      }
+      const m = /filename="([^"]+)"/.exec(resp.headers.get("Content-Disposition") || "");
+      const url = URL.createObjectURL(await resp.blob());
+      const tmp = el("a", { href: url, download: m ? m[1] : "plan" });
+      document.body.append(tmp);
+      tmp.click();
+      tmp.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 10000);
+    } catch (err) {
+      showProblem($("#job-problem"), err);
+    }
+  }
+
+  function bindKeyForm() {
+    const button = $("#key-button"), form = $("#key-form");
+    const show = () => {
+      button.classList.toggle("set", !!apiKey());
+      button.textContent = apiKey() ? "API key ✓" : "API key";
+    };
+    button.addEventListener("click", () => { form.hidden = !form.hidden; if (!form.hidden) $("#api-key").focus(); });
+    $("#key-remember").checked = !!localStorage.getItem(KEY_ITEM);
+    form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      setApiKey($("#api-key").value.trim(), $("#key-remember").checked);
+      // Everything loaded so far (solvers, jobs) was loaded without the key.
+      location.reload();
+    });
+    $("#key-forget").addEventListener("click", () => { setApiKey(""); location.reload(); });
+    show();
+  }
+
   async function cancelJob() {
     const job = S.job;
     if (!job) return;
@@ -1232,7 +1299,7 @@
     const box = $("#ready");
     try {
       const r = await api.get("/readyz");
-      const n = (r.workers || []).length;
+      const n = r.workers || 0; // a count
       box.textContent = `ready · ${n} worker${n === 1 ? "" : "s"}` + (r.queued ? ` · ${r.queued} queued` : "");
       box.className = "ready ok";
       box.title = "GET /readyz: Redis reachable, a worker alive";
@@ -1283,6 +1350,8 @@
     $("#plan-form").addEventListener("submit", submit);
     $("#cancel").addEventListener("click", cancelJob);
     $("#export-format").addEventListener("change", updateDownload);
+    $("#download").addEventListener("click", downloadWithKey);
+    bindKeyForm();
     $("#export-route").addEventListener("change", () => {
       const v = $("#export-route").value;
       selectRoute(v === "" ? -1 : Number(v));

@@ -77,6 +77,19 @@ class Settings(BaseSettings):
     # /readyz answers 503 when its Redis checks take longer than this.
     ready_timeout_s: float = Field(1.0, gt=0)
 
+    # API keys (docs/decisions.md §22): the limits of a key added without its own. The
+    # rate is in the `limits` notation ("100/second", "6000 per minute"), every request
+    # of the key counted; jobs are its queued or running ones; work is the sum of
+    # n_sites x time_limit_s over its queued jobs (None: max_sites x max_time_limit_s,
+    # one of the largest jobs); sites per job (None: max_sites).
+    key_rate: str = "100/second"
+    key_max_jobs: int = Field(100, ge=1)
+    key_max_sites: int | None = Field(None, ge=1)
+    key_max_work: float | None = Field(None, gt=0)
+    # How long a POST /v1/jobs Idempotency-Key (gRPC request_id) is remembered: a retry
+    # within it returns the first job (the IETF draft suggests 24 h).
+    idempotency_ttl_s: int = Field(24 * 3600, ge=1)
+
     # Jobs.
     job_timeout_margin_s: float = Field(60.0, ge=0)
     result_ttl_s: int = Field(7 * 24 * 3600, ge=1)
@@ -120,6 +133,16 @@ class Settings(BaseSettings):
             return self.max_body_bytes
         return self.max_sites * BODY_BYTES_PER_SITE + 1024 * 1024
 
+    def key_sites_limit(self) -> int:
+        """Sites per job of a key without its own limit."""
+        return self.key_max_sites if self.key_max_sites is not None else self.max_sites
+
+    def key_work_limit(self) -> float:
+        """Queued work of a key without its own limit (one of the largest jobs)."""
+        if self.key_max_work is not None:
+            return self.key_max_work
+        return float(self.max_sites) * self.max_time_limit_s
+
     def queued_work_limit(self) -> float:
         """``max_queued_work``, or two of the largest jobs a client may send."""
         if self.max_queued_work is not None:
@@ -145,6 +168,18 @@ class Settings(BaseSettings):
             raise ValueError(f"a tile URL starts with http://, https:// or /: {v!r}")
         return v
 
+
+    @field_validator("key_rate")
+    @classmethod
+    def _rate(cls, v: str) -> str:
+        from limits import parse
+
+        try:
+            parse(v)
+        except ValueError:
+            raise ValueError(f"not a rate limit such as '100/second' or '600 per "
+                             f"minute': {v!r}") from None
+        return v
 
     @model_validator(mode="after")
     def _streams_leave_threads(self) -> Settings:

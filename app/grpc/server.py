@@ -9,16 +9,19 @@ requests INVALID_ARGUMENT), under the size limits of :func:`build_server`.
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent import futures
 from typing import TYPE_CHECKING, Any
 
 import grpc
+from google.protobuf import any_pb2, duration_pb2
+from google.rpc import code_pb2, error_details_pb2, status_pb2
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 from pydantic import ValidationError
@@ -27,7 +30,8 @@ from app.core.config import Settings, get_settings
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.guard import Guard
-from app.service.errors import field_path, grpc_code_name, retry_after
+from app.service.access import Caller
+from app.service.errors import RateLimitedError, field_path, grpc_code_name, retry_after
 from app.service.jobs import PlannerService, catalog
 from app.service.jsontext import json_object
 from app.service.schemas import (
@@ -178,13 +182,48 @@ def result_msg(r: PlanResult, file: Export | None = None) -> pb.PlanResult:
     return msg
 
 
-def _abort(context: grpc.ServicerContext, exc: DTTGFError) -> None:
-    """Abort with the error's code (errors.py); a 503's Retry-After as the trailing
-    metadata ``retry-after`` (whole seconds)."""
+Metadata = Sequence[tuple[str, str | bytes]]
+
+
+class _Status(collections.namedtuple("_Status", ("code", "details", "trailing_metadata")),
+              grpc.Status):
+    pass
+
+
+def _abort(context: grpc.ServicerContext, exc: DTTGFError, meta: Metadata = ()) -> None:
+    """Abort with the error's code (errors.py), and ``meta`` (the key's rate fields). An
+    error that says when to retry (a 503's or 429's Retry-After) carries it twice: as
+    the trailing metadata ``retry-after`` (whole seconds) and as a ``google.rpc.RetryInfo``
+    in the status details (``grpc-status-details-bin``), which gRPC clients and their
+    retry policies read."""
+    code = getattr(grpc.StatusCode, grpc_code_name(exc))
+    if isinstance(exc, RateLimitedError):
+        meta = [*meta, *rate_metadata(exc.rate_headers)]
     wait = retry_after(exc)
-    if wait is not None:
-        context.set_trailing_metadata((("retry-after", str(wait)),))
-    context.abort(getattr(grpc.StatusCode, grpc_code_name(exc)), str(exc))
+    if wait is None:
+        if meta:
+            context.set_trailing_metadata(tuple(meta))
+        context.abort(code, str(exc))
+    detail = any_pb2.Any()
+    detail.Pack(error_details_pb2.RetryInfo(retry_delay=duration_pb2.Duration(seconds=wait)))
+    status = status_pb2.Status(code=getattr(code_pb2, code.name), message=str(exc),
+                               details=[detail])
+    context.abort_with_status(_Status(code, str(exc), (
+        *meta, ("retry-after", str(wait)),
+        ("grpc-status-details-bin", status.SerializeToString()))))
+
+
+def rate_metadata(fields: dict[str, str]) -> list[tuple[str, str]]:
+    """The RateLimit fields as gRPC metadata (lowercase keys)."""
+    return [(k.lower(), v) for k, v in fields.items()]
+
+
+def authorization(context: grpc.ServicerContext) -> str | None:
+    """The ``authorization`` metadata of a call (``Bearer <key>``), as REST's header."""
+    for key, value in context.invocation_metadata() or ():
+        if key == "authorization":
+            return value if isinstance(value, str) else value.decode()
+    return None
 
 
 def warning_msg(w: InputWarning) -> pb.InputWarning:
@@ -196,20 +235,37 @@ def warning_msg(w: InputWarning) -> pb.InputWarning:
 
 
 def _mapped(fn: Callable) -> Callable:
-    """Translate service errors to gRPC status codes (the one mapping in errors.py)."""
+    """Authorize the call (the API key in the ``authorization`` metadata, counted against
+    its rate; UNAUTHENTICATED or RESOURCE_EXHAUSTED otherwise), run ``fn(self, request,
+    context, caller)`` and translate service errors to gRPC status codes (the one
+    mapping in errors.py). A keyed caller's RateLimit fields end every call as trailing
+    metadata (``ratelimit-limit``, ...)."""
 
     @functools.wraps(fn)
     def wrapper(self: Any, request: Any, context: grpc.ServicerContext) -> Any:
+        meta: list[tuple[str, str]] = []
         try:
-            return fn(self, request, context)
+            caller, rate = self.svc.authorize(authorization(context))
+            if rate is not None:
+                meta = rate_metadata(rate.headers())
+            out = fn(self, request, context, caller)
         except ValidationError as exc:
             err = exc.errors()[0]
             field = field_path(err.get("loc", ()))
+            if meta:
+                context.set_trailing_metadata(tuple(meta))
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, f"{field}: {err.get('msg')}")
         except DTTGFError as exc:
-            _abort(context, exc)
+            _abort(context, exc, meta)
+        if meta:
+            context.set_trailing_metadata(tuple(meta))
+        return out
 
     return wrapper
+
+
+def _owner(caller: Caller | None) -> str | None:
+    return caller.name if caller is not None else None
 
 
 class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
@@ -218,35 +274,41 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
         self.watch_interval_s = watch_interval_s
 
     @_mapped
-    def SubmitJob(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.Job:
-        return job_msg(self.svc.submit(
-            to_plan_request(request, self.svc.settings.max_sites)))
+    def SubmitJob(self, request: pb.PlanRequest, context: grpc.ServicerContext,
+                  caller: Caller | None) -> pb.Job:
+        done = self.svc.submit_job(to_plan_request(request, self.svc.settings.max_sites),
+                                   caller=caller, idempotency_key=request.request_id or None)
+        return job_msg(done.view)
 
     @_mapped
-    def GetJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.Job:
-        return job_msg(self.svc.view(request.job_id))
+    def GetJob(self, request: pb.JobRef, context: grpc.ServicerContext,
+               caller: Caller | None) -> pb.Job:
+        return job_msg(self.svc.view(request.job_id, owner=_owner(caller)))
 
     @_mapped
-    def CancelJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.Job:
-        return job_msg(self.svc.cancel(request.job_id))
+    def CancelJob(self, request: pb.JobRef, context: grpc.ServicerContext,
+                  caller: Caller | None) -> pb.Job:
+        return job_msg(self.svc.cancel(request.job_id, owner=_owner(caller)))
 
     @_mapped
-    def GetResult(self, request: pb.ResultRequest,
-                  context: grpc.ServicerContext) -> pb.PlanResult:
+    def GetResult(self, request: pb.ResultRequest, context: grpc.ServicerContext,
+                  caller: Caller | None) -> pb.PlanResult:
         route = request.route if request.HasField("route") else None
+        who = _owner(caller)
         if not request.format:
-            return result_msg(self.svc.result(request.job_id, route=route))
-        file = self.svc.result_file(request.job_id, request.format, route)
-        return result_msg(self.svc.result(request.job_id), file)
+            return result_msg(self.svc.result(request.job_id, route=route, owner=who))
+        file = self.svc.result_file(request.job_id, request.format, route, owner=who)
+        return result_msg(self.svc.result(request.job_id, owner=who), file)
 
     @_mapped
-    def Plan(self, request: pb.PlanRequest, context: grpc.ServicerContext) -> pb.PlanResult:
+    def Plan(self, request: pb.PlanRequest, context: grpc.ServicerContext,
+             caller: Caller | None) -> pb.PlanResult:
         return result_msg(self.svc.solve_now(to_plan_request(
-            request, self.svc.settings.sync_max_sites, "synchronous solve")))
+            request, self.svc.settings.sync_max_sites, "synchronous solve"), caller=caller))
 
     @_mapped
-    def ListSolvers(self, request: pb.ListSolversRequest,
-                    context: grpc.ServicerContext) -> pb.ListSolversResponse:
+    def ListSolvers(self, request: pb.ListSolversRequest, context: grpc.ServicerContext,
+                    caller: Caller | None) -> pb.ListSolversResponse:
         cat = catalog()
 
         def info(items: list) -> list[pb.PluginInfo]:
@@ -256,23 +318,30 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
         return pb.ListSolversResponse(solvers=info(cat.solvers), decoders=info(cat.decoders))
 
     @_mapped
-    def GetBestTour(self, request: pb.JobRef, context: grpc.ServicerContext) -> pb.BestTour:
-        return best_msg(self.svc.best(request.job_id))
+    def GetBestTour(self, request: pb.JobRef, context: grpc.ServicerContext,
+                    caller: Caller | None) -> pb.BestTour:
+        return best_msg(self.svc.best(request.job_id, owner=_owner(caller)))
 
     @_mapped
-    def ListJobs(self, request: pb.ListJobsRequest,
-                 context: grpc.ServicerContext) -> pb.ListJobsResponse:
-        return jobs_msg(self.svc.list_jobs(request.limit or 20, request.cursor or None))
+    def ListJobs(self, request: pb.ListJobsRequest, context: grpc.ServicerContext,
+                 caller: Caller | None) -> pb.ListJobsResponse:
+        return jobs_msg(self.svc.list_jobs(request.limit or 20, request.cursor or None,
+                                           owner=_owner(caller)))
 
     def WatchJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> Iterator[pb.JobUpdate]:
         # A generator cannot use the decorator's abort-on-return path for the
-        # first error, so map it here.
+        # first error, so map it here. The watch counts once against the key's rate.
+        try:
+            caller, _ = self.svc.authorize(authorization(context))
+        except DTTGFError as exc:
+            _abort(context, exc)
+        who = _owner(caller)
         gone = threading.Event()
         context.add_callback(gone.set)
         last = None
         while not gone.is_set():
             try:
-                view = self.svc.view(request.job_id)
+                view = self.svc.view(request.job_id, owner=who)
             except DTTGFError as exc:
                 _abort(context, exc)
             key = (view.status, view.progress.stage, view.progress.fraction,

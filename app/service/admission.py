@@ -20,8 +20,13 @@ before). The sum is over at most ``max_queued_jobs`` members, the cap itself.
 Synchronous solves are not counted here: each API process bounds its own
 (``sync_max_concurrent``, :class:`SyncSlots`).
 
-Per-key quotas (issue 19) can count a key's queued jobs in keys of their own
-(:func:`~app.service.store.queued_keys`) in the same script.
+**Per-key quotas** (§22) are counted in the same script, from members too: a key's
+queued or running jobs (a sorted set, score: when the job's hash would expire) and its
+queued jobs' sizes (:func:`~app.service.store.owner_keys`). Over ``max_jobs`` or
+``max_work`` the submit is a 429 (:class:`~app.service.errors.QuotaExceededError`). A
+job leaves its key's queued sizes when it starts and its key's set when it ends
+(:meth:`JobStore.finish`, every end). The same script claims a submit's
+Idempotency-Key record, so the claim and the admission are one atomic step.
 """
 
 from __future__ import annotations
@@ -35,38 +40,93 @@ from collections.abc import Iterator
 import redis
 
 from app.core.config import Settings
-from app.service.errors import QueueFullError, SyncBusyError, store_error
-from app.service.store import queued_keys, workers_alive
+from app.service.access import Caller
+from app.service.errors import QueueFullError, QuotaExceededError, SyncBusyError, store_error
+from app.service.store import (
+    as_text,
+    owner_keys,
+    queued_keys,
+    release_active,
+    workers_alive,
+)
 
-# KEYS: the queued set (score: deadline), the sizes hash.
-# ARGV: now, job id, n, time limit, deadline, max jobs, max work, force ("1": no check).
-# Returns {admitted (0/1), reason, count, work, sum_n, sum_tl} (numbers as strings).
+# KEYS: the queued set (score: deadline), the sizes hash; the key's queued-or-running set
+# (score: deadline) and its queued sizes hash; the idempotency record.
+# ARGV: 1 now, 2 job id, 3 n, 4 time limit, 5 deadline, 6 max jobs, 7 max work,
+# 8 force ("1": no check), 9 queued ("1": counts in the service's queue, an async job),
+# 10 owner ("1": counts for the key), 11 key max jobs, 12 key max work,
+# 13 idempotency record ("": none), 14 its TTL in seconds.
+# Returns {admitted (0/1; 2: the idempotency record exists, nothing done), reason, count,
+# work, sum_n, sum_tl, key jobs, key queued count, key work, key sum_n, key sum_tl, record}.
 _ADMIT = """
+if ARGV[13] ~= '' then
+  local old = redis.call('GET', KEYS[5])
+  if old then return {2, 'replay', '0', '0', '0', '0', '0', '0', '0', '0', '0', old} end
+end
 local now = tonumber(ARGV[1])
-local expired = redis.call('ZRANGEBYSCORE', KEYS[1], '-inf', now)
-for _, id in ipairs(expired) do redis.call('HDEL', KEYS[2], id) end
-if #expired > 0 then redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', now) end
+local function sweep(zset, sizes)
+  local expired = redis.call('ZRANGEBYSCORE', zset, '-inf', now)
+  for _, id in ipairs(expired) do redis.call('HDEL', sizes, id) end
+  if #expired > 0 then redis.call('ZREMRANGEBYSCORE', zset, '-inf', now) end
+end
+local function sums(sizes)
+  local count, work, sum_n, sum_tl = 0, 0, 0, 0
+  for _, v in ipairs(redis.call('HVALS', sizes)) do
+    local a, b = string.match(v, '(%S+) (%S+)')
+    a = tonumber(a)
+    b = tonumber(b)
+    count = count + 1
+    work = work + a * b
+    sum_n = sum_n + a
+    sum_tl = sum_tl + b
+  end
+  return {count, work, sum_n, sum_tl}
+end
+local queued = ARGV[9] == '1'
+local owned = ARGV[10] == '1'
 local n = tonumber(ARGV[3])
 local tl = tonumber(ARGV[4])
-local count, work, sum_n, sum_tl = 0, 0, 0, 0
-for _, v in ipairs(redis.call('HVALS', KEYS[2])) do
-  local a, b = string.match(v, '(%S+) (%S+)')
-  a = tonumber(a)
-  b = tonumber(b)
-  count = count + 1
-  work = work + a * b
-  sum_n = sum_n + a
-  sum_tl = sum_tl + b
+local g = {0, 0, 0, 0}
+local k = {0, 0, 0, 0}
+local kjobs = 0
+if queued then
+  sweep(KEYS[1], KEYS[2])
+  g = sums(KEYS[2])
+end
+if owned then
+  sweep(KEYS[3], KEYS[4])
+  kjobs = redis.call('ZCARD', KEYS[3])
+  k = sums(KEYS[4])
 end
 local function out(ok, why)
-  return {ok, why, tostring(count), tostring(work), tostring(sum_n), tostring(sum_tl)}
+  return {ok, why, tostring(g[1]), tostring(g[2]), tostring(g[3]), tostring(g[4]),
+          tostring(kjobs), tostring(k[1]), tostring(k[2]), tostring(k[3]), tostring(k[4]),
+          ''}
 end
 if ARGV[8] ~= '1' then
-  if count + 1 > tonumber(ARGV[6]) then return out(0, 'jobs') end
-  if count > 0 and work + n * tl > tonumber(ARGV[7]) then return out(0, 'work') end
+  -- The key's own limits first: over them, the key is told (429), not the service full.
+  if owned then
+    if kjobs + 1 > tonumber(ARGV[11]) then return out(0, 'key_jobs') end
+    if queued and k[1] > 0 and k[2] + n * tl > tonumber(ARGV[12]) then
+      return out(0, 'key_work')
+    end
+  end
+  if queued then
+    if g[1] + 1 > tonumber(ARGV[6]) then return out(0, 'jobs') end
+    if g[1] > 0 and g[2] + n * tl > tonumber(ARGV[7]) then return out(0, 'work') end
+  end
 end
-redis.call('ZADD', KEYS[1], ARGV[5], ARGV[2])
-redis.call('HSET', KEYS[2], ARGV[2], ARGV[3] .. ' ' .. ARGV[4])
+local size = ARGV[3] .. ' ' .. ARGV[4]
+if queued then
+  redis.call('ZADD', KEYS[1], ARGV[5], ARGV[2])
+  redis.call('HSET', KEYS[2], ARGV[2], size)
+end
+if owned then
+  -- NX: a retried job keeps the deadline of its first admission.
+  redis.call('ZADD', KEYS[3], 'NX', ARGV[5], ARGV[2])
+  if queued then redis.call('HSET', KEYS[4], ARGV[2], size) end
+end
+if ARGV[13] ~= '' then redis.call('SET', KEYS[5], ARGV[13], 'EX', ARGV[14]) end
 return out(1, 'ok')
 """
 
@@ -85,41 +145,80 @@ class Admission:
         self._workers: tuple[float, int] = (-math.inf, 0)
 
     def admit(self, job_id: str, n_sites: int, time_limit_s: float, *,
-              force: bool = False) -> None:
-        """Count ``job_id`` as queued, or raise QueueFullError (nothing written) when the
-        queue is full. ``force``: count it without the check (a retried job)."""
+              force: bool = False, queued: bool = True, caller: Caller | None = None,
+              owner: str | None = None, idempotency: tuple[str, str] | None = None
+              ) -> str | None:
+        """Count ``job_id``, or raise (nothing written): QuotaExceededError (429) when its
+        key (``caller``) holds ``max_jobs`` queued or running jobs or ``max_work`` of
+        queued work, QueueFullError (503) when the service's queue is full. ``queued``:
+        an async job, counted in the service's queue (a synchronous one counts for its
+        key only). ``force``: count it without the checks (a retried job, of ``owner``).
+        ``idempotency``: (the record's Redis key, its value), written with the job's
+        admission; when the record exists already nothing is done and its value is
+        returned (else None)."""
         s = self.settings
         now = time.time()
+        owner = caller.name if caller is not None else owner
+        active, sizes = owner_keys(owner) if owner is not None else ("", "")
+        idem_key, idem_value = idempotency or ("", "")
         try:
-            ok, why, count, work, sum_n, sum_tl = self._admit(
-                keys=list(queued_keys()),
+            res = self._admit(
+                keys=[*queued_keys(), active or "-", sizes or "-", idem_key or "-"],
                 args=[repr(now), job_id, str(int(n_sites)), repr(float(time_limit_s)),
                       repr(now + s.pending_ttl_s), str(s.max_queued_jobs),
-                      repr(float(s.queued_work_limit())), "1" if force else "0"])
+                      repr(float(s.queued_work_limit())), "1" if force else "0",
+                      "1" if queued else "0", "1" if owner is not None else "0",
+                      str(caller.max_jobs if caller else 0),
+                      repr(float(caller.max_work if caller else 0)),
+                      idem_value, str(s.idempotency_ttl_s)])
         except redis.RedisError as exc:
             raise store_error(exc, s.retry_after_s) from None
-        if int(ok):
-            return
-        reason = why.decode() if isinstance(why, bytes) else str(why)
-        c, w, sn, st = int(count), float(work), float(sum_n), float(sum_tl)
-        wait = self.estimate_wait(reason, c, w, sn, st, n_sites * time_limit_s)
-        if reason == "jobs":
+        ok, why = int(res[0]), as_text(res[1])
+        if ok == 1:
+            return None
+        if ok == 2:
+            return as_text(res[11])
+        c, w, sn, st = int(res[2]), float(res[3]), float(res[4]), float(res[5])
+        kj, kc, kw, ksn, kst = (int(res[6]), int(res[7]), float(res[8]), float(res[9]),
+                                float(res[10]))
+        job_work = n_sites * time_limit_s
+        if why == "key_jobs" and caller is not None:
+            # A place frees when one of its jobs ends: about a queued one's time limit
+            # (this job's, when none of its jobs is queued), over the live workers.
+            mean_tl = kst / kc if kc else time_limit_s
+            wait = min(s.retry_after_max_s, max(1.0, mean_tl / max(1, self.live_workers())))
+            raise QuotaExceededError(
+                f"API key {caller.name!r} has {kj} jobs queued or running, the most it may "
+                f"(max_jobs {caller.max_jobs}); retry in about {math.ceil(wait)} s",
+                retry_after_s=wait)
+        if why == "key_work" and caller is not None:
+            excess = kw + job_work - caller.max_work
+            wait = self._pace(excess, kc, ksn)
+            raise QuotaExceededError(
+                f"API key {caller.name!r} has {kw:.3g} site-seconds of queued work (sites * "
+                f"time_limit_s); with this job's {job_work:.3g} that exceeds its "
+                f"{caller.max_work:.3g} (max_work); retry in about {math.ceil(wait)} s, "
+                "or send a smaller job", retry_after_s=wait)
+        wait = self.estimate_wait(why, c, w, sn, st, job_work)
+        if why == "jobs":
             msg = (f"the job queue is full: {c} jobs are queued, the most this server "
                    f"queues (DTTGF_MAX_QUEUED_JOBS); retry in about {math.ceil(wait)} s")
         else:
             msg = (f"the job queue is full: its {w:.3g} site-seconds of queued work (sites * "
-                   f"time_limit_s) and this job's {n_sites * time_limit_s:.3g} exceed the "
+                   f"time_limit_s) and this job's {job_work:.3g} exceed the "
                    f"{s.queued_work_limit():.3g} this server queues (DTTGF_MAX_QUEUED_WORK); "
                    f"retry in about {math.ceil(wait)} s, or send a smaller job")
         raise QueueFullError(msg, retry_after_s=wait)
 
-    def release(self, job_id: str) -> None:
-        """Stop counting ``job_id`` (its submit failed after it was admitted)."""
-        zset, sizes = queued_keys()
+    def release(self, job_id: str, owner: str | None = None,
+                idempotency_key: str | None = None) -> None:
+        """Stop counting ``job_id`` (its submit failed after it was admitted), and drop the
+        idempotency record written with it, so that a retry submits again."""
         with contextlib.suppress(redis.RedisError):
             p = self.r.pipeline()
-            p.zrem(zset, job_id)
-            p.hdel(sizes, job_id)
+            release_active(p, job_id, owner)
+            if idempotency_key:
+                p.delete(idempotency_key)
             p.execute()
 
     def live_workers(self) -> int:
@@ -148,10 +247,17 @@ class Admission:
         if why == "jobs":
             need = count + 1 - s.max_queued_jobs
             wait = need * (sum_tl / count) / workers
-        else:
-            excess = work + job_work - s.queued_work_limit()
-            wait = excess / (workers * (sum_n / count))
-        return min(s.retry_after_max_s, max(1.0, wait))
+            return min(s.retry_after_max_s, max(1.0, wait))
+        return self._pace(work + job_work - s.queued_work_limit(), count, sum_n)
+
+    def _pace(self, excess: float, count: int, sum_n: float) -> float:
+        """Seconds until ``excess`` site-seconds of queued work have started, at the live
+        workers' pace (their count times the mean queued job's sites, each second)."""
+        s = self.settings
+        workers = self.live_workers()
+        if workers == 0 or count == 0 or sum_n <= 0:
+            return s.retry_after_max_s
+        return min(s.retry_after_max_s, max(1.0, excess / (workers * (sum_n / count))))
 
 
 class SyncSlots:

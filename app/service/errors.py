@@ -55,6 +55,43 @@ class BestTourNotReadyError(ResultNotReadyError):
             "progress.tour_version > 0)")
 
 
+class UnauthorizedError(DTTGFError):
+    """No API key, or one that is unknown or revoked, while keys are in use (401 with
+    ``WWW-Authenticate: Bearer``; gRPC UNAUTHENTICATED). The message never repeats the
+    key."""
+
+
+class RateLimitedError(DTTGFError):
+    """An API key is over one of its limits (429 / RESOURCE_EXHAUSTED): here its request
+    rate. ``retry_after_s`` says when to retry (``Retry-After``; gRPC RetryInfo);
+    ``rate_headers`` are the key's RateLimit fields, when the refusal is its rate's."""
+
+    def __init__(self, message: str, *, retry_after_s: float,
+                 rate_headers: dict[str, str] | None = None) -> None:
+        self.retry_after_s = retry_after_s
+        self.rate_headers = rate_headers or {}
+        super().__init__(message)
+
+
+class QuotaExceededError(RateLimitedError):
+    """An API key holds as many queued or running jobs, or as much queued work, as its
+    limits allow; ``retry_after_s`` estimates when one of its jobs makes room."""
+
+
+class IdempotencyInProgressError(DTTGFError):
+    """The first request with this Idempotency-Key is still being processed (409, as the
+    IETF draft says; gRPC ABORTED): retry shortly and get its job."""
+
+    def __init__(self, message: str, *, retry_after_s: float = 1.0) -> None:
+        self.retry_after_s = retry_after_s
+        super().__init__(message)
+
+
+class IdempotencyMismatchError(InvalidInputError):
+    """The Idempotency-Key was used with a different request (422, as the IETF draft
+    says; gRPC INVALID_ARGUMENT)."""
+
+
 class UnsupportedMediaTypeError(BadRequestError):
     """The body's Content-Type is not one the endpoint reads."""
 
@@ -114,16 +151,22 @@ _HTTP: list[tuple[type[BaseException], int]] = [
     (InvalidInputError, 422),
     (UnsupportedMediaTypeError, 415),
     (BadRequestError, 400),
+    (UnauthorizedError, 401),
     (JobNotFoundError, 404),
     (ResultNotReadyError, 409),
+    (IdempotencyInProgressError, 409),
+    (RateLimitedError, 429),
     (ServiceUnavailableError, 503),
 ]
 _GRPC: list[tuple[type[BaseException], str]] = [
     (TooLargeError, "RESOURCE_EXHAUSTED"),
     (InvalidInputError, "INVALID_ARGUMENT"),
     (BadRequestError, "INVALID_ARGUMENT"),
+    (UnauthorizedError, "UNAUTHENTICATED"),
     (JobNotFoundError, "NOT_FOUND"),
     (ResultNotReadyError, "FAILED_PRECONDITION"),
+    (IdempotencyInProgressError, "ABORTED"),
+    (RateLimitedError, "RESOURCE_EXHAUSTED"),
     (ServiceUnavailableError, "UNAVAILABLE"),
 ]
 

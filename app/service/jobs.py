@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import math
 import re
@@ -21,15 +22,20 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import redis
+from redis.typing import EncodableT, FieldT
 from rq import Queue
 
 from app.core.config import Settings
 from app.service import codec
+from app.service.access import Access, Caller, RateStatus
 from app.service.admission import Admission, SyncSlots
 from app.service.body import parse_plan
 from app.service.errors import (
     BestTourNotReadyError,
+    IdempotencyInProgressError,
+    IdempotencyMismatchError,
     JobLostError,
+    JobNotFoundError,
     ResultNotReadyError,
     ServiceUnavailableError,
     store_error,
@@ -65,7 +71,9 @@ from app.service.store import (
     as_text,
     best_key,
     cancel_key,
+    idempotency_key,
     job_key,
+    job_owner,
     jobs_key,
     sites_key,
     workers_alive,
@@ -122,10 +130,13 @@ def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> Non
     # Queued before it is enqueued: a worker that takes it at once must not skip it.
     store.update(job_id, status="queued", progress={}, lost_worker=h.get("worker", "?"),
                  rq_job=rq_job_id(job_id, attempts))
-    if queue_name == store.settings.queue_name:
-        # Admitted before: counted as queued again without the check.
+    # Admitted before: counted as queued again without the checks (and still its key's).
+    owner = job_owner(h)
+    is_async = queue_name == store.settings.queue_name
+    if is_async or owner is not None:
         Admission(store.r, store.settings).admit(
-            job_id, int(h.get("n", 0)), float(h["params"]["time_limit_s"]), force=True)
+            job_id, int(h.get("n", 0)), float(h["params"]["time_limit_s"]), force=True,
+            queued=is_async, owner=owner)
     enqueue(store.r, store.settings, job_id, queue_name, h["params"], attempt=attempts)
 
 
@@ -139,6 +150,7 @@ class PlannerService:
         self.queue = Queue(settings.queue_name, connection=r)
         self.sync_queue = Queue(settings.sync_queue_name, connection=r)
         self.admission = Admission(r, settings)
+        self.access = Access(r, settings)
         self.sync_slots = SyncSlots(settings.sync_max_concurrent, settings.retry_after_max_s)
 
     def _store_error(self, exc: BaseException) -> ServiceUnavailableError:
@@ -154,8 +166,10 @@ class PlannerService:
         return parse_plan(body, limit, "a synchronous solve" if sync else "a job")
 
     # ------------------------------------------------------------ validation
-    def validate(self, req: PlanRequest, *, sync: bool = False) -> dict[str, Any]:
-        """Checks that need settings or registries; returns the job parameters."""
+    def validate(self, req: PlanRequest, *, sync: bool = False,
+                 caller: Caller | None = None) -> dict[str, Any]:
+        """Checks that need settings or registries (and the caller's sites per job);
+        returns the job parameters."""
         from dttgf_core.decoders import DECODERS
         from dttgf_core.subsolvers import SUBSOLVERS
 
@@ -164,6 +178,11 @@ class PlannerService:
         if n > limit:
             where = "synchronous solve" if sync else "a job"
             raise TooLargeError(f"sites: {n} sites exceed the limit of {limit} for {where}",
+                                field="sites")
+        if caller is not None and n > caller.max_sites:
+            # A 413 like the service's own limit, not a 429: waiting never makes it fit.
+            raise TooLargeError(f"sites: {n} sites exceed the {caller.max_sites} a job of "
+                                f"API key {caller.name!r} may have (its max_sites)",
                                 field="sites")
         # Host-only parameters, types and the clients' bounds (app/service/limits.py).
         check_client_params("solver", SUBSOLVERS, req.solver, req.solver_params)
@@ -205,84 +224,138 @@ class PlannerService:
             raise name_site(exc, ids) from None
 
     # ------------------------------------------------------------ jobs
-    def submit(self, req: PlanRequest, *, sync: bool = False) -> JobView:
-        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits)."""
-        return self.view(self._submit(req, sync=sync)[0])
+    def authorize(self, authorization: str | None) -> tuple[Caller | None, RateStatus | None]:
+        """Who makes a request (None: no key exists) and where its key stands in its rate
+        window (:class:`app.service.access.Access`): UnauthorizedError (401) or
+        RateLimitedError (429) when it may not."""
+        return self.access.authorize(authorization)
 
-    def solve_now(self, req: PlanRequest) -> PlanResult:
+    def submit(self, req: PlanRequest, *, sync: bool = False,
+               caller: Caller | None = None) -> JobView:
+        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits)."""
+        params = self.validate(req, sync=sync, caller=caller)
+        job_id = self._submit(req, sync=sync, params=params, caller=caller)[0]
+        return self.view(job_id, owner=caller.name if caller else None)
+
+    def submit_job(self, req: PlanRequest, *, caller: Caller | None = None,
+                   idempotency_key: str | None = None) -> Submitted:
+        """Validate and queue a job for ``caller``. With an ``idempotency_key`` (per API
+        key), a retry of the same request returns the first job (``replayed``); the same
+        key with another request is an IdempotencyMismatchError (422), and a retry while
+        the first is still being submitted an IdempotencyInProgressError (409)."""
+        params = self.validate(req, caller=caller)
+        owner = caller.name if caller else None
+        idem = None
+        if idempotency_key is not None:
+            idem = idempotency_record(owner, idempotency_key, req)
+        job_id, _, found = self._submit(req, sync=False, params=params, caller=caller,
+                                        idempotency=idem)
+        if found is None:
+            return Submitted(self.view(job_id, owner=owner), replayed=False)
+        fingerprint, _, first = found.partition(" ")
+        if idem is None or fingerprint != idem[1]:
+            raise IdempotencyMismatchError(
+                IDEMPOTENCY_FIELD, "was used with a different request; send a new key for "
+                "a new job")
+        try:
+            return Submitted(self.view(first, owner=owner), replayed=True)
+        except JobNotFoundError:
+            # The record is written with the admission, the job's hash a moment later.
+            raise IdempotencyInProgressError(
+                "the first request with this Idempotency-Key is still being submitted; "
+                "retry in a second to get its job") from None
+
+    def solve_now(self, req: PlanRequest, *, caller: Caller | None = None) -> PlanResult:
         """Plan synchronously: submit to the sync queue and wait for the result.
 
         The wait allows the job's :func:`run_allowance` plus ``sync_wait_margin_s`` (a
         worker busy with another job, kernel loading); past it the job is
         cancelled and ServiceUnavailableError raised.
         """
-        params = self.validate(req, sync=True)
+        params = self.validate(req, sync=True, caller=caller)
         wait_s = run_allowance(params) + self.settings.sync_wait_margin_s
+        owner = caller.name if caller else None
         # A slot of this process's sync_max_concurrent, or a 503 at once (SyncBusyError).
         with self.sync_slots.hold(wait_s):
-            job_id, params = self._submit(req, sync=True, params=params)
-            return self.wait(job_id, wait_s)
+            job_id, params, _ = self._submit(req, sync=True, params=params, caller=caller)
+            return self.wait(job_id, wait_s, owner=owner)
 
-    def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any] | None = None
-                ) -> tuple[str, dict[str, Any]]:
-        """Validate (unless ``params`` are given), admit and queue."""
-        if params is None:
-            params = self.validate(req, sync=sync)
+    def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any],
+                caller: Caller | None = None, idempotency: tuple[str, str] | None = None
+                ) -> tuple[str, dict[str, Any], str | None]:
+        """Admit and queue a validated request. Returns (job id, params, None), or, when
+        the ``idempotency`` record (its Redis key, its value) exists already, (the id
+        that was not used, params, the record's value) with nothing written."""
         job_id = uuid.uuid4().hex
-        if not sync:
-            # The queue cap (app/service/admission.py): QueueFullError, 503 + Retry-After.
-            self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]))
+        owner = caller.name if caller else None
+        idem = (idempotency[0], f"{idempotency[1]} {job_id}") if idempotency else None
+        if not sync or caller is not None:
+            # The queue cap and the key's quotas (app/service/admission.py): 503 or 429
+            # with Retry-After; a synchronous job counts for its key only.
+            found = self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]),
+                                         queued=not sync, caller=caller, idempotency=idem)
+            if found is not None:
+                return job_id, params, found
         coords = stored_coords(req)
         extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
         ids = req.site_ids()
         now = time.time()
         ttl = self.settings.pending_ttl_s
         queue = self.sync_queue if sync else self.queue
-        index = jobs_key()
+        indexes = [jobs_key()] if owner is None else [jobs_key(), jobs_key(owner)]
+        fields: dict[FieldT, EncodableT] = {
+            "status": "queued", "created_at": str(now), "n": str(len(req.sites)),
+            "kind": req.kind, "attempts": "0", "queue": queue.name,
+            "rq_job": rq_job_id(job_id, 0),
+            "params": _json(params), "ids": _json(ids), "progress": _json({})}
+        if owner is not None:
+            fields["owner"] = owner
         try:
             p = self.r.pipeline()
             # MULTI now: RQ's enqueue into a given pipeline opens the transaction itself
             # unless the caller has, which it may not do after commands are queued.
             p.multi()
             p.set(sites_key(job_id), codec.pack(coords=coords, **extras), ex=ttl)
-            p.hset(job_key(job_id), mapping={
-                "status": "queued", "created_at": str(now), "n": str(len(req.sites)),
-                "kind": req.kind, "attempts": "0", "queue": queue.name,
-                "rq_job": rq_job_id(job_id, 0),
-                "params": _json(params), "ids": _json(ids), "progress": _json({})})
+            p.hset(job_key(job_id), mapping=fields)
             p.expire(job_key(job_id), ttl)
-            # The jobs index (GET /v1/jobs), in the same transaction as the hash; members
-            # older than any job can live are trimmed here, expired ones while listing.
-            p.zadd(index, {job_id: now})
-            p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
+            # The jobs indexes (GET /v1/jobs: the service's and the key's), in the same
+            # transaction as the hash; members older than any job can live are trimmed
+            # here, expired ones while listing.
+            for index in indexes:
+                p.zadd(index, {job_id: now})
+                p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
             # In the same MULTI: a submit that fails leaves no job without its queue entry
             # (found by the soak: Redis stopping between the two left one queued forever).
             enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p)
             p.execute()
         except redis.RedisError as exc:
-            if not sync:
-                self.admission.release(job_id)
+            if not sync or caller is not None:
+                self.admission.release(job_id, owner, idem[0] if idem else None)
             raise self._store_error(exc) from None
-        return job_id, params
+        return job_id, params, None
 
     def max_job_age_s(self) -> float:
         """The longest a job's hash lives after its submit: queued and running under
         ``pending_ttl_s``, then ``result_ttl_s`` from its end."""
         return float(self.settings.pending_ttl_s + self.settings.result_ttl_s)
 
-    def list_jobs(self, limit: int = 20, cursor: str | None = None) -> JobList:
+    def list_jobs(self, limit: int = 20, cursor: str | None = None, *,
+                  owner: str | None = None) -> JobList:
         """Recent jobs, newest first, ``limit`` (1..100) a page; ``cursor``: the
         ``next_cursor`` of the previous page (opaque; malformed: InvalidInputError naming
-        ``cursor``)."""
+        ``cursor``). ``owner``: only that API key's jobs (None: every job, open mode)."""
         try:
-            return list_jobs(self.r, jobs_key(), limit, cursor)
+            return list_jobs(self.r, jobs_key(owner), limit, cursor)
         except redis.RedisError as exc:
             raise self._store_error(exc) from None
 
-    def best(self, job_id: str) -> BestTour:
+    def best(self, job_id: str, *, owner: str | None = None) -> BestTour:
         """The best tour so far: the result's once the job has one, else the one its
-        worker published last (BestTourNotReadyError, 409, before the first)."""
-        h = self.store.get(job_id)
+        worker published last (BestTourNotReadyError, 409, before the first).
+
+        Here and below, ``owner`` is the caller's API key name: another key's job is not
+        found (404); None (no key exists): any job."""
+        h = self.store.get(job_id, owner)
         try:
             raw = self.r.hgetall(best_key(job_id))
         except redis.RedisError as exc:
@@ -308,8 +381,8 @@ class PlannerService:
         check_media_type(content_type)
         return parse_upload(body, fmt, max_sites=self.settings.max_sites)
 
-    def view(self, job_id: str) -> JobView:
-        h = self.store.get(job_id)
+    def view(self, job_id: str, *, owner: str | None = None) -> JobView:
+        h = self.store.get(job_id, owner)
         err = h.get("error")
         return JobView(
             job_id=job_id, status=h["status"], progress=Progress(**(h.get("progress") or {})),
@@ -318,10 +391,10 @@ class PlannerService:
             created_at=_float(h.get("created_at")), started_at=_float(h.get("started_at")),
             finished_at=_float(h.get("finished_at")))
 
-    def job_sites(self, job_id: str) -> JobSites:
+    def job_sites(self, job_id: str, *, owner: str | None = None) -> JobSites:
         """The sites a job plans, as it stores them (for a client that did not submit it,
         e.g. the console drawing a running job opened from the list)."""
-        h = self.store.get(job_id)
+        h = self.store.get(job_id, owner)
         try:
             blob = self.r.get(sites_key(job_id))
         except redis.RedisError as exc:
@@ -332,14 +405,14 @@ class PlannerService:
         return JobSites(job_id=job_id, kind=h["kind"], n_sites=int(coords.shape[0]),
                         ids=h.get("ids"), coordinates=coords.tolist())
 
-    def cancel(self, job_id: str) -> JobView:
+    def cancel(self, job_id: str, *, owner: str | None = None) -> JobView:
         """A queued job never runs; a running one stops within about a second."""
-        h = self.store.get(job_id)
+        h = self.store.get(job_id, owner)
         status = h["status"]
         try:
             if status == "queued":
                 # Mark first: a worker that dequeues it meanwhile sees "cancelled".
-                self.store.finish(job_id, "cancelled",
+                self.store.finish(job_id, "cancelled", owner=job_owner(h),
                                   error={"type": "cancelled", "message": "cancelled while queued"})
                 from rq.job import Job
 
@@ -349,14 +422,15 @@ class PlannerService:
                 self.r.set(cancel_key(job_id), b"1", ex=self.settings.pending_ttl_s)
         except redis.RedisError as exc:
             raise self._store_error(exc) from None
-        return self.view(job_id)
+        return self.view(job_id, owner=owner)
 
-    def result(self, job_id: str, *, route: int | None = None) -> PlanResult:
+    def result(self, job_id: str, *, route: int | None = None,
+               owner: str | None = None) -> PlanResult:
         """The JSON result (``route`` is refused: it selects a route of a file)."""
         if route is not None:
             raise InvalidInputError("route", "selects the route of an exported file; "
                                     "give format too")
-        return self._result(job_id, self.store.get(job_id))
+        return self._result(job_id, self.store.get(job_id, owner))
 
     @staticmethod
     def _result(job_id: str, h: dict[str, Any]) -> PlanResult:
@@ -366,13 +440,14 @@ class PlannerService:
             raise ResultNotReadyError(job_id, h["status"], err["message"] if err else None)
         return PlanResult(**res)
 
-    def result_file(self, job_id: str, fmt: str, route: int | None = None) -> Export:
+    def result_file(self, job_id: str, fmt: str, route: int | None = None, *,
+                    owner: str | None = None) -> Export:
         """The result as a file (:data:`dttgf_core.export.FORMATS`), from the
         exporters (:func:`dttgf_core.export.export`): one route (``route``: its index in
         the result's routes) or all; a mission format with several routes is a zip."""
         from dttgf_core.export import export
 
-        h = self.store.get(job_id)
+        h = self.store.get(job_id, owner)
         res = self._result(job_id, h)
         try:
             blob = self.r.get(sites_key(job_id))
@@ -390,16 +465,16 @@ class PlannerService:
         # Vehicle ids are the client's text: the name must be safe in a header.
         return dataclasses.replace(out, filename=_UNSAFE.sub("_", out.filename) or "plan")
 
-    def wait(self, job_id: str, timeout_s: float) -> PlanResult:
+    def wait(self, job_id: str, timeout_s: float, *, owner: str | None = None) -> PlanResult:
         """Block until the job is terminal (synchronous solve)."""
         deadline = time.monotonic() + timeout_s
         delay = 0.01
         while True:
-            view = self.view(job_id)
+            view = self.view(job_id, owner=owner)
             if view.status in TERMINAL:
-                return self.result(job_id)
+                return self.result(job_id, owner=owner)
             if time.monotonic() > deadline:
-                self.cancel(job_id)
+                self.cancel(job_id, owner=owner)
                 raise ServiceUnavailableError(
                     f"no worker finished job {job_id} within {timeout_s:.0f} s "
                     f"(status {view.status}); it was cancelled",
@@ -419,7 +494,39 @@ class PlannerService:
         if not workers:
             raise ServiceUnavailableError("no worker is alive",
                                           retry_after_s=self.settings.retry_after_s)
-        return {"redis": "ok", "workers": sorted(workers), "queued": queued, "running": running}
+        # A count, never the names: they carry hostnames and PIDs (§22).
+        return {"redis": "ok", "workers": len(workers), "queued": queued, "running": running}
+
+
+@dataclasses.dataclass(frozen=True)
+class Submitted:
+    """A submit's answer: the job, and whether it is the first job of a retried request
+    (its Idempotency-Key seen before)."""
+
+    view: JobView
+    replayed: bool
+
+
+# How the service names the idempotency key in errors (REST header, gRPC field).
+IDEMPOTENCY_FIELD = "Idempotency-Key"
+MAX_IDEMPOTENCY_KEY = 255
+
+
+def idempotency_record(owner: str | None, key: str, req: PlanRequest) -> tuple[str, str]:
+    """(the Redis key of an Idempotency-Key's record, the request's fingerprint).
+
+    The fingerprint is the sha256 of the validated request's canonical JSON, not of the
+    bytes sent: a retry over gRPC of a REST request, or with its fields in another order,
+    is the same request. A key is 1 to 255 visible ASCII characters (the draft's
+    sf-string; its quotes are optional here)."""
+    if len(key) >= 2 and key[0] == key[-1] == '"':
+        key = key[1:-1]
+    if not 0 < len(key) <= MAX_IDEMPOTENCY_KEY or not key.isascii() or not key.isprintable():
+        raise InvalidInputError(IDEMPOTENCY_FIELD, f"1 to {MAX_IDEMPOTENCY_KEY} visible ASCII "
+                                "characters (a UUID is a good one)")
+    digest = hashlib.sha256(key.encode()).hexdigest()
+    fingerprint = hashlib.sha256(req.model_dump_json().encode()).hexdigest()
+    return idempotency_key(owner, digest), fingerprint
 
 
 def catalog() -> Catalog:

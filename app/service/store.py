@@ -13,6 +13,14 @@ jobs are in ``dttgf:queued`` (a sorted set, score: when their queued TTL ends) a
 control's view of the queue (:mod:`app.service.admission`);
 workers announce themselves with ``dttgf:worker:<name>`` keys. The stage
 caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
+
+API keys (:mod:`app.service.access`): ``dttgf:keys`` maps the sha256 of each live key to
+its record, ``dttgf:keys:names`` each name ever added to its record (revoked ones too).
+A key's jobs carry its name (``owner``) and are indexed in ``dttgf:jobs:key:<name>``;
+its queued or running jobs are in ``dttgf:key:<name>:active`` (score: when their hash
+would expire) and its queued ones' sizes in ``dttgf:key:<name>:queued``, the admission
+step's per-key view. Request rates live under ``dttgf:rate:`` (the ``limits``
+library's keys), idempotency records at ``dttgf:idem:<owner>:<sha256 of the key>``.
 """
 
 from __future__ import annotations
@@ -56,10 +64,34 @@ def check_job_id(job_id: str) -> None:
                                "lowercase hex digits)")
 
 
-def jobs_key() -> str:
-    """The sorted set that lists the jobs (``GET /v1/jobs``). Every job is in this one
-    index; API keys (issue 19) will need an index per key beside it."""
-    return JOBS
+def jobs_key(owner: str | None = None) -> str:
+    """The sorted set that lists the jobs (``GET /v1/jobs``): every job is in the
+    service's index (``owner`` None); a key's jobs are in its own as well."""
+    return JOBS if owner is None else f"{JOBS}:key:{owner}"
+
+
+# API keys: sha256 hex of a live key -> its record; key name -> its record (revoked too).
+API_KEYS = "dttgf:keys"
+API_KEY_NAMES = "dttgf:keys:names"
+# The prefix of the `limits` library's rate-limit keys.
+RATE_PREFIX = "dttgf:rate"
+
+
+def owner_keys(owner: str) -> tuple[str, str]:
+    """The key's queued or running jobs (a sorted set, score: when each job's hash would
+    expire) and its queued jobs' sizes (a hash, ``"n tl"``), for admission control."""
+    return f"dttgf:key:{owner}:active", f"dttgf:key:{owner}:queued"
+
+
+def idempotency_key(owner: str | None, digest: str) -> str:
+    """The record of an Idempotency-Key (``digest``: its sha256) of one API key (or of
+    every caller, ``owner`` None, while no key exists)."""
+    return f"dttgf:idem:{owner or '-'}:{digest}"
+
+
+def job_owner(h: Mapping[str, Any]) -> str | None:
+    """The API key name a job was submitted with (None: open mode)."""
+    return h.get("owner") or None
 
 
 def queued_keys() -> tuple[str, str]:
@@ -259,12 +291,21 @@ return 1
 """
 
 
-def release_queued(p: redis.client.Pipeline, job_id: str) -> None:
-    """Take ``job_id`` out of the admission control's queued jobs (in pipeline ``p``):
-    when it starts, ends, or is cancelled. Idempotent."""
+def release_queued(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
+    """Take ``job_id`` out of the admission control's queued jobs (in pipeline ``p``),
+    the service's and its key's: when it starts, ends, or is cancelled. Idempotent."""
     zset, sizes = queued_keys()
     p.zrem(zset, job_id)
     p.hdel(sizes, job_id)
+    if owner is not None:
+        p.hdel(owner_keys(owner)[1], job_id)
+
+
+def release_active(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
+    """Take ``job_id`` out of its key's queued or running jobs (when it ends)."""
+    release_queued(p, job_id, owner)
+    if owner is not None:
+        p.zrem(owner_keys(owner)[0], job_id)
 
 
 def _flat(fields: Mapping[FieldT, EncodableT]) -> list[EncodableT]:
@@ -288,7 +329,9 @@ class JobStore:
         self._put_best = r.register_script(_PUT_BEST)
         self._start = r.register_script(_START)
 
-    def get(self, job_id: str) -> dict[str, Any]:
+    def get(self, job_id: str, owner: str | None = None) -> dict[str, Any]:
+        """The job's hash. ``owner``: the caller's API key name, which must be the job's
+        (another key's job is not found, as if it did not exist); None: no check."""
         check_job_id(job_id)
         try:
             raw = self.r.hgetall(job_key(job_id))
@@ -297,6 +340,8 @@ class JobStore:
         if not raw:
             raise JobNotFoundError(job_id)
         h = _decode(raw)
+        if owner is not None and job_owner(h) != owner:
+            raise JobNotFoundError(job_id)
         if "status" not in h or "params" not in h:
             raise JobLostError(job_id)
         return h
@@ -320,21 +365,24 @@ class JobStore:
         raw = self.r.hget(best_key(job_id), "version")
         return int(as_text(raw)) if raw is not None else 0
 
-    def start(self, job_id: str, worker: str, attempts: int) -> bool:
+    def start(self, job_id: str, worker: str, attempts: int, *, owner: str | None) -> bool:
         """Mark the job running on ``worker`` (its lease is the worker's to keep), only if
         it is still queued: False, writing nothing, when it was cancelled (or lost) since
-        the worker read it. It leaves the admission control's queued jobs."""
+        the worker read it. It leaves the admission control's queued jobs (``owner``: its
+        API key, :func:`job_owner`; it stays among the key's running jobs)."""
         fields: dict[FieldT, EncodableT] = {"status": "running", "started_at": str(time.time()),
                                             "worker": worker, "attempts": str(attempts)}
         p = self.r.pipeline()
         self._start(keys=[job_key(job_id), RUNNING], args=[job_id, *_flat(fields)], client=p)
-        release_queued(p, job_id)
+        release_queued(p, job_id, owner)
         started = p.execute()[0]
         return bool(started)
 
-    def finish(self, job_id: str, status: str, **fields: Any) -> None:
+    def finish(self, job_id: str, status: str, *, owner: str | None, **fields: Any) -> None:
         """Move to a terminal state and start the result TTL on every key of the job.
-        A job whose hash is gone stays gone (nothing is written but the clean-up).
+        A job whose hash is gone stays gone (nothing is written but the clean-up). It
+        leaves the admission control's counts, its key's (``owner``) included: every
+        end of a job (done, failed, cancelled, given up by the reaper) comes here.
 
         The sites live on only beside a result, whose exports need them (a cancelled
         running job keeps its best plan as its result, and its sites); a job that ends
@@ -352,7 +400,7 @@ class JobStore:
             p.delete(sites_key(job_id))
         p.delete(cancel_key(job_id), lease_key(job_id))
         p.srem(RUNNING, job_id)
-        release_queued(p, job_id)
+        release_active(p, job_id, owner)
         p.execute()
 
 

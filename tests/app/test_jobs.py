@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from app.api.main import create_app
 from app.service.jobs import DETERMINISTIC_TIMEOUT_FACTOR, PlannerService, rq_job_id
 from app.service.schemas import PlanRequest
-from app.service.store import RUNNING, heat_key, job_key, sites_key, tri_key
+from app.service.store import RUNNING, heat_key, job_key, sites_key, tri_key, workers_alive
 from dttgf_core.subsolvers.softdist import SoftDist
 from tests.app.conftest import (
     WorkerPool,
@@ -76,8 +76,7 @@ def test_submit_poll_result(client: TestClient, redis_client: redis.Redis,
     assert statuses in (["queued", "running", "succeeded"], ["running", "succeeded"]), statuses
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     # The worker recorded on the job is the one RQ ran it on, by its heartbeat name.
-    assert job_field(redis_client, job_id, "worker") in client.get(
-        "/readyz").json()["workers"]
+    assert job_field(redis_client, job_id, "worker") in workers_alive(redis_client)
     res = client.get(f"/v1/jobs/{job_id}/result").json()
     assert res["tour"][0] == "p17" and res["tour_indices"][0] == 17
     assert is_permutation(np.array(res["tour_indices"]), 300)
@@ -218,7 +217,7 @@ def test_lost_sync_job_is_retried_on_the_sync_queue(redis_client: redis.Redis) -
                           time_limit_s=1.0)
         job_id = svc.submit(req, sync=True).job_id
         # What a worker that died during the first attempt leaves: running, no lease.
-        svc.store.start(job_id, "lost-host-1-abcdef", 1)
+        svc.store.start(job_id, "lost-host-1-abcdef", 1, owner=None)
         Reaper(redis_client, settings).tick()
         # The session's workers run reapers too: whichever claimed it, it is queued again.
         deadline = time.monotonic() + 10
@@ -335,7 +334,9 @@ def test_sync_solve(client: TestClient, pool: WorkerPool) -> None:
 
 def test_readyz_and_solvers(client: TestClient, pool: WorkerPool) -> None:
     ready = client.get("/readyz")
-    assert ready.status_code == 200 and len(ready.json()["workers"]) >= 2
+    # A count: worker names carry hostnames and PIDs, which /readyz shows nobody.
+    assert ready.status_code == 200 and ready.json()["workers"] >= 2
+    assert all(name not in ready.text for name in workers_alive(pool.r))
     cat = client.get("/v1/solvers").json()
     from dttgf_core.decoders import DECODERS
     from dttgf_core.subsolvers import SUBSOLVERS

@@ -152,8 +152,8 @@ def test_the_queued_view_cannot_drift(redis_client: redis.Redis, empty_queue: No
     for job_id in ("a" * 32, "c" * 32):
         redis_client.hset(job_key(job_id), mapping={"status": "queued", "params": "{}"})
         redis_client.expire(job_key(job_id), 60)
-    assert store.start("a" * 32, "w", 1)
-    store.finish("c" * 32, "cancelled")
+    assert store.start("a" * 32, "w", 1, owner=None)
+    store.finish("c" * 32, "cancelled", owner=None)
     assert queued_count(redis_client) == 0 and redis_client.zcard(zset) == 0
     redis_client.delete(job_key("a" * 32), job_key("c" * 32))
     redis_client.srem(RUNNING, "a" * 32)
@@ -271,8 +271,8 @@ def test_an_unreachable_store_is_a_generic_503_and_a_logged_detail(
             assert resp.json()["detail"] == STORE_UNREACHABLE
             assert resp.headers["retry-after"] == "7"
             assert str(port) not in resp.text and "111" not in resp.text
-        # Not a job id: 404 without asking Redis (which would have been a 503).
-        assert c.get("/v1/jobs/nope").status_code == 404
+        # Even a malformed job id: whether the caller needs an API key is asked first.
+        assert c.get("/v1/jobs/nope").status_code == 503
     assert str(port) in caplog.text  # the operator's log has the details
     server, gport, rep = build_server(s, port=0, host="127.0.0.1")
     try:
@@ -285,7 +285,7 @@ def test_an_unreachable_store_is_a_generic_503_and_a_logged_detail(
             assert ("retry-after", "7") in tuple(err.value.trailing_metadata() or ())
             with pytest.raises(grpc.RpcError) as err:
                 stub.GetJob(pb.JobRef(job_id="nope"))
-            assert err.value.code() == grpc.StatusCode.NOT_FOUND
+            assert err.value.code() == grpc.StatusCode.UNAVAILABLE
     finally:
         rep.stop_event.set()
         server.stop(grace=None)
@@ -338,7 +338,7 @@ def test_a_job_cancelled_after_its_worker_read_it_stays_cancelled(
     svc = PlannerService(redis_client, s)
     job_id = svc.submit(PlanRequest(sites=SITES)).job_id
     assert svc.cancel(job_id).status == "cancelled"
-    assert not svc.store.start(job_id, "late-worker", 1)
+    assert not svc.store.start(job_id, "late-worker", 1, owner=None)
     assert svc.view(job_id).status == "cancelled"
     assert not redis_client.sismember(RUNNING, job_id)
     # Cancelled while queued: no result, so its sites are dropped at once.

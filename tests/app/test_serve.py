@@ -118,7 +118,7 @@ def test_serve_says_when_it_is_ready(tmp_path: Path) -> None:
         deadline = time.monotonic() + 120
         while True:
             with urllib.request.urlopen(f"http://127.0.0.1:{port}/readyz", timeout=5) as resp:
-                if len(json.load(resp)["workers"]) == 2:
+                if json.load(resp)["workers"] == 2:
                     break
             assert time.monotonic() < deadline
             time.sleep(0.2)

@@ -4,6 +4,7 @@ with the job's TTL, and once more when the decode stage ends (real Redis)."""
 from __future__ import annotations
 
 import json
+import os
 import uuid
 from collections.abc import Iterator
 
@@ -94,12 +95,15 @@ def test_failures_tell_clients_only_what_is_meant_for_them() -> None:
     one that fails on a bug records a generic message (the traceback goes to the worker's
     log); one that fails with a DTTGFError keeps its message; one cancelled while queued
     dropped its sites at once and never runs. Every job left the admission control's
-    queued jobs (docs/decisions.md §19)."""
+    queued jobs (docs/decisions.md §19), and its API key's (§22): the four are one key's."""
     import subprocess
 
+    from limits import parse
+
+    from app.service.access import Caller
     from app.service.jobs import PlannerService
     from app.service.schemas import PlanRequest
-    from app.service.store import queued_keys, sites_key
+    from app.service.store import owner_keys, queued_keys, sites_key
     from tests.app.conftest import WorkerPool
     from workers.jobs import INTERNAL_ERROR
 
@@ -109,7 +113,11 @@ def test_failures_tell_clients_only_what_is_meant_for_them() -> None:
     svc = PlannerService(r, s)
     req = PlanRequest(sites=[{"x": float(i), "y": float(i * i % 11)} for i in range(20)],
                       time_limit_s=0.2)
-    ok, bug, gone, cancelled = (svc.submit(req).job_id for _ in range(4))
+    who = Caller(name=f"worker-test-{os.getpid()}", rate=parse("100/second"), max_jobs=10,
+                 max_sites=100, max_work=1e6)
+    ok, bug, gone, cancelled = (svc.submit(req, caller=who).job_id for _ in range(4))
+    active, queued_sizes = owner_keys(who.name)
+    assert r.zcard(active) == 4 and r.hlen(queued_sizes) == 4
     r.set(sites_key(bug), b"not a codec blob", keepttl=True)
     r.delete(sites_key(gone))
     svc.cancel(cancelled)
@@ -135,3 +143,5 @@ def test_failures_tell_clients_only_what_is_meant_for_them() -> None:
     zset, sizes = queued_keys()
     for job_id in (ok, bug, gone, cancelled):
         assert not r.hexists(sizes, job_id) and r.zscore(zset, job_id) is None
+    # Done, failed (a bug, a DTTGFError) and cancelled: each left its key's counts.
+    assert r.zcard(active) == 0 and r.hlen(queued_sizes) == 0

@@ -67,7 +67,7 @@ class Vehicle(_message.Message):
     def __init__(self, id: _Optional[str] = ..., count: _Optional[int] = ..., start_id: _Optional[str] = ..., start_index: _Optional[int] = ..., end_id: _Optional[str] = ..., end_index: _Optional[int] = ..., open: _Optional[bool] = ..., max_distance_m: _Optional[float] = ..., max_sites: _Optional[int] = ..., speed_m_s: _Optional[float] = ..., sorties: _Optional[int] = ...) -> None: ...
 
 class PlanRequest(_message.Message):
-    __slots__ = ("sites", "home_id", "home_index", "solver", "decoder", "warmup", "time_limit_s", "seed", "solver_params_json", "decoder_params_json", "deterministic", "vehicles", "objective")
+    __slots__ = ("sites", "home_id", "home_index", "solver", "decoder", "warmup", "time_limit_s", "seed", "solver_params_json", "decoder_params_json", "deterministic", "vehicles", "objective", "request_id")
     SITES_FIELD_NUMBER: _ClassVar[int]
     HOME_ID_FIELD_NUMBER: _ClassVar[int]
     HOME_INDEX_FIELD_NUMBER: _ClassVar[int]
@@ -81,6 +81,7 @@ class PlanRequest(_message.Message):
     DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
     VEHICLES_FIELD_NUMBER: _ClassVar[int]
     OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
     sites: _containers.RepeatedCompositeFieldContainer[Site]
     home_id: str
     home_index: int
@@ -94,7 +95,8 @@ class PlanRequest(_message.Message):
     deterministic: bool
     vehicles: _containers.RepeatedCompositeFieldContainer[Vehicle]
     objective: str
-    def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ..., deterministic: _Optional[bool] = ..., vehicles: _Optional[_Iterable[_Union[Vehicle, _Mapping]]] = ..., objective: _Optional[str] = ...) -> None: ...
+    request_id: str
+    def __init__(self, sites: _Optional[_Iterable[_Union[Site, _Mapping]]] = ..., home_id: _Optional[str] = ..., home_index: _Optional[int] = ..., solver: _Optional[str] = ..., decoder: _Optional[str] = ..., warmup: _Optional[bool] = ..., time_limit_s: _Optional[float] = ..., seed: _Optional[int] = ..., solver_params_json: _Optional[str] = ..., decoder_params_json: _Optional[str] = ..., deterministic: _Optional[bool] = ..., vehicles: _Optional[_Iterable[_Union[Vehicle, _Mapping]]] = ..., objective: _Optional[str] = ..., request_id: _Optional[str] = ...) -> None: ...
 
 class Progress(_message.Message):
     __slots__ = ("stage", "fraction", "best_length_m", "elapsed_s", "tour_version")

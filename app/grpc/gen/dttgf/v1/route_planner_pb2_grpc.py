@@ -26,7 +26,11 @@ if _version_not_supported:
 
 
 class RoutePlannerStub:
-    """Missing associated documentation comment in .proto file."""
+    """Once the server has API keys (dttgf keys add), every call needs one in the
+    "authorization" metadata ("Bearer <key>"), else UNAUTHENTICATED; a key sees only its
+    own jobs (NOT_FOUND for another's). Over a key's limits a call is RESOURCE_EXHAUSTED
+    with a google.rpc.RetryInfo in its status details. Health and reflection stay open.
+    """
 
     def __init__(self, channel):
         """Constructor.
@@ -82,7 +86,11 @@ class RoutePlannerStub:
 
 
 class RoutePlannerServicer:
-    """Missing associated documentation comment in .proto file."""
+    """Once the server has API keys (dttgf keys add), every call needs one in the
+    "authorization" metadata ("Bearer <key>"), else UNAUTHENTICATED; a key sees only its
+    own jobs (NOT_FOUND for another's). Over a key's limits a call is RESOURCE_EXHAUSTED
+    with a google.rpc.RetryInfo in its status details. Health and reflection stay open.
+    """
 
     def SubmitJob(self, request, context):
         """Missing associated documentation comment in .proto file."""
@@ -199,7 +207,11 @@ def add_RoutePlannerServicer_to_server(servicer, server):
 
  # This class is part of an EXPERIMENTAL API.
 class RoutePlanner:
-    """Missing associated documentation comment in .proto file."""
+    """Once the server has API keys (dttgf keys add), every call needs one in the
+    "authorization" metadata ("Bearer <key>"), else UNAUTHENTICATED; a key sees only its
+    own jobs (NOT_FOUND for another's). Over a key's limits a call is RESOURCE_EXHAUSTED
+    with a google.rpc.RetryInfo in its status details. Health and reflection stay open.
+    """
 
     @staticmethod
     def SubmitJob(request,

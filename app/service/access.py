@@ -1,0 +1,255 @@
+"""API keys and per-key request rates: who a request is made by (docs/decisions.md §22).
+
+A key is ``dttgf_`` and 43 URL-safe characters (32 random bytes from :mod:`secrets`). Redis
+holds only its sha256 (:data:`~app.service.store.API_KEYS`: digest -> record), so a copy
+of the data set does not hand out working keys. A fast hash is enough because the key
+has 256 bits of entropy: no guess list covers that, so the slow, salted hashes made for
+passwords (bcrypt, argon2) would only add milliseconds to every request. Every name
+ever added stays in :data:`~app.service.store.API_KEY_NAMES` (revoked ones too): while
+it holds any, every request needs a live key, so revoking the last key does not open
+the service again.
+
+:class:`Access` answers, for each request, who the caller is (None: no key exists, the
+service is open) and counts the request against the key's rate with the ``limits``
+library (a moving window in Redis, shared by every API and gRPC process). The limits of a
+key are its own where it was added with them, else the Settings' ``key_*`` defaults,
+read at each request (so changing a default changes every key that has none).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import secrets
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import redis
+from limits import RateLimitItem, parse
+from limits.storage import RedisStorage
+from limits.strategies import MovingWindowRateLimiter
+
+from app.core.config import Settings
+from app.service.errors import RateLimitedError, UnauthorizedError, store_error
+from app.service.store import API_KEY_NAMES, API_KEYS, RATE_PREFIX, as_text
+from dttgf_core.errors import InvalidInputError
+
+KEY_PREFIX = "dttgf_"
+# Names are used in Redis key names and shown in listings: short and plain.
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+
+
+def key_digest(key: str) -> str:
+    """The sha256 (hex) of an API key: what Redis stores and looks keys up by."""
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+def bearer_token(authorization: str | None) -> str | None:
+    """The token of an ``Authorization: Bearer <token>`` value (RFC 6750; the scheme is
+    case-insensitive); None when there is no such value."""
+    if not authorization:
+        return None
+    scheme, _, token = authorization.strip().partition(" ")
+    if scheme.lower() != "bearer" or not token.strip():
+        return None
+    return token.strip()
+
+
+@dataclass(frozen=True)
+class KeyLimits:
+    """A key's own limits; None: the Settings' default at each request."""
+
+    rate: str | None = None
+    max_jobs: int | None = None
+    max_sites: int | None = None
+    max_work: float | None = None
+
+    def check(self) -> None:
+        """InvalidInputError naming the limit that is malformed."""
+        if self.rate is not None:
+            try:
+                parse(self.rate)
+            except ValueError:
+                raise InvalidInputError("rate", f"not a rate such as '100/second' or "
+                                        f"'600 per minute': {self.rate!r}") from None
+        for name in ("max_jobs", "max_sites", "max_work"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                raise InvalidInputError(name, f"must be > 0, got {v}")
+
+
+@dataclass(frozen=True)
+class KeyRecord:
+    """What Redis keeps of a key (never the key itself)."""
+
+    name: str
+    created_at: float
+    limits: KeyLimits = field(default_factory=KeyLimits)
+    revoked_at: float | None = None
+    digest: str = ""
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: bytes | str) -> KeyRecord:
+        d: dict[str, Any] = json.loads(as_text(text))
+        return cls(name=d["name"], created_at=float(d["created_at"]),
+                   limits=KeyLimits(**d.get("limits") or {}),
+                   revoked_at=d.get("revoked_at"), digest=d.get("digest", ""))
+
+
+@dataclass(frozen=True)
+class Caller:
+    """The API key a request is made with, and its limits in force."""
+
+    name: str
+    rate: RateLimitItem
+    max_jobs: int
+    max_sites: int
+    max_work: float
+
+
+def caller_for(record: KeyRecord, settings: Settings) -> Caller:
+    lim = record.limits
+    return Caller(
+        name=record.name, rate=parse(lim.rate or settings.key_rate),
+        max_jobs=lim.max_jobs if lim.max_jobs is not None else settings.key_max_jobs,
+        max_sites=lim.max_sites if lim.max_sites is not None else settings.key_sites_limit(),
+        max_work=lim.max_work if lim.max_work is not None else settings.key_work_limit())
+
+
+@dataclass(frozen=True)
+class RateStatus:
+    """Where a key stands in its rate window after a request."""
+
+    limit: int
+    remaining: int
+    reset_s: int  # seconds until the window has room again
+    window_s: int
+
+    def headers(self) -> dict[str, str]:
+        """The IETF draft's separate fields (draft-ietf-httpapi-ratelimit-headers-06):
+        what most clients and proxies read today."""
+        return {"RateLimit-Limit": str(self.limit),
+                "RateLimit-Remaining": str(self.remaining),
+                "RateLimit-Reset": str(self.reset_s),
+                "RateLimit-Policy": f"{self.limit};w={self.window_s}"}
+
+
+class KeyRegistry:
+    """Adding, listing and revoking keys (``dttgf keys``)."""
+
+    def __init__(self, r: redis.Redis) -> None:
+        self.r = r
+
+    def add(self, name: str, limits: KeyLimits | None = None) -> str:
+        """A new key named ``name``; returns the key, which is shown this once only.
+        InvalidInputError for a malformed name or limit, or a name with a live key."""
+        if not NAME.fullmatch(name):
+            raise InvalidInputError("name", f"{name!r}: 1 to 64 letters, digits, '.', '_' "
+                                    "or '-', starting with a letter or digit")
+        limits = limits or KeyLimits()
+        limits.check()
+        key = KEY_PREFIX + secrets.token_urlsafe(32)
+        record = KeyRecord(name=name, created_at=time.time(), limits=limits,
+                           digest=key_digest(key))
+        with self.r.pipeline() as p:
+            # WATCH: two adds of one name at once must not leave two live keys.
+            p.watch(API_KEY_NAMES)
+            old = p.hget(API_KEY_NAMES, name)
+            if old is not None and KeyRecord.from_json(old).revoked_at is None:
+                raise InvalidInputError("name", f"a key named {name!r} exists; revoke it "
+                                        "first (dttgf keys revoke)")
+            p.multi()
+            p.hset(API_KEYS, record.digest, record.to_json())
+            p.hset(API_KEY_NAMES, name, record.to_json())
+            p.execute()
+        return key
+
+    def list(self) -> list[KeyRecord]:
+        """Every key ever added (revoked ones too), by name."""
+        raw = self.r.hgetall(API_KEY_NAMES)
+        return sorted((KeyRecord.from_json(v) for v in raw.values()), key=lambda k: k.name)
+
+    def revoke(self, name: str) -> KeyRecord:
+        """Revoke the live key ``name`` (its jobs stay; a new key of that name sees
+        them). InvalidInputError when there is none."""
+        raw = self.r.hget(API_KEY_NAMES, name)
+        rec = KeyRecord.from_json(raw) if raw is not None else None
+        if rec is None or rec.revoked_at is not None:
+            raise InvalidInputError("name", f"no live key named {name!r}")
+        done = KeyRecord(name=rec.name, created_at=rec.created_at, limits=rec.limits,
+                         revoked_at=time.time(), digest=rec.digest)
+        p = self.r.pipeline()
+        p.hdel(API_KEYS, rec.digest)
+        p.hset(API_KEY_NAMES, name, done.to_json())
+        p.execute()
+        return done
+
+
+class Access:
+    """Authentication and request rates of one service process."""
+
+    def __init__(self, r: redis.Redis, settings: Settings) -> None:
+        self.r = r
+        self.settings = settings
+        # The service's own connection pool: no second set of connections, and a
+        # Sentinel pool follows a failover for the limiter too.
+        storage = RedisStorage("redis://", connection_pool=r.connection_pool,
+                               key_prefix=RATE_PREFIX)
+        self.limiter = MovingWindowRateLimiter(storage)
+
+    def caller(self, authorization: str | None) -> Caller | None:
+        """Who sends ``authorization`` (an Authorization header or gRPC metadata value):
+        None while no key was ever added (the service is open); else the key's caller,
+        or UnauthorizedError when the key is missing, unknown or revoked. One round trip."""
+        token = bearer_token(authorization)
+        try:
+            p = self.r.pipeline(transaction=False)
+            p.exists(API_KEY_NAMES)
+            if token is not None:
+                p.hget(API_KEYS, key_digest(token))
+            found = p.execute()
+        except redis.RedisError as exc:
+            raise store_error(exc, self.settings.retry_after_s) from None
+        record = found[1] if token is not None else None
+        if record is not None:
+            return caller_for(KeyRecord.from_json(record), self.settings)
+        if token is not None:
+            # A key sent to an open service is refused too: its sender expects it to count.
+            raise UnauthorizedError("the API key is unknown or revoked")
+        if found[0]:
+            raise UnauthorizedError("this service needs an API key: send "
+                                    "'Authorization: Bearer <key>' (gRPC: the "
+                                    "'authorization' metadata)")
+        return None
+
+    def hit(self, caller: Caller) -> RateStatus:
+        """Count one request of ``caller``; RateLimitedError (with ``rate``) when its
+        window is full."""
+        item = caller.rate
+        try:
+            ok = self.limiter.hit(item, caller.name)
+            reset_at, remaining = self.limiter.get_window_stats(item, caller.name)
+        except redis.RedisError as exc:
+            raise store_error(exc, self.settings.retry_after_s) from None
+        reset_s = max(0, math.ceil(reset_at - time.time()))
+        status = RateStatus(limit=item.amount, remaining=max(0, remaining), reset_s=reset_s,
+                            window_s=item.get_expiry())
+        if not ok:
+            raise RateLimitedError(
+                f"API key {caller.name!r} is over its rate of {item.amount} requests per "
+                f"{item.get_expiry()} s; retry in {max(1, reset_s)} s",
+                retry_after_s=max(1, reset_s), rate_headers=status.headers())
+        return status
+
+    def authorize(self, authorization: str | None) -> tuple[Caller | None, RateStatus | None]:
+        """:meth:`caller`, then :meth:`hit` for a keyed caller."""
+        caller = self.caller(authorization)
+        if caller is None:
+            return None, None
+        return caller, self.hit(caller)
