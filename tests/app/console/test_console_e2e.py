@@ -479,3 +479,41 @@ def test_browser_log_has_no_errors(browser: WebDriver, console_server: Serve) ->
     time.sleep(1)  # the first readiness and job-list calls
     log: list[dict[str, Any]] = browser.get_log("browser")  # type: ignore[attr-defined]
     assert [e for e in log if e["level"] == "SEVERE"] == []
+
+
+def test_an_api_key_is_asked_for_kept_and_sent(browser: WebDriver, console_server: Serve,
+                                               redis_client: Any, downloads: Path) -> None:
+    from app.service.access import KeyRegistry
+    from app.service.store import API_KEY_NAMES, API_KEYS
+
+    key = KeyRegistry(redis_client).add(f"console-{os.getpid()}")
+    try:
+        with httpx.Client(base_url=console_server.base, timeout=60,
+                          headers={"Authorization": f"Bearer {key}"}) as keyed:
+            jid = api_job(keyed, {"sites": geo_sites(30, seed=5), "home": "base",
+                                  "time_limit_s": 0.5})
+        # The first 401 opens the key form, with the API's reason.
+        browser.get(console_server.base + f"/#job={jid}")
+        wait(browser, lambda d: visible(d, "#key-form"), what="the key form")
+        assert "API key" in text(browser, "#key-note")
+        set_value(browser, "#api-key", key)
+        browser.find_element(By.ID, "key-save").click()
+        # Reloaded with the key: the catalog, the job and its result load.
+        wait(browser, lambda d: d.execute_script(
+            "return document.body.dataset.ready === '1' && "
+            "document.querySelectorAll('#solver option').length > 0"), what="start-up")
+        assert browser.execute_script("return sessionStorage.getItem('dttgf.apiKey')") == key
+        assert browser.execute_script("return localStorage.getItem('dttgf.apiKey')") is None
+        assert "✓" in text(browser, "#key-button")
+        wait(browser, lambda d: visible(d, "#result-card"), JOB_TIMEOUT, "result shown")
+        wait(browser, lambda d: d.find_elements(By.CSS_SELECTOR, f"#jobs li[data-job='{jid}']"),
+             what="the key's job listed")
+        # A download cannot carry the key in a link: fetched with it, saved from a blob.
+        Select(browser.find_element(By.ID, "export-format")).select_by_value("csv")
+        before = {p.name for p in downloads.iterdir()}
+        browser.find_element(By.ID, "download").click()
+        rows = list(csv.reader(io.StringIO(new_download(downloads, before).read_text())))
+        assert len(rows) > 30
+    finally:
+        # Open again for the module's other tests.
+        redis_client.delete(API_KEYS, API_KEY_NAMES)
