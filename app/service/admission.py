@@ -135,6 +135,13 @@ return out(1, 'ok')
 WORKERS_CACHE_S = 5.0
 
 
+def idempotency_ttl(s: Settings) -> int:
+    """How long an idempotency record lives: ``idempotency_ttl_s``, but never longer than
+    the shortest life of a job's hash (its queued TTL, or its result's), so a record never
+    names a job that expired (a retry would then wait on it for ever)."""
+    return min(s.idempotency_ttl_s, s.pending_ttl_s, s.result_ttl_s)
+
+
 class Admission:
     """The queue cap of one service process (see the module doc)."""
 
@@ -170,7 +177,7 @@ class Admission:
                       "1" if queued else "0", "1" if owner is not None else "0",
                       str(caller.max_jobs if caller else 0),
                       repr(float(caller.max_work if caller else 0)),
-                      idem_value, str(s.idempotency_ttl_s)])
+                      idem_value, str(idempotency_ttl(s))])
         except redis.RedisError as exc:
             raise store_error(exc, s.retry_after_s) from None
         ok, why = int(res[0]), as_text(res[1])

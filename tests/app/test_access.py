@@ -168,6 +168,9 @@ def test_open_until_a_key_exists_then_every_request_needs_one(
         assert resp.headers["www-authenticate"].startswith("Bearer")
         wrong = c.request(method, path, headers=bearer(key + "x"))
         assert wrong.status_code == 401 and key not in wrong.text
+    # The key is asked for before the body is read: a body that is not JSON is a 401 too.
+    assert c.post("/v1/jobs", content=b"{not json",
+                  headers={"content-type": "application/json"}).status_code == 401
     # Health, the console and the docs stay open; /readyz names no worker (no host, PID).
     assert c.get("/healthz").status_code == 200
     assert c.get("/readyz").status_code in (200, 503)
@@ -477,3 +480,18 @@ def test_grpc_keys_ownership_limits_and_request_id(keys: KeyRegistry,
     assert retry_info(err.value).retry_delay.seconds >= 1
     assert stub.CancelJob(pb.JobRef(job_id=job.job_id), metadata=meta(a)).status == (
         pb.JOB_STATUS_CANCELLED)
+
+
+def test_an_idempotency_record_never_outlives_its_job(redis_client: redis.Redis) -> None:
+    from app.service.admission import idempotency_ttl
+    from app.service.jobs import idempotency_record
+
+    s = make_settings(**PARKED, idempotency_ttl_s=10**7, pending_ttl_s=3600)
+    assert idempotency_ttl(s) == 3600
+    assert idempotency_ttl(make_settings(idempotency_ttl_s=60)) == 60
+    svc = PlannerService(redis_client, s)
+    who = caller(unique("ttl"))
+    req = PlanRequest.model_validate(body())
+    svc.submit_job(req, caller=who, idempotency_key="ttl-1")
+    record, _ = idempotency_record(who.name, "ttl-1", req)
+    assert 3590 <= redis_client.ttl(record) <= 3600
