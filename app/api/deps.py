@@ -38,15 +38,20 @@ def get_service(request: Request) -> PlannerService:
     return svc
 
 
-def authorize(request: Request) -> Caller | None:
+async def authorize(request: Request) -> Caller | None:
     """The API key of a /v1 request (None: no key exists, the service is open), its
     request counted against the key's rate: 401 or 429 otherwise. The key's RateLimit
     fields go in ``request.state`` for :class:`app.api.main.RateLimitHeaders`, which adds
-    them to whatever response the request gets. A plain function: FastAPI runs it in its
-    thread pool (one Redis round trip, two for a keyed caller's rate)."""
+    them to whatever response the request gets. A key this process knows to be over its
+    rate is refused on the event loop, without Redis; otherwise the Redis round trips
+    (one, two more for a key's rate) run in FastAPI's thread pool."""
     svc = get_service(request)
+    header = request.headers.get("authorization")
     try:
-        caller, rate = svc.authorize(request.headers.get("authorization"))
+        over = svc.refused(header)
+        if over is not None:
+            raise over
+        caller, rate = await anyio.to_thread.run_sync(svc.authorize, header)
     except RateLimitedError as exc:
         request.state.ratelimit = exc.rate_headers
         raise

@@ -23,6 +23,7 @@ import json
 import math
 import re
 import secrets
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -202,6 +203,47 @@ class Access:
         storage = RedisStorage("redis://", connection_pool=r.connection_pool,
                                key_prefix=RATE_PREFIX)
         self.limiter = MovingWindowRateLimiter(storage)
+        # digest -> (until when, the refusal): keys whose window is full (see refused).
+        self._full: dict[str, tuple[float, RateStatus, str]] = {}
+        self._lock = threading.Lock()
+
+    def refused(self, authorization: str | None) -> RateLimitedError | None:
+        """The 429 for a key whose rate window this process saw full, until the window has
+        room, without asking Redis; None otherwise. Exact, not an estimate: a moving
+        window only gains entries until its oldest expires, so it stays full until the
+        reset time its stats gave (other processes can only fill it further). A flooding
+        key then costs no Redis round trip per request. A key revoked meanwhile is told
+        429 instead of 401 until then (at most one window): refused either way."""
+        if not self._full:
+            return None
+        token = bearer_token(authorization)
+        if token is None:
+            return None
+        digest = key_digest(token)
+        now = time.time()
+        with self._lock:
+            found = self._full.get(digest)
+            if found is not None and found[0] <= now:
+                del self._full[digest]
+                found = None
+        if found is None:
+            return None
+        until, status, name = found
+        wait = max(1, math.ceil(until - now))
+        fields = RateStatus(limit=status.limit, remaining=0, reset_s=wait,
+                            window_s=status.window_s)
+        return _over_rate(name, fields)
+
+    def _remember_full(self, digest: str, until: float, status: RateStatus,
+                       name: str) -> None:
+        with self._lock:
+            if len(self._full) >= FULL_KEYS_KEPT:
+                now = time.time()
+                for d in [d for d, v in self._full.items() if v[0] <= now]:
+                    del self._full[d]
+                if len(self._full) >= FULL_KEYS_KEPT:
+                    return  # as many keys flooding at once: ask Redis for the rest
+            self._full[digest] = (until, status, name)
 
     def caller(self, authorization: str | None) -> Caller | None:
         """Who sends ``authorization`` (an Authorization header or gRPC metadata value):
@@ -228,9 +270,10 @@ class Access:
                                     "'authorization' metadata)")
         return None
 
-    def hit(self, caller: Caller) -> RateStatus:
-        """Count one request of ``caller``; RateLimitedError (with ``rate``) when its
-        window is full."""
+    def hit(self, caller: Caller, digest: str | None = None) -> RateStatus:
+        """Count one request of ``caller``; RateLimitedError (with its RateLimit fields)
+        when its window is full, which :meth:`refused` then answers for the key
+        (``digest``) until the window has room."""
         item = caller.rate
         try:
             ok = self.limiter.hit(item, caller.name)
@@ -241,15 +284,30 @@ class Access:
         status = RateStatus(limit=item.amount, remaining=max(0, remaining), reset_s=reset_s,
                             window_s=item.get_expiry())
         if not ok:
-            raise RateLimitedError(
-                f"API key {caller.name!r} is over its rate of {item.amount} requests per "
-                f"{item.get_expiry()} s; retry in {max(1, reset_s)} s",
-                retry_after_s=max(1, reset_s), rate_headers=status.headers())
+            if digest is not None:
+                self._remember_full(digest, reset_at, status, caller.name)
+            raise _over_rate(caller.name, status)
         return status
 
     def authorize(self, authorization: str | None) -> tuple[Caller | None, RateStatus | None]:
-        """:meth:`caller`, then :meth:`hit` for a keyed caller."""
+        """:meth:`refused`, else :meth:`caller`, then :meth:`hit` for a keyed caller."""
+        over = self.refused(authorization)
+        if over is not None:
+            raise over
         caller = self.caller(authorization)
         if caller is None:
             return None, None
-        return caller, self.hit(caller)
+        token = bearer_token(authorization)
+        return caller, self.hit(caller, key_digest(token) if token else None)
+
+
+# Keys remembered as over their rate, per process (each entry lives one window at most).
+FULL_KEYS_KEPT = 10_000
+
+
+def _over_rate(name: str, status: RateStatus) -> RateLimitedError:
+    wait = max(1, status.reset_s)
+    return RateLimitedError(
+        f"API key {name!r} is over its rate of {status.limit} requests per "
+        f"{status.window_s} s; retry in {wait} s", retry_after_s=wait,
+        rate_headers=status.headers())

@@ -36,6 +36,7 @@ from app.service.errors import (
     IdempotencyMismatchError,
     JobLostError,
     JobNotFoundError,
+    RateLimitedError,
     ResultNotReadyError,
     ServiceUnavailableError,
     store_error,
@@ -229,6 +230,11 @@ class PlannerService:
         window (:class:`app.service.access.Access`): UnauthorizedError (401) or
         RateLimitedError (429) when it may not."""
         return self.access.authorize(authorization)
+
+    def refused(self, authorization: str | None) -> RateLimitedError | None:
+        """The 429 for a key this process saw over its rate while its window is still
+        full (no Redis call: :meth:`app.service.access.Access.refused`)."""
+        return self.access.refused(authorization)
 
     def submit(self, req: PlanRequest, *, sync: bool = False,
                caller: Caller | None = None) -> JobView:

@@ -222,6 +222,22 @@ def test_rate_limit_is_429_with_retry_after_and_ratelimit_headers(
     assert missing.status_code == 404 and missing.headers["ratelimit-remaining"] == "2"
 
 
+def test_a_key_over_its_rate_is_refused_without_asking_redis_until_its_window_has_room(
+        keys: KeyRegistry, app_client: TestClient) -> None:
+    name = unique("full")
+    key = keys.add(name, KeyLimits(rate="2/second"))
+    codes = [app_client.get("/v1/solvers", headers=bearer(key)).status_code for _ in range(3)]
+    assert codes == [200, 200, 429]
+    # Revoked now, but this process knows the window is full: a 429 still (no Redis
+    # call tells it of the revocation), with the same fields.
+    keys.revoke(name)
+    again = app_client.get("/v1/solvers", headers=bearer(key))
+    assert again.status_code == 429 and again.headers["ratelimit-remaining"] == "0"
+    assert again.headers["retry-after"] == "1"
+    time.sleep(1.05)
+    assert app_client.get("/v1/solvers", headers=bearer(key)).status_code == 401
+
+
 def test_quota_of_jobs_sites_and_work_per_key(keys: KeyRegistry, app_client: TestClient,
                                               redis_client: redis.Redis) -> None:
     c = app_client
