@@ -11,9 +11,9 @@ ports), adds two keys with ``dttgf keys add`` (the flooder with ``--flood-rate``
 * ``alone``: the normal key submits a ``--sites``-site job every ``--every`` seconds
   (each cancelled at once, so its own quota never fills) and nothing else runs;
 * ``flood``: the same, while ``--flood-threads`` threads submit with the flooder's key as
-  fast as they get answers (jobs of ``--sites`` sites at a 60 s time limit: the worker is
-  busy and the flooder's queue fills up to its ``max_jobs``; past it and past its rate,
-  every answer is a 429).
+  fast as they get answers, or at ``--flood-pace`` requests/s in all (jobs of ``--sites``
+  sites at a 60 s time limit: the worker is busy and the flooder's queue fills up to its
+  ``max_jobs``; past it and past its rate, every answer is a 429).
 
 Reported per phase: the normal key's submit latency (p50, p90, p99, max) and status codes,
 the flooder's status codes and answers per second. Writes JSON (``--out``), stops serve
@@ -79,10 +79,12 @@ def normal_client(base: str, key: str, n: int, every: float, seconds: float,
 
 
 def flooder(base: str, key: str, n: int, stop: threading.Event, codes: Counter[int],
-            lock: threading.Lock) -> None:
+            lock: threading.Lock, every: float) -> None:
+    """Submits until ``stop``: one every ``every`` s, or as fast as answers come (0)."""
     h = {"Authorization": f"Bearer {key}"}
     body = {"sites": sites(n, 2), "time_limit_s": 60}
     with httpx.Client(base_url=base, headers=h, timeout=30) as c:
+        nxt = time.monotonic()
         while not stop.is_set():
             try:
                 code = c.post("/v1/jobs", json=body).status_code
@@ -90,6 +92,9 @@ def flooder(base: str, key: str, n: int, stop: threading.Event, codes: Counter[i
                 code = 0
             with lock:
                 codes[code] += 1
+            if every > 0:
+                nxt += every
+                time.sleep(max(0.0, nxt - time.monotonic()))
 
 
 def stats(lat: list[float]) -> dict[str, float]:
@@ -110,8 +115,10 @@ def phase(serve: Serve, a: argparse.Namespace, normal: str, flood_key: str | Non
     lock = threading.Lock()
     threads = []
     if flood_key is not None:
+        every = a.flood_threads / a.flood_pace if a.flood_pace > 0 else 0.0
         threads = [threading.Thread(target=flooder, args=(serve.base, flood_key, a.sites,
-                                                          stop, codes, lock), daemon=True)
+                                                          stop, codes, lock, every),
+                                    daemon=True)
                    for _ in range(a.flood_threads)]
         for t in threads:
             t.start()
@@ -137,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=float, default=0.1, help="the normal key's pace (s)")
     ap.add_argument("--sites", type=int, default=50)
     ap.add_argument("--flood-threads", type=int, default=8)
+    ap.add_argument("--flood-pace", type=float, default=0.0,
+                    help="the flooder's requests per second, all threads together (0: each "
+                    "thread as fast as its answers come)")
     ap.add_argument("--flood-rate", default="50/second")
     ap.add_argument("--flood-jobs", type=int, default=20)
     ap.add_argument("--ready-timeout", type=float, default=900)

@@ -101,6 +101,34 @@ class _TooLargeError(Exception):
     pass
 
 
+class RefuseFullKeys:
+    """ASGI middleware: a /v1 request of a key this process knows to be over its rate
+    (:meth:`PlannerService.refused`, no Redis) is answered 429 here, before routing,
+    dependencies and the body: a flooding key's requests then cost as little as an API
+    process can answer them for, which leaves the CPU to the other keys."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["path"].startswith("/v1/"):
+            header = None
+            for k, v in scope.get("headers") or ():
+                if k == b"authorization":
+                    header = v.decode("latin-1")
+                    break
+            if header is not None:
+                over = get_service(Request(scope)).refused(header)
+                if over is not None:
+                    resp = problem(429, str(over))
+                    resp.headers["Retry-After"] = str(retry_after(over))
+                    for k, v in over.rate_headers.items():
+                        resp.headers[k] = v
+                    await resp(scope, receive, send)
+                    return
+        await self.app(scope, receive, send)
+
+
 class RateLimitHeaders:
     """ASGI middleware: the RateLimit fields of a keyed caller (put in the request's state
     by :func:`app.api.deps.authorize`) on every response it gets, errors included."""
@@ -207,6 +235,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodyLimit, limit=settings.body_limit())
     app.add_middleware(DocsPolicy, paths=("/docs", "/redoc"))
     app.add_middleware(RateLimitHeaders)
+    app.add_middleware(RefuseFullKeys)
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:
