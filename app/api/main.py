@@ -342,6 +342,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             resp.update(problems(int(code))[int(code)])
             for name in ("HTTPValidationError", "ValidationError"):
                 schemas.pop(name, None)
+            # API keys (docs/decisions.md §22): optional ({}) while the server has none,
+            # so one document serves both modes; Swagger UI gets its "Authorize" button.
+            doc["components"]["securitySchemes"] = {"apiKey": {
+                "type": "http", "scheme": "bearer", "description": "an API key of `dttgf "
+                "keys add`; needed on every /v1 operation once the server has any key"}}
+            for path, ops in doc["paths"].items():
+                if path.startswith("/v1/"):
+                    for op in ops.values():
+                        op["security"] = [{}, {"apiKey": []}]
             app.openapi_schema = doc
         return app.openapi_schema
 

@@ -147,3 +147,19 @@ def test_framework_errors_are_problems_too() -> None:
             assert resp.headers["content-type"] == "application/problem+json"
             body = resp.json()
             assert body["status"] == resp.status_code and body["title"] != "Error"
+
+
+def test_the_schema_documents_api_keys_and_idempotency() -> None:
+    assert DOC["components"]["securitySchemes"]["apiKey"] == {
+        "type": "http", "scheme": "bearer",
+        "description": DOC["components"]["securitySchemes"]["apiKey"]["description"]}
+    for path, ops in DOC["paths"].items():
+        for op in ops.values():
+            # Optional ({}) while no key exists; health and the docs stay open.
+            assert op.get("security") == ([{}, {"apiKey": []}] if path.startswith("/v1/")
+                                          else None), path
+    submit = DOC["paths"]["/v1/jobs"]["post"]
+    (idem,) = [p for p in submit["parameters"] if p["name"] == "Idempotency-Key"]
+    assert idem["in"] == "header" and "retry" in idem["description"]
+    assert {"401", "409", "429"} <= set(submit["responses"])
+    assert "Retry-After" in submit["responses"]["429"]["headers"]
