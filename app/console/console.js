@@ -106,8 +106,10 @@
   function askForKey(why) {
     const form = $("#key-form");
     if (!form) return;
-    form.hidden = false;
     $("#key-note").textContent = why || "";
+    // Once: the job list's polling answers 401 again every few seconds.
+    if (!form.hidden) return;
+    form.hidden = false;
     $("#api-key").focus();
   }
 
