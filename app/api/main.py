@@ -25,6 +25,7 @@ from app.api.routes import router
 from app.core.config import Settings, get_settings
 from app.service.errors import (
     ServiceUnavailableError,
+    UnauthorizedError,
     error_field,
     field_path,
     http_status,
@@ -98,6 +99,58 @@ class BodyLimit:
 
 class _TooLargeError(Exception):
     pass
+
+
+class RefuseFullKeys:
+    """ASGI middleware: a /v1 request of a key this process knows to be over its rate
+    (:meth:`PlannerService.refused`, no Redis) is answered 429 here, before routing,
+    dependencies and the body: a flooding key's requests then cost as little as an API
+    process can answer them for, which leaves the CPU to the other keys."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["path"].startswith("/v1/"):
+            header = None
+            for k, v in scope.get("headers") or ():
+                if k == b"authorization":
+                    header = v.decode("latin-1")
+                    break
+            if header is not None:
+                over = get_service(Request(scope)).refused(header)
+                if over is not None:
+                    resp = problem(429, str(over))
+                    resp.headers["Retry-After"] = str(retry_after(over))
+                    for k, v in over.rate_headers.items():
+                        resp.headers[k] = v
+                    await resp(scope, receive, send)
+                    return
+        await self.app(scope, receive, send)
+
+
+class RateLimitHeaders:
+    """ASGI middleware: the RateLimit fields of a keyed caller (put in the request's state
+    by :func:`app.api.deps.authorize`) on every response it gets, errors included."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        # Made here: the request's state must be this dict, not one made in a copy of scope.
+        state = scope.setdefault("state", {})
+
+        async def with_fields(msg: Message) -> None:
+            fields = state.get("ratelimit")
+            if msg["type"] == "http.response.start" and fields:
+                msg["headers"] = [*msg.get("headers", []),
+                                  *((k.lower().encode(), v.encode()) for k, v in fields.items())]
+            await send(msg)
+
+        await self.app(scope, receive, with_fields)
 
 
 # The documentation pages may load only what this server serves: ReDoc's bundle would
@@ -181,6 +234,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(Options, routes=app.router.routes)
     app.add_middleware(BodyLimit, limit=settings.body_limit())
     app.add_middleware(DocsPolicy, paths=("/docs", "/redoc"))
+    app.add_middleware(RateLimitHeaders)
+    app.add_middleware(RefuseFullKeys)
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:
@@ -192,6 +247,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         wait = retry_after(exc)
         if wait is not None:
             resp.headers["Retry-After"] = str(wait)
+        if isinstance(exc, UnauthorizedError):
+            resp.headers["WWW-Authenticate"] = 'Bearer realm="dttgf"'
         return resp
 
     @app.exception_handler(Exception)
@@ -246,7 +303,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/readyz", tags=["health"], responses=problems(503))
     async def readyz(request: Request) -> dict[str, Any]:
         """Readiness: Redis is reachable and at least one worker is alive; with the
-        workers' names and the queued and running job counts. 503 when the checks take
+        number of live workers and the queued and running job counts (no worker names:
+        they carry hostnames and PIDs). Open to everyone, like /healthz. 503 when the checks take
         longer than DTTGF_READY_TIMEOUT_S (they run in threads of their own, never behind
         the thread pool of the request handlers)."""
         svc = get_service(request)
@@ -284,6 +342,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             resp.update(problems(int(code))[int(code)])
             for name in ("HTTPValidationError", "ValidationError"):
                 schemas.pop(name, None)
+            # API keys (docs/decisions.md §22): optional ({}) while the server has none,
+            # so one document serves both modes; Swagger UI gets its "Authorize" button.
+            doc["components"]["securitySchemes"] = {"apiKey": {
+                "type": "http", "scheme": "bearer", "description": "an API key of `dttgf "
+                "keys add`; needed on every /v1 operation once the server has any key"}}
+            for path, ops in doc["paths"].items():
+                if path.startswith("/v1/"):
+                    for op in ops.values():
+                        op["security"] = [{}, {"apiKey": []}]
             app.openapi_schema = doc
         return app.openapi_schema
 
