@@ -13,10 +13,10 @@ import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from app.core.config import Settings, get_settings
 from dttgf_core.errors import DTTGFError
 
 if TYPE_CHECKING:
+    from app.core.config import Settings
     from app.service.access import KeyRecord
 
 URL_FILE = "redis.url"
@@ -63,8 +63,11 @@ def redis_url(settings: Settings, data_dir: Path | None) -> str:
 
 
 def run_keys(a: argparse.Namespace) -> int:
+    # Imported here, not at the top: building the parser must not load the settings
+    # (dttgf solve starts fast).
     import redis
 
+    from app.core.config import get_settings
     from app.service.access import KeyLimits, KeyRegistry
     from app.service.store import connect
 
