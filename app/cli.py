@@ -43,7 +43,7 @@ def _unavailable(command: str, missing: list[str]) -> Callable[[argparse.Namespa
 def _serve(a: argparse.Namespace) -> int:
     from app.serve import serve
 
-    return serve(a.host, a.port, a.workers, a.grpc_port, a.data_dir)
+    return serve(a.host, a.port, a.workers, a.grpc_port, a.data_dir, a.api_workers)
 
 
 def _worker(a: argparse.Namespace) -> int:
@@ -77,7 +77,9 @@ def _extend(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("serve", help=_COMMANDS["serve"])
     p.add_argument("--host", default=s.api_host)
     p.add_argument("--port", type=int, default=s.api_port)
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="queue workers")
+    p.add_argument("--api-workers", type=int, default=1,
+                   help="API processes on the one port (their metrics are summed)")
     p.add_argument("--grpc-port", type=int, default=s.grpc_port)
     p.add_argument("--data-dir", type=Path, default=None,
                    help="where the embedded Redis keeps its append-only file (ignored with "

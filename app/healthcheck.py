@@ -2,7 +2,7 @@
 
 - api: GET /healthz on the local API port answers 200.
 - grpc: grpc.health.v1 Check("") on the local gRPC port answers SERVING.
-- worker: a worker of this host (container) has a live heartbeat key in Redis: the
+- worker: a worker of this host (container) has a live heartbeat in Redis: the
   process is up, has loaded its kernels and reaches Redis (Redis answering alone is not
   enough: a wedged or crash-looping worker must make its container unhealthy).
 """
@@ -30,11 +30,11 @@ def check(kind: str) -> bool:
                                                         timeout=3)
             return resp.status == health_pb2.HealthCheckResponse.SERVING
     if kind == "worker":
-        from app.service.store import connect, worker_key
+        from app.service.store import connect, workers_alive
 
         # worker_name() starts with the host name: in a container, this container's.
-        pattern = worker_key(f"{socket.gethostname()}-*")
-        return any(True for _ in connect(s).scan_iter(pattern, count=1000))
+        prefix = f"{socket.gethostname()}-"
+        return any(name.startswith(prefix) for name in workers_alive(connect(s)))
     raise SystemExit(f"unknown check {kind!r}; use api, grpc or worker")
 
 

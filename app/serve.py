@@ -30,6 +30,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from dataclasses import dataclass, field
@@ -37,6 +38,9 @@ from pathlib import Path
 from typing import IO, Any
 
 from app.core.config import get_settings
+
+# prometheus-client's multiprocess directory (app/service/metrics.py).
+MULTIPROC_ENV = "PROMETHEUS_MULTIPROC_DIR"
 
 # Restart waits of a supervised child: first, growth factor, cap (seconds); a child that
 # ran this long before it exited starts again after the first wait.
@@ -193,8 +197,20 @@ class Child:
             self.proc.wait()
 
 
+def metrics_dir(env: dict[str, str]) -> Path:
+    """The directory every child writes its Prometheus values to (``PROMETHEUS_MULTIPROC_DIR``
+    if set, else a new temporary one), emptied: values of a previous run must not be
+    summed into this one's (docs/decisions.md §23)."""
+    given = env.get(MULTIPROC_ENV)
+    path = Path(given) if given else Path(tempfile.mkdtemp(prefix="dttgf-metrics-"))
+    path.mkdir(parents=True, exist_ok=True)
+    for f in path.glob("*.db"):
+        f.unlink()
+    return path
+
+
 def serve(host: str, port: int, workers: int, grpc_port: int | None = None,
-          data_dir: Path | None = None) -> int:
+          data_dir: Path | None = None, api_workers: int = 1) -> int:
     settings = get_settings()
     t0 = time.monotonic()
     redis_handle = None
@@ -211,10 +227,17 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None,
               f"{settings.redis_maxmemory_bytes or 'unlimited'})", file=sys.stderr)
     env = {**os.environ, "DTTGF_REDIS_URL": url, "DTTGF_WORKERS_PER_HOST": str(workers),
            "DTTGF_GRPC_HOST": host}
+    metrics = metrics_dir(env)
+    env[MULTIPROC_ENV] = str(metrics)
+    own_metrics = MULTIPROC_ENV not in os.environ
     if grpc_port is not None:
         env["DTTGF_GRPC_PORT"] = str(grpc_port)
+    # N API processes on one socket: uvicorn's supervisor binds it, forks N children and
+    # starts a new one when one dies; serve restarts the supervisor itself if it exits.
     api_cmd = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", host,
-               "--port", str(port), "--log-level", "warning"]
+               "--port", str(port), "--log-level", "warning", "--no-access-log"]
+    if api_workers > 1:
+        api_cmd += ["--workers", str(api_workers)]
     worker_cmd = [sys.executable, "-m", "workers"]
     children = [Child("api", api_cmd, env)]
     if grpc_port is not None:
@@ -244,7 +267,8 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None,
     ready = False
     if _wait_http(base + "/healthz", 30):
         grpc_note = f", gRPC on :{grpc_port}" if grpc_port is not None else ""
-        print(f"dttgf: serving on {base} (console: {base}/, docs: {base}/docs){grpc_note}, "
+        print(f"dttgf: serving on {base} (console: {base}/, docs: {base}/docs, metrics: "
+              f"{base}/metrics){grpc_note}, {api_workers} API process(es), "
               f"{workers} worker(s)", file=sys.stderr)
         print("try:\n"
               f"  curl -s -X POST {base}/v1/jobs -H 'content-type: application/json' "
@@ -295,4 +319,6 @@ def serve(host: str, port: int, workers: int, grpc_port: int | None = None,
                     redis_handle.kill()
         if lock is not None:
             lock.close()
+        if own_metrics:
+            shutil.rmtree(metrics, ignore_errors=True)
     return 0

@@ -65,6 +65,7 @@ from typing import Any
 import httpx
 import redis
 
+from app.service.store import workers_alive
 from benchmarks.serve_harness import ROOT, RedisServer, Serve, pid_alive
 
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
@@ -396,8 +397,8 @@ class Soak:
         """(PIDs of registered workers, PID -> the job it is running), from Redis."""
         r = self.r()
         registered = set()
-        for k in r.scan_iter("dttgf:worker:*", count=100):
-            m = WORKER_PID.search(_text(k))
+        for name in workers_alive(r):
+            m = WORKER_PID.search(name)
             if m:
                 registered.add(int(m.group(1)))
         busy: dict[int, str] = {}

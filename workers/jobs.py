@@ -11,8 +11,10 @@ import numpy as np
 import redis
 
 from app.core.config import Settings, get_settings
+from app.core.logging import job_id as current_job_id
 from app.service import codec
 from app.service.cache import RedisStageCache
+from app.service.metrics import JOBS_ENDED, STAGE_SECONDS
 from app.service.plans import check_cover, input_warnings, job_fleet, name_site, route_results
 from app.service.schemas import PlanResult
 from app.service.store import JobStore, as_bytes, cancel_key, release_queued, sites_key
@@ -95,6 +97,7 @@ class JobCallbacks:
         self._publish(force=True)
 
     def on_stage_end(self, stage: str, seconds: float) -> None:
+        STAGE_SECONDS.labels(stage=stage).observe(seconds)
         if stage == "decode":
             # The pipeline offers the decoded tour right after: take it unless the last
             # published tour is the best already.
@@ -144,6 +147,14 @@ class JobCallbacks:
 
 def plan(job_id: str) -> None:
     """Run one job. Never raises for bad data: failures are recorded on the job."""
+    token = current_job_id.set(job_id)
+    try:
+        _plan(job_id)
+    finally:
+        current_job_id.reset(token)
+
+
+def _plan(job_id: str) -> None:
     settings = get_settings()
     r = current_connection()
     store = JobStore(r, settings)
@@ -170,6 +181,7 @@ def plan(job_id: str) -> None:
     try:
         result, tour_version = _run(r, settings, store, job_id, h)
         length_m = result.totals.length_m if result.totals is not None else result.length_m
+        JOBS_ENDED.labels(status=result.status).inc()
         store.finish(job_id, result.status, result=result.model_dump(), length_m=length_m,
                      progress={"stage": "done", "fraction": 1.0,
                                "best_length_m": result.length_m,
@@ -178,9 +190,11 @@ def plan(job_id: str) -> None:
     except DTTGFError as exc:
         # Meant for users (bad input found while planning, a missing model, ...).
         log.warning("job %s failed: %s", job_id, exc)
+        JOBS_ENDED.labels(status="failed").inc()
         store.finish(job_id, "failed", error={"type": type(exc).__name__, "message": str(exc)})
     except Exception:
         log.exception("job %s failed", job_id)
+        JOBS_ENDED.labels(status="failed").inc()
         store.finish(job_id, "failed", error={"type": "InternalError",
                                               "message": INTERNAL_ERROR.format(job_id)})
     finally:

@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING
 import redis
 
 from app.core.config import Settings
-from app.service.store import RUNNING, JobStore, as_text, lease_key, worker_key
+from app.service.metrics import JOBS_ENDED, LEASES_REAPED
+from app.service.store import RUNNING, JobStore, as_text, beat, forget_worker, lease_key
 
 if TYPE_CHECKING:
     from rq.job import Job
@@ -147,21 +148,22 @@ class _Loop(threading.Thread):
 
 
 class Heartbeat(_Loop):
-    """Announces the worker (for /readyz) with a key that expires if the process dies."""
+    """Announces the worker (for /readyz) in the live-workers set, with a deadline that
+    lapses ``ttl`` seconds after its last beat if the process dies."""
 
     def __init__(self, r: redis.Redis, name: str, ttl: float) -> None:
         super().__init__(ttl / 3, "heartbeat")
         self.r = r
-        self.key = worker_key(name)
+        self.name_ = name
         self.ttl = ttl
 
     def tick(self) -> None:
-        self.r.set(self.key, str(time.time()), px=int(self.ttl * 1000))
+        beat(self.r, self.name_, self.ttl)
 
     def stop(self) -> None:
         super().stop()
         with contextlib.suppress(redis.RedisError):
-            self.r.delete(self.key)
+            forget_worker(self.r, self.name_)
 
 
 class Lease(_Loop):
@@ -214,7 +216,10 @@ class Reaper(_Loop):
                 log.warning("job %s lost its worker; retrying (attempt %d)", job_id,
                             attempts + 1)
                 retry(self.store, job_id, h, attempts)
+                LEASES_REAPED.labels(action="retried").inc()
             else:
+                LEASES_REAPED.labels(action="failed").inc()
+                JOBS_ENDED.labels(status="failed").inc()
                 self.store.finish(job_id, "failed", error={
                     "type": "worker_lost",
                     "message": f"the worker running the job died {attempts} times "

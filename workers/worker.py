@@ -18,6 +18,7 @@ from rq import Queue, SimpleWorker
 from rq.exceptions import StopRequested
 
 from app.core.config import get_settings
+from app.core.logging import configure_logging
 from app.service.store import connect
 from workers.runtime import Heartbeat, Reaper, configure_threads, preload, worker_name
 
@@ -61,8 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--burst", action="store_true", help="exit when the queues are empty")
     ap.add_argument("--name", default=None)
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     settings = get_settings()
+    configure_logging(settings.log_format, settings.log_level)
     env = configure_threads(settings)
     r = connect(settings)
     name = args.name or worker_name()

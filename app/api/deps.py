@@ -6,7 +6,8 @@ from __future__ import annotations
 import asyncio
 import email.message
 import weakref
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import anyio
 import anyio.to_thread
@@ -25,6 +26,8 @@ from app.service.store import connect
 # shares the limiter of FastAPI's thread pool, so neither waits behind its 40 threads.
 BODY_READERS = 4
 PROBES = 2
+
+T = TypeVar("T")
 
 
 def get_service(request: Request) -> PlannerService:
@@ -61,8 +64,10 @@ def _is_json(content_type: str | None) -> bool:
                                                             sub.endswith("+json"))
 
 
-async def _read_plan(request: Request, sync: bool) -> PlanRequest:
-    body = await request.body()  # at most the body limit (BodyLimit)
+async def plan_bytes(request: Request) -> bytes:
+    """The body of a plan request, read whole (at most the body limit: BodyLimit) and
+    checked to be JSON; not parsed (:func:`run_plan` does that off the event loop)."""
+    body = await request.body()
     if not body:
         raise RequestValidationError([{"type": "missing", "loc": ("body",),
                                        "msg": "Field required", "input": None}])
@@ -70,10 +75,20 @@ async def _read_plan(request: Request, sync: bool) -> PlanRequest:
         raise RequestValidationError([{
             "type": "model_attributes_type", "loc": ("body",),
             "msg": "expected a JSON object (Content-Type: application/json)", "input": None}])
+    return body
+
+
+async def run_plan(request: Request, body: bytes, fn: Callable[[PlanRequest], T], *,
+                   sync: bool = False) -> T:
+    """``fn`` of the PlanRequest in ``body``: its sites counted while the JSON is streamed
+    (413 past ``max_sites``, before any model is built), then validated, then ``fn`` (a
+    submit), all in one thread of the body readers' limiter: one hop off the event loop
+    a request, not one to parse and another to submit."""
     svc = get_service(request)
     try:
         return await anyio.to_thread.run_sync(
-            lambda: svc.read_plan(body, sync=sync), limiter=limiter("body", BODY_READERS))
+            lambda: fn(svc.read_plan(body, sync=sync)),
+            limiter=limiter("body", BODY_READERS))
     except ValidationError as exc:
         errors = exc.errors(include_url=False)
         if errors and errors[0].get("type") == "json_invalid":
@@ -83,6 +98,10 @@ async def _read_plan(request: Request, sync: bool) -> PlanRequest:
                 raise BadRequestError("the body could not be read: send UTF-8 JSON "
                                       "(application/json)") from None
         raise RequestValidationError(errors) from None
+
+
+async def _read_plan(request: Request, sync: bool) -> PlanRequest:
+    return await run_plan(request, await plan_bytes(request), lambda req: req, sync=sync)
 
 
 async def plan_body(request: Request) -> PlanRequest:

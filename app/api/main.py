@@ -14,15 +14,18 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.gzip import GZipMiddleware
 from starlette.responses import Response
 from starlette.routing import BaseRoute, Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.api.console import mount_console
 from app.api.deps import PROBES, get_service, limiter
+from app.api.observe import Observe
 from app.api.problems import component_schemas, problem, problems
 from app.api.routes import router
 from app.core.config import Settings, get_settings
+from app.core.logging import configure_logging
 from app.service.errors import (
     ServiceUnavailableError,
     error_field,
@@ -30,6 +33,8 @@ from app.service.errors import (
     http_status,
     retry_after,
 )
+from app.service.metrics import exposition
+from app.service.metrics import registry as metrics_registry
 from app.service.schemas import PlanRequest
 from dttgf_core import __version__
 from dttgf_core.errors import DTTGFError
@@ -170,6 +175,7 @@ class Options:
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
+    configure_logging(settings.log_format, settings.log_level)
     # Swagger UI and ReDoc from the package's own copies (fastapi-offline), so /docs works
     # on a host without internet; no validator badge (it would call validator.swagger.io).
     app = FastAPIOffline(title="dttgf route planner", version=__version__,
@@ -181,6 +187,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(Options, routes=app.router.routes)
     app.add_middleware(BodyLimit, limit=settings.body_limit())
     app.add_middleware(DocsPolicy, paths=("/docs", "/redoc"))
+    if settings.gzip_min_bytes:
+        # Results and files run to megabytes of JSON and text; level 5 compresses them
+        # about as well as 9 in a fraction of the CPU. Starlette leaves event streams
+        # and already-compressed types (zip, images) alone.
+        app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_min_bytes,
+                           compresslevel=5)
+    # Outermost: it sees the final status and the matched route of every request.
+    app.add_middleware(Observe, access_log=settings.access_log)
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:
@@ -261,6 +275,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 f"the readiness checks took more than {timeout:g} s (the job store is slow "
                 "or unreachable); retry later", retry_after_s=settings.retry_after_s) from None
         return {"status": "ready", **doc}
+
+    @app.get("/metrics", include_in_schema=False)
+    def metrics(request: Request) -> Response:
+        """Prometheus metrics: this host's API processes, gRPC server and workers summed
+        (PROMETHEUS_MULTIPROC_DIR, set by dttgf serve), and the job counts in Redis."""
+        reg = getattr(app.state, "metrics_registry", None)
+        if reg is None:
+            svc = get_service(request)
+            reg = app.state.metrics_registry = metrics_registry(svc.r, settings)
+        body, content_type = exposition(reg)
+        return Response(body, media_type=content_type)
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:

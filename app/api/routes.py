@@ -7,7 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import get_service, plan_body, sync_plan_body
+from app.api.deps import get_service, plan_bytes, run_plan, sync_plan_body
 from app.api.problems import problems
 from app.service.jobs import PlannerService, catalog
 from app.service.schemas import (
@@ -33,7 +33,9 @@ Service = Annotated[PlannerService, Depends(get_service)]
 # The plan body is read by a dependency (counted while streamed, validated off the event
 # loop: app/api/deps.py), so the document gets its schema here; Swagger UI's "Try it out"
 # offers the examples, one per site kind and use (each a valid request).
-PlanBody = Annotated[PlanRequest, Depends(plan_body)]
+# A submit reads its body as bytes: parsing, validating and queueing run together in one
+# thread (app/api/deps.py: run_plan).
+RawPlanBody = Annotated[bytes, Depends(plan_bytes)]
 SyncPlanBody = Annotated[PlanRequest, Depends(sync_plan_body)]
 _PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
     "application/json": {"schema": {"$ref": "#/components/schemas/PlanRequest"},
@@ -42,14 +44,15 @@ _PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
 
 @router.post("/jobs", status_code=status.HTTP_202_ACCEPTED, response_model=SubmitResponse,
              tags=["jobs"], responses=problems(400, 413, 422, 503), openapi_extra=_PLAN_BODY)
-def submit_job(req: PlanBody, response: Response, svc: Service) -> SubmitResponse:
+async def submit_job(request: Request, body: RawPlanBody, response: Response,
+                     svc: Service) -> SubmitResponse:
     """Validate a site set (and its fleet) and queue a planning job; 202 with the job id
     and its URL in `Location`. Everything that can be checked without planning is checked
     here (sites, home, vehicles, a site out of every start's range, too little capacity):
     an accepted job fails only if planning itself does. 503 with Retry-After when the
     queue holds DTTGF_MAX_QUEUED_JOBS jobs or DTTGF_MAX_QUEUED_WORK site-seconds of work
     (sites × time_limit_s) already."""
-    view = svc.submit(req)
+    view = await run_plan(request, body, svc.submit)
     response.headers["Location"] = f"/v1/jobs/{view.job_id}"
     return SubmitResponse(job_id=view.job_id, status=view.status)
 

@@ -126,6 +126,14 @@ class Settings(BaseSettings):
             return self.max_queued_work
         return 2.0 * self.max_sites * self.max_time_limit_s
 
+    # Observability (docs/decisions.md §23). Logs: one JSON object a line on stderr, or
+    # text; an access line per HTTP request and gRPC call. Responses of at least
+    # gzip_min_bytes are gzipped for clients that accept it (0: never).
+    log_format: Literal["json", "text"] = "json"
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    access_log: bool = True
+    gzip_min_bytes: int = Field(1024, ge=0)
+
     # The web console (served by the API at /). No base map by default, so the console
     # works offline; a {z}/{x}/{y} tile URL template (e.g.
     # https://tile.openstreetmap.org/{z}/{x}/{y}.png) adds one under geographic sites,

@@ -27,6 +27,8 @@ from typing import Any
 
 import grpc
 
+from app.service.metrics import limit_hit
+
 log = logging.getLogger("dttgf.grpc")
 
 # The hint in the trailing metadata of a refused call: try again after this many seconds.
@@ -161,6 +163,7 @@ class Guard(grpc.ServerInterceptor):
         why = self.slots.acquire(peer)
         if why is not None:
             log.info("refused a long call: %s", why)
+            limit_hit("grpc_streams_per_peer" if "per_peer" in why else "grpc_streams")
             context.set_trailing_metadata((("retry-after", str(RETRY_AFTER_S)),))
             context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED,
                           f"{why}; retry after {RETRY_AFTER_S} s, or poll GetJob instead "

@@ -24,9 +24,11 @@ from grpc_reflection.v1alpha import reflection
 from pydantic import ValidationError
 
 from app.core.config import Settings, get_settings
+from app.core.logging import configure_logging
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.guard import Guard
+from app.grpc.observe import Observe
 from app.service.errors import field_path, grpc_code_name, retry_after
 from app.service.jobs import PlannerService, catalog
 from app.service.jsontext import json_object
@@ -327,7 +329,9 @@ def build_server(settings: Settings | None = None, port: int | None = None,
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=settings.grpc_threads,
                                    thread_name_prefix="grpc"),
-        interceptors=[Guard(settings.grpc_stream_limit(), settings.grpc_max_streams_per_peer)],
+        # Observe first: the calls Guard refuses are counted and logged too.
+        interceptors=[Observe(settings.access_log),
+                      Guard(settings.grpc_stream_limit(), settings.grpc_max_streams_per_peer)],
         options=[("grpc.max_receive_message_length", settings.grpc_receive_limit()),
                  ("grpc.max_send_message_length", settings.grpc_max_send_message_bytes)],
         maximum_concurrent_rpcs=settings.grpc_concurrent_rpc_limit())
@@ -345,8 +349,9 @@ def build_server(settings: Settings | None = None, port: int | None = None,
 
 
 def main() -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    server, port, _ = build_server()
+    settings = get_settings()
+    configure_logging(settings.log_format, settings.log_level)
+    server, port, _ = build_server(settings)
     log.info("gRPC RoutePlanner on port %d", port)
     try:
         while True:

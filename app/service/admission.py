@@ -36,42 +36,36 @@ import redis
 
 from app.core.config import Settings
 from app.service.errors import QueueFullError, SyncBusyError, store_error
-from app.service.store import queued_keys, workers_alive
+from app.service.metrics import limit_hit
+from app.service.store import QUEUED_TOTALS_LUA, RELEASE_QUEUED_LUA, queued_keys, workers_alive
 
-# KEYS: the queued set (score: deadline), the sizes hash.
+# KEYS: the queued set (score: deadline), the sizes hash, the totals hash.
 # ARGV: now, job id, n, time limit, deadline, max jobs, max work, force ("1": no check).
 # Returns {admitted (0/1), reason, count, work, sum_n, sum_tl} (numbers as strings).
-_ADMIT = """
+_ADMIT = QUEUED_TOTALS_LUA + """
 local now = tonumber(ARGV[1])
-local expired = redis.call('ZRANGEBYSCORE', KEYS[1], '-inf', now)
-for _, id in ipairs(expired) do redis.call('HDEL', KEYS[2], id) end
-if #expired > 0 then redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', now) end
+local t = totals()
+for _, id in ipairs(redis.call('ZRANGEBYSCORE', KEYS[1], '-inf', now)) do drop(t, id) end
+t = save(t)
 local n = tonumber(ARGV[3])
 local tl = tonumber(ARGV[4])
-local count, work, sum_n, sum_tl = 0, 0, 0, 0
-for _, v in ipairs(redis.call('HVALS', KEYS[2])) do
-  local a, b = string.match(v, '(%S+) (%S+)')
-  a = tonumber(a)
-  b = tonumber(b)
-  count = count + 1
-  work = work + a * b
-  sum_n = sum_n + a
-  sum_tl = sum_tl + b
-end
 local function out(ok, why)
-  return {ok, why, tostring(count), tostring(work), tostring(sum_n), tostring(sum_tl)}
+  return {ok, why, tostring(t[1]), string.format('%.17g', t[4]), string.format('%.17g', t[2]),
+          string.format('%.17g', t[3])}
 end
 if ARGV[8] ~= '1' then
-  if count + 1 > tonumber(ARGV[6]) then return out(0, 'jobs') end
-  if count > 0 and work + n * tl > tonumber(ARGV[7]) then return out(0, 'work') end
+  if t[1] + 1 > tonumber(ARGV[6]) then return out(0, 'jobs') end
+  if t[1] > 0 and t[4] + n * tl > tonumber(ARGV[7]) then return out(0, 'work') end
 end
+if redis.call('HEXISTS', KEYS[2], ARGV[2]) == 1 then drop(t, ARGV[2]) end
 redis.call('ZADD', KEYS[1], ARGV[5], ARGV[2])
 redis.call('HSET', KEYS[2], ARGV[2], ARGV[3] .. ' ' .. ARGV[4])
+save({t[1] + 1, t[2] + n, t[3] + tl, t[4] + n * tl})
 return out(1, 'ok')
 """
 
-# How long the live-worker count used by Retry-After estimates is reused (a SCAN of the
-# keyspace per refused submit would make a flood of refusals costly).
+# How long the live-worker count used by Retry-After estimates is reused (a Redis call
+# per refused submit would add to a flood of refusals).
 WORKERS_CACHE_S = 5.0
 
 
@@ -82,6 +76,7 @@ class Admission:
         self.r = r
         self.settings = settings
         self._admit = r.register_script(_ADMIT)
+        self._release = r.register_script(RELEASE_QUEUED_LUA)
         self._workers: tuple[float, int] = (-math.inf, 0)
 
     def admit(self, job_id: str, n_sites: int, time_limit_s: float, *,
@@ -101,6 +96,7 @@ class Admission:
         if int(ok):
             return
         reason = why.decode() if isinstance(why, bytes) else str(why)
+        limit_hit("queued_jobs" if reason == "jobs" else "queued_work")
         c, w, sn, st = int(count), float(work), float(sum_n), float(sum_tl)
         wait = self.estimate_wait(reason, c, w, sn, st, n_sites * time_limit_s)
         if reason == "jobs":
@@ -115,12 +111,8 @@ class Admission:
 
     def release(self, job_id: str) -> None:
         """Stop counting ``job_id`` (its submit failed after it was admitted)."""
-        zset, sizes = queued_keys()
         with contextlib.suppress(redis.RedisError):
-            p = self.r.pipeline()
-            p.zrem(zset, job_id)
-            p.hdel(sizes, job_id)
-            p.execute()
+            self._release(keys=list(queued_keys()), args=[job_id])
 
     def live_workers(self) -> int:
         at, n = self._workers
@@ -171,6 +163,7 @@ class SyncSlots:
         now = time.monotonic()
         with self._lock:
             if len(self._ends) >= self.size:
+                limit_hit("sync_solves")
                 soonest = min(self._ends.values()) - now
                 raise SyncBusyError(
                     f"{self.size} synchronous solves are running on this server, the most it "

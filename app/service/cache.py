@@ -23,6 +23,7 @@ import redis
 
 from app.core.config import Settings
 from app.service import codec
+from app.service.metrics import CACHE_LOOKUPS
 from app.service.store import as_bytes, heat_key, tri_key
 from dttgf_core.graph import EdgeSet, Heatmap
 
@@ -42,13 +43,15 @@ class RedisStageCache:
             return True
         return int(self.r.info("memory")["used_memory"]) < cap
 
-    def _get(self, key: str) -> dict[str, np.ndarray] | None:
+    def _get(self, key: str, cache: str) -> dict[str, np.ndarray] | None:
         try:
             blob = self.r.get(key)
-            return None if blob is None else codec.unpack(as_bytes(blob))
+            found = None if blob is None else codec.unpack(as_bytes(blob))
         except (redis.RedisError, ValueError) as exc:
             log.warning("cache lookup of %s failed: %s", key, exc)
-            return None
+            found = None
+        CACHE_LOOKUPS.labels(cache=cache, result="miss" if found is None else "hit").inc()
+        return found
 
     def _put(self, key: str, blob: bytes) -> None:
         try:
@@ -58,7 +61,7 @@ class RedisStageCache:
             log.warning("cache write of %s failed: %s", key, exc)
 
     def get_graph(self, key: str, unit: np.ndarray) -> EdgeSet | None:
-        a = self._get(tri_key(key))
+        a = self._get(tri_key(key), "triangulation")
         if a is None:
             return None
         return EdgeSet.from_pairs(unit.shape[0], np.stack([a["u"], a["v"]], axis=1), unit)
@@ -67,7 +70,7 @@ class RedisStageCache:
         self._put(tri_key(key), codec.pack(u=graph.u, v=graph.v))
 
     def get_heatmap(self, key: str, unit: np.ndarray) -> Heatmap | None:
-        a = self._get(heat_key(key))
+        a = self._get(heat_key(key), "heatmap")
         if a is None:
             return None
         edges = EdgeSet.from_pairs(unit.shape[0], np.stack([a["u"], a["v"]], axis=1), unit)

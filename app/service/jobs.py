@@ -36,6 +36,7 @@ from app.service.errors import (
 )
 from app.service.limits import check_client_params, client_maxima, host_only_params
 from app.service.listing import list_jobs
+from app.service.metrics import timed_submit
 from app.service.plans import (
     job_fleet,
     name_site,
@@ -206,8 +207,12 @@ class PlannerService:
 
     # ------------------------------------------------------------ jobs
     def submit(self, req: PlanRequest, *, sync: bool = False) -> JobView:
-        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits)."""
-        return self.view(self._submit(req, sync=sync)[0])
+        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits).
+        The view is the one just written, not read back: one round trip less a submit."""
+        with timed_submit():
+            job_id, _, created_at = self._submit(req, sync=sync)
+        return JobView(job_id=job_id, status="queued", progress=Progress(), error=None,
+                       n_sites=len(req.sites), attempts=0, created_at=created_at)
 
     def solve_now(self, req: PlanRequest) -> PlanResult:
         """Plan synchronously: submit to the sync queue and wait for the result.
@@ -220,12 +225,13 @@ class PlannerService:
         wait_s = run_allowance(params) + self.settings.sync_wait_margin_s
         # A slot of this process's sync_max_concurrent, or a 503 at once (SyncBusyError).
         with self.sync_slots.hold(wait_s):
-            job_id, params = self._submit(req, sync=True, params=params)
+            job_id, params, _ = self._submit(req, sync=True, params=params)
             return self.wait(job_id, wait_s)
 
     def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any] | None = None
-                ) -> tuple[str, dict[str, Any]]:
-        """Validate (unless ``params`` are given), admit and queue."""
+                ) -> tuple[str, dict[str, Any], float]:
+        """Validate (unless ``params`` are given), admit and queue; the job id, its
+        parameters and its ``created_at``."""
         if params is None:
             params = self.validate(req, sync=sync)
         job_id = uuid.uuid4().hex
@@ -263,7 +269,7 @@ class PlannerService:
             if not sync:
                 self.admission.release(job_id)
             raise self._store_error(exc) from None
-        return job_id, params
+        return job_id, params, now
 
     def max_job_age_s(self) -> float:
         """The longest a job's hash lives after its submit: queued and running under

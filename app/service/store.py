@@ -11,7 +11,9 @@ the set ``dttgf:running`` and hold a lease key renewed by their worker; queued (
 jobs are in ``dttgf:queued`` (a sorted set, score: when their queued TTL ends) and
 ``dttgf:queued:jobs`` (a hash, ``"<n_sites> <time_limit_s>"`` each), the admission
 control's view of the queue (:mod:`app.service.admission`);
-workers announce themselves with ``dttgf:worker:<name>`` keys. The stage
+live workers are members of the sorted set ``dttgf:workers`` (score: when their last
+heartbeat expires, in Redis's clock), so finding them is O(workers), never a SCAN of the
+keyspace. The stage
 caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
 """
 
@@ -43,6 +45,8 @@ JOBS = "dttgf:jobs"
 # Queued async jobs: member job id, score the time its queued TTL ends; and their sizes.
 QUEUED = "dttgf:queued"
 QUEUED_JOBS = "dttgf:queued:jobs"
+# Their count and sums (count, n, tl, work), kept beside them by the same scripts.
+QUEUED_TOTALS = "dttgf:queued:totals"
 
 # A job id is what submit makes (uuid4().hex); anything else is unknown without asking Redis.
 JOB_ID = re.compile(r"[0-9a-f]{32}")
@@ -62,10 +66,11 @@ def jobs_key() -> str:
     return JOBS
 
 
-def queued_keys() -> tuple[str, str]:
+def queued_keys() -> tuple[str, str, str]:
     """The sorted set and hash of the queued jobs that admission control counts
-    (:mod:`app.service.admission`), one set for the whole service."""
-    return QUEUED, QUEUED_JOBS
+    (:mod:`app.service.admission`), and the hash of their totals; one set for the whole
+    service."""
+    return QUEUED, QUEUED_JOBS, QUEUED_TOTALS
 
 
 def job_key(job_id: str) -> str:
@@ -89,12 +94,33 @@ def lease_key(job_id: str) -> str:
     return f"dttgf:job:{job_id}:lease"
 
 
-def worker_key(name: str) -> str:
-    return f"dttgf:worker:{name}"
+# Live workers: member the worker's name, score the Redis time (s) its last heartbeat
+# expires at. Scores are the server's clock, so hosts with skewed clocks agree.
+WORKERS = "dttgf:workers"
+
+_BEAT = """
+local t = redis.call('TIME')
+redis.call('ZADD', KEYS[1], (t[1] + t[2] / 1e6) + tonumber(ARGV[2]), ARGV[1])
+return 1
+"""
+
+# Drop the members whose heartbeat expired, then list the rest: O(log n + changes).
+_ALIVE = """
+local t = redis.call('TIME')
+local now = t[1] + t[2] / 1e6
+redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', '(' .. now)
+return redis.call('ZRANGE', KEYS[1], 0, -1)
+"""
 
 
-# SCAN pattern of every worker's announcement key.
-WORKER_KEYS = worker_key("*")
+def beat(r: redis.Redis, name: str, ttl_s: float) -> None:
+    """Announce worker ``name`` as alive for the next ``ttl_s`` seconds."""
+    r.eval(_BEAT, 1, WORKERS, name, repr(float(ttl_s)))
+
+
+def forget_worker(r: redis.Redis, name: str) -> None:
+    """Take worker ``name`` out of the live workers at once (it is stopping)."""
+    r.zrem(WORKERS, name)
 
 
 def tri_key(digest: str) -> str:
@@ -259,12 +285,66 @@ return 1
 """
 
 
+# The queued jobs' totals (count, sites, time limits, work) are kept in a hash beside the
+# members and changed only in the same script step as the members they count, so a
+# submit reads them in O(1) instead of summing every queued job (that sum cost 1.5 ms of
+# Redis time a submit at 1,000 queued jobs, 14 ms at 20,000: docs/decisions.md §23). A
+# count that disagrees with the sizes hash's HLEN (a member written or removed outside
+# these scripts) makes the script sum the members again, once.
+QUEUED_TOTALS_LUA = """
+local function totals()
+  local t = redis.call('HMGET', KEYS[3], 'count', 'n', 'tl', 'work')
+  local c = tonumber(t[1])
+  if c == nil or c ~= redis.call('HLEN', KEYS[2]) then
+    local count, sum_n, sum_tl, work = 0, 0, 0, 0
+    for _, v in ipairs(redis.call('HVALS', KEYS[2])) do
+      local a, b = string.match(v, '(%S+) (%S+)')
+      a = tonumber(a)
+      b = tonumber(b)
+      count = count + 1
+      sum_n = sum_n + a
+      sum_tl = sum_tl + b
+      work = work + a * b
+    end
+    return {count, sum_n, sum_tl, work}
+  end
+  return {c, tonumber(t[2]), tonumber(t[3]), tonumber(t[4])}
+end
+local function save(t)
+  if t[1] <= 0 then t = {0, 0, 0, 0} end
+  redis.call('HSET', KEYS[3], 'count', t[1], 'n', string.format('%.17g', t[2]),
+             'tl', string.format('%.17g', t[3]), 'work', string.format('%.17g', t[4]))
+  return t
+end
+local function drop(t, id)
+  local v = redis.call('HGET', KEYS[2], id)
+  redis.call('ZREM', KEYS[1], id)
+  if v then
+    redis.call('HDEL', KEYS[2], id)
+    local a, b = string.match(v, '(%S+) (%S+)')
+    a = tonumber(a)
+    b = tonumber(b)
+    t[1] = t[1] - 1
+    t[2] = t[2] - a
+    t[3] = t[3] - b
+    t[4] = t[4] - a * b
+  end
+end
+"""
+
+# KEYS: queued_keys(); ARGV: the job id. Takes it out of the queued jobs and their totals.
+RELEASE_QUEUED_LUA = QUEUED_TOTALS_LUA + """
+local t = totals()
+drop(t, ARGV[1])
+save(t)
+return 1
+"""
+
+
 def release_queued(p: redis.client.Pipeline, job_id: str) -> None:
-    """Take ``job_id`` out of the admission control's queued jobs (in pipeline ``p``):
-    when it starts, ends, or is cancelled. Idempotent."""
-    zset, sizes = queued_keys()
-    p.zrem(zset, job_id)
-    p.hdel(sizes, job_id)
+    """Take ``job_id`` out of the admission control's queued jobs and their totals (in
+    pipeline ``p``): when it starts, ends, or is cancelled. Idempotent."""
+    p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id], client=p)
 
 
 def _flat(fields: Mapping[FieldT, EncodableT]) -> list[EncodableT]:
@@ -357,5 +437,6 @@ class JobStore:
 
 
 def workers_alive(r: redis.Redis) -> list[str]:
-    prefix = len(worker_key(""))
-    return [k.decode()[prefix:] for k in r.scan_iter(WORKER_KEYS, count=100)]
+    """The names of the workers whose heartbeat has not expired (those that have are
+    removed on the way): O(workers), whatever the size of the keyspace."""
+    return sorted(as_text(m) for m in r.eval(_ALIVE, 1, WORKERS))

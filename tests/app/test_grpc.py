@@ -21,7 +21,7 @@ from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import SERVICE_NAME, build_server
-from app.service.store import worker_key
+from app.service.store import beat
 from tests.app.conftest import (
     ENV,
     WorkerPool,
@@ -284,7 +284,7 @@ def test_health_and_unavailable_when_redis_down(tmp_path: Path) -> None:
         except redis.ConnectionError:
             time.sleep(0.05)
     # Pretend a worker is alive on this private Redis.
-    r.set(worker_key("fake"), "1", ex=300)
+    beat(r, "fake", 300)
     settings = make_settings(redis_url=f"redis://127.0.0.1:{port}/0", redis_socket_timeout_s=1)
     server, gport, rep = build_server(settings, port=0, host="127.0.0.1")
     rep.interval = 0.2

@@ -136,7 +136,7 @@ def test_concurrent_submits_never_pass_the_cap(redis_client: redis.Redis,
 def test_the_queued_view_cannot_drift(redis_client: redis.Redis, empty_queue: None) -> None:
     s = make_settings(queue_name="dttgf-test-limits-view", max_queued_jobs=1)
     adm = Admission(redis_client, s)
-    zset, sizes = queued_keys()
+    zset, sizes, _ = queued_keys()
     # A job whose queued TTL ended (RQ dropped it) no longer counts, whatever was missed.
     redis_client.zadd(zset, {"stale": time.time() - 1})
     redis_client.hset(sizes, "stale", "100 10.0")

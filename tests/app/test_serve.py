@@ -22,12 +22,14 @@ from tests.app.conftest import free_port, listening_addresses, redis_server_bina
 class Serve:
     """A real ``dttgf serve`` (embedded Redis in ``data_dir``) with its stderr collected."""
 
-    def __init__(self, data_dir: Path, workers: int = 1, grpc: bool = True) -> None:
+    def __init__(self, data_dir: Path, workers: int = 1, grpc: bool = True,
+                 args: tuple[str, ...] = (), env: dict[str, str] | None = None) -> None:
         self.port = free_port()
         # No DTTGF_* from the caller: serve starts its own Redis and picks its ports.
-        env = {k: v for k, v in os.environ.items() if not k.startswith("DTTGF_")}
+        env = {**{k: v for k, v in os.environ.items() if not k.startswith("DTTGF_")},
+               **(env or {})}
         cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
-               "--workers", str(workers), "--data-dir", str(data_dir)]
+               "--workers", str(workers), "--data-dir", str(data_dir), *args]
         self.grpc_port = free_port() if grpc else None
         cmd += ["--grpc-port", str(self.grpc_port)] if grpc else []
         self.p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
@@ -77,6 +79,17 @@ class Serve:
         if self.p.poll() is None:
             self.p.send_signal(signal.SIGINT)
             self.p.wait(timeout=60)
+
+
+def proc_children(ppid: int) -> list[int]:
+    """PIDs of the children of ``ppid``."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            with contextlib.suppress(OSError, IndexError, ValueError):
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == ppid:
+                    out.append(int(d.name))
+    return sorted(out)
 
 
 def _get(url: str) -> dict:
@@ -235,3 +248,107 @@ def test_serve_restarts_its_redis_and_the_service_comes_back(tmp_path: Path) -> 
         assert srv.children("-m workers") == [worker], "the worker was restarted"
     finally:
         srv.stop()
+
+
+def _metric(text: str, series: str) -> float:
+    """The value of ``series`` (name and labels, as exposed) in a /metrics text; 0 if absent."""
+    for line in text.splitlines():
+        if line.startswith(series + " "):
+            return float(line.rsplit(" ", 1)[1])
+    return 0.0
+
+
+def _scrape(base: str) -> str:
+    with urllib.request.urlopen(base + "/metrics", timeout=10) as resp:
+        return str(resp.read().decode())
+
+
+def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: Path
+                                                                     ) -> None:
+    """``--api-workers 2``: two API processes behind serve's port, whose metrics (and the
+    worker's and gRPC server's) are summed by /metrics of either, from the multiprocess
+    directory serve empties on start. A killed API process is replaced and its counts
+    stay in the sums. The JSON log has an access line with the request and job ids, and
+    neither the sites' coordinates nor the Authorization header."""
+    import grpc
+
+    from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
+    from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
+
+    redis_server_binary()
+    metrics_dir = tmp_path / "metrics"
+    metrics_dir.mkdir()
+    (metrics_dir / "counter_999999.db").write_bytes(b"left over from an earlier run")
+    srv = Serve(tmp_path / "state", args=("--api-workers", "2"),
+                env={"PROMETHEUS_MULTIPROC_DIR": str(metrics_dir)})
+    try:
+        srv.wait_line("dttgf: ready after")
+        assert "2 API process(es)" in srv.text()
+        assert not (metrics_dir / "counter_999999.db").exists()
+        (master,) = srv.children("uvicorn")
+        deadline = time.monotonic() + 60
+        while len(proc_children(master)) < 2:
+            assert time.monotonic() < deadline, srv.text()
+            time.sleep(0.2)
+        apis = proc_children(master)
+        assert len(apis) == 2
+        sites = [{"x": 123456.789 + i, "y": float((i * 53) % 97)} for i in range(30)]
+        req = urllib.request.Request(
+            srv.base + "/v1/jobs", method="POST",
+            data=json.dumps({"sites": sites, "time_limit_s": 0.3}).encode(),
+            headers={"content-type": "application/json", "x-request-id": "serve-req-1",
+                     "authorization": "Bearer serve-s3cr3t"})
+        with urllib.request.urlopen(req, timeout=10) as resp:
+            job = json.load(resp)["job_id"]
+            assert resp.headers["x-request-id"] == "serve-req-1"
+        deadline = time.monotonic() + 120
+        while _get(f"{srv.base}/v1/jobs/{job}")["status"] != "succeeded":
+            assert time.monotonic() < deadline, srv.text()
+            time.sleep(0.1)
+        assert srv.grpc_port is not None
+        with grpc.insecure_channel(f"127.0.0.1:{srv.grpc_port}") as ch:
+            pb_grpc.RoutePlannerStub(ch).GetJob(pb.JobRef(job_id=job), timeout=10)
+        for _ in range(40):  # new connections: the kernel spreads them over both processes
+            _get(f"{srv.base}/v1/jobs/{job}")
+        # Both API processes, the worker and the gRPC server wrote their values.
+        writers = {int(f.stem.rsplit("_", 1)[1]) for f in metrics_dir.glob("*.db")}
+        assert set(apis) <= writers, (apis, writers)
+        text = _scrape(srv.base)
+        gets = 'dttgf_http_requests_total{method="GET",route="/v1/jobs/{job_id}",status="200"}'
+        assert _metric(text, gets) >= 41
+        assert _metric(text, 'dttgf_http_requests_total{method="POST",route="/v1/jobs",'
+                             'status="202"}') == 1
+        assert _metric(text, 'dttgf_jobs_ended_total{status="succeeded"}') == 1
+        assert _metric(text, 'dttgf_stage_duration_seconds_count{stage="decode"}') == 1
+        assert _metric(text, 'dttgf_cache_lookups_total{cache="triangulation",'
+                             'result="miss"}') == 1
+        assert _metric(text, 'dttgf_grpc_requests_total{code="OK",'
+                             'method="/dttgf.v1.RoutePlanner/GetJob"}') == 1
+        assert _metric(text, "dttgf_workers") == 1
+
+        os.kill(apis[0], signal.SIGKILL)
+        deadline = time.monotonic() + 60
+        while True:
+            now = proc_children(master)
+            if len(now) == 2 and apis[0] not in now:
+                break
+            assert time.monotonic() < deadline, f"the API process was not replaced: {now}"
+            time.sleep(0.2)
+        deadline = time.monotonic() + 30
+        while True:
+            with contextlib.suppress(OSError):
+                again = _scrape(srv.base)
+                break
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        # The dead process's counts stay: its file is still summed.
+        assert _metric(again, gets) >= _metric(text, gets)
+        assert srv.children("uvicorn") == [master], "serve restarted the whole API"
+    finally:
+        srv.stop()
+    log = srv.text()
+    lines = [json.loads(x) for x in log.splitlines() if x.startswith("{")]
+    [submit] = [x for x in lines if x.get("request_id") == "serve-req-1"]
+    assert submit["logger"] == "dttgf.access" and submit["job_id"] == job
+    assert submit["status"] == 202 and submit["route"] == "/v1/jobs"
+    assert "123456.789" not in log and "s3cr3t" not in log and "Bearer" not in log

@@ -24,6 +24,7 @@ import redis
 import yaml
 
 from app.core.config import Settings
+from app.service.store import beat, forget_worker
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
@@ -217,10 +218,9 @@ def private_redis(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         proc.wait(timeout=10)
 
 
-# A heartbeat under the key a worker announces itself with: gRPC health reports
-# SERVING only while a worker is alive, and a real worker would compile every
-# kernel first.
-WORKER_KEY = "dttgf:worker:healthcheck-test"
+# A heartbeat under the name of a worker: gRPC health reports SERVING only while a
+# worker is alive, and a real worker would compile every kernel first.
+WORKER_NAME = "healthcheck-test"
 
 
 def _api(url: str) -> Iterator[dict[str, str]]:
@@ -237,18 +237,18 @@ def _grpc(url: str) -> Iterator[dict[str, str]]:
     env = {"DTTGF_REDIS_URL": url, "DTTGF_GRPC_PORT": str(port)}
     assert _healthcheck("grpc", env).returncode == 1, "healthy with no gRPC server"
     r = redis.Redis.from_url(url)
-    r.delete(WORKER_KEY)
+    forget_worker(r, WORKER_NAME)
     with _serving([sys.executable, "-m", "app.grpc"], env, port):
         # NOT_SERVING must read as unhealthy, not merely as "the server answered".
         assert _healthcheck("grpc", env).returncode == 1, "SERVING without a worker"
-        r.set(WORKER_KEY, "1", ex=120)
+        beat(r, WORKER_NAME, 120)
         deadline = time.monotonic() + 30
         # The server re-reads readiness on its health reporter's interval, not per call.
         while _healthcheck("grpc", env).returncode != 0:
             assert time.monotonic() < deadline, "gRPC health never became SERVING"
             time.sleep(0.5)
         yield env
-    r.delete(WORKER_KEY)
+    forget_worker(r, WORKER_NAME)
 
 
 def _worker(url: str) -> Iterator[dict[str, str]]:
@@ -258,12 +258,13 @@ def _worker(url: str) -> Iterator[dict[str, str]]:
     env = {"DTTGF_REDIS_URL": url}
     r = redis.Redis.from_url(url)
     # Another host's worker does not make this one healthy; this host's does.
-    r.set("dttgf:worker:some-other-host-1-abc", "1", ex=60)
+    beat(r, "some-other-host-1-abc", 60)
     assert _healthcheck("worker", env).returncode == 1, "healthy with no worker of its own"
-    key = f"dttgf:worker:{socket.gethostname()}-4242-abcdef"
-    r.set(key, "1", ex=60)
+    name = f"{socket.gethostname()}-4242-abcdef"
+    beat(r, name, 60)
     yield env
-    r.delete(key, "dttgf:worker:some-other-host-1-abc")
+    forget_worker(r, name)
+    forget_worker(r, "some-other-host-1-abc")
 
 
 UP = {"api": _api, "grpc": _grpc, "worker": _worker}

@@ -132,6 +132,6 @@ def test_failures_tell_clients_only_what_is_meant_for_them() -> None:
     assert lost is not None and lost.message == "the job's sites expired before it ran"
     view = svc.view(cancelled)
     assert view.status == "cancelled" and view.started_at is None
-    zset, sizes = queued_keys()
+    zset, sizes, _ = queued_keys()
     for job_id in (ok, bug, gone, cancelled):
         assert not r.hexists(sizes, job_id) and r.zscore(zset, job_id) is None

@@ -127,9 +127,9 @@ class Serve:
     def _worker_keys(self) -> set[bytes | str]:
         import redis
 
-        from app.service.store import WORKER_KEYS
+        from app.service.store import workers_alive
 
-        return set(redis.Redis.from_url(self.redis_url).keys(WORKER_KEYS))
+        return set(workers_alive(redis.Redis.from_url(self.redis_url)))
 
     def start(self, timeout: float = 600.0) -> Serve:
         before = self._worker_keys()

@@ -1,0 +1,284 @@
+"""Operations (issue 19, part B): metrics, request ids and logs, gzip, worker liveness and
+the admission totals, against the real Redis (multiprocess metrics and several API
+processes are in test_serve.py)."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import time
+
+import grpc
+import pytest
+import redis
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from prometheus_client import REGISTRY
+
+from app.api.main import create_app
+from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
+from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
+from app.grpc.server import build_server
+from app.service.admission import Admission
+from app.service.store import (
+    RELEASE_QUEUED_LUA,
+    as_text,
+    beat,
+    forget_worker,
+    queued_keys,
+    workers_alive,
+)
+from tests.app.conftest import WorkerPool, make_settings
+
+SITES = [{"x": 0.0, "y": 0.0}, {"x": 900.0, "y": 0.0}, {"x": 900.0, "y": 700.0}]
+
+
+def sample(name: str, **labels: str) -> float:
+    """This process's value of one series (0 when it has none yet)."""
+    return REGISTRY.get_sample_value(name, labels) or 0.0
+
+
+def scraped(text: str, name: str, **labels: str) -> float:
+    """The value of one series in a /metrics exposition."""
+    want = ",".join(f'{k}="{v}"' for k, v in sorted(labels.items()))
+    for line in text.splitlines():
+        if line.startswith("#") or " " not in line:
+            continue
+        series, value = line.rsplit(" ", 1)
+        m = re.fullmatch(r"([^{]+)(?:\{(.*)\})?", series)
+        if m is None or m.group(1) != name:
+            continue
+        got = ",".join(sorted((m.group(2) or "").split(","))) if m.group(2) else ""
+        if got == want:
+            return float(value)
+    raise AssertionError(f"no {name}{{{want}}} in /metrics")
+
+
+# ------------------------------------------------------------------ metrics
+def test_metrics_count_requests_by_route_template_and_status(redis_client: redis.Redis
+                                                             ) -> None:
+    s = make_settings(queue_name="dttgf-test-ops-metrics")
+    with TestClient(create_app(s)) as c:
+        before = c.get("/metrics").text
+        job = c.post("/v1/jobs", json={"sites": SITES}).json()["job_id"]
+        assert c.get(f"/v1/jobs/{job}").status_code == 200
+        assert c.get(f"/v1/jobs/{'0' * 32}").status_code == 404
+        assert c.get("/no/such/route").status_code == 404
+        resp = c.get("/metrics")
+        assert resp.status_code == 200
+        assert resp.headers["content-type"].startswith("text/plain")
+        after = resp.text
+
+    def delta(name: str, **labels: str) -> float:
+        try:
+            old = scraped(before, name, **labels)
+        except AssertionError:
+            old = 0.0
+        return scraped(after, name, **labels) - old
+
+    assert delta("dttgf_http_requests_total", method="POST", route="/v1/jobs",
+                 status="202") == 1
+    # Templates, not paths: one series for every job id, one for paths no route matches.
+    assert delta("dttgf_http_requests_total", method="GET", route="/v1/jobs/{job_id}",
+                 status="200") == 1
+    assert delta("dttgf_http_requests_total", method="GET", route="/v1/jobs/{job_id}",
+                 status="404") == 1
+    assert delta("dttgf_http_requests_total", method="GET", route="unmatched",
+                 status="404") == 1
+    assert job not in after
+    assert delta("dttgf_submit_duration_seconds_count", outcome="ok") == 1
+    assert delta("dttgf_http_request_duration_seconds_count", method="POST",
+                 route="/v1/jobs") == 1
+    # Read from Redis at scrape time: the job just queued is counted.
+    assert scraped(after, "dttgf_jobs", status="queued") >= 1
+    assert scraped(after, "dttgf_queue_depth", queue="dttgf-test-ops-metrics") >= 1
+    assert scraped(after, "dttgf_redis_up") == 1
+    assert scraped(after, "dttgf_workers") == len(workers_alive(redis_client))
+
+
+def test_a_refused_submit_counts_as_a_limit_hit(redis_client: redis.Redis) -> None:
+    redis_client.delete(*queued_keys())
+    s = make_settings(queue_name="dttgf-test-ops-limits", max_queued_jobs=1)
+    hits = sample("dttgf_limits_hit_total", limit="queued_jobs")
+    refused = sample("dttgf_submit_duration_seconds_count", outcome="QueueFullError")
+    try:
+        with TestClient(create_app(s)) as c:
+            assert c.post("/v1/jobs", json={"sites": SITES}).status_code == 202
+            assert c.post("/v1/jobs", json={"sites": SITES}).status_code == 503
+            assert c.post("/v1/jobs", json={"sites": SITES}).status_code == 503
+    finally:
+        redis_client.delete(*queued_keys())
+    assert sample("dttgf_limits_hit_total", limit="queued_jobs") == hits + 2
+    assert sample("dttgf_submit_duration_seconds_count",
+                  outcome="QueueFullError") == refused + 2
+
+
+def test_grpc_calls_are_counted_with_their_code_and_answer_a_request_id(
+        redis_client: redis.Redis) -> None:
+    server, port, reporter = build_server(make_settings(queue_name="dttgf-test-ops-grpc"),
+                                          port=0, host="127.0.0.1")
+    ok = sample("dttgf_grpc_requests_total", method="/dttgf.v1.RoutePlanner/SubmitJob",
+                code="OK")
+    missing = sample("dttgf_grpc_requests_total", method="/dttgf.v1.RoutePlanner/GetJob",
+                     code="NOT_FOUND")
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+            stub = pb_grpc.RoutePlannerStub(ch)
+            req = pb.PlanRequest(sites=[pb.Site(x=s["x"], y=s["y"]) for s in SITES])
+            _, call = stub.SubmitJob.with_call(req, metadata=(("x-request-id", "grpc-req-1"),))
+            assert ("x-request-id", "grpc-req-1") in tuple(call.initial_metadata())
+            with pytest.raises(grpc.RpcError) as err:
+                stub.GetJob(pb.JobRef(job_id="0" * 32))
+            assert err.value.code() == grpc.StatusCode.NOT_FOUND
+    finally:
+        reporter.stop_event.set()
+        server.stop(grace=None)
+    assert sample("dttgf_grpc_requests_total", method="/dttgf.v1.RoutePlanner/SubmitJob",
+                  code="OK") == ok + 1
+    assert sample("dttgf_grpc_requests_total", method="/dttgf.v1.RoutePlanner/GetJob",
+                  code="NOT_FOUND") == missing + 1
+    assert sample("dttgf_grpc_request_duration_seconds_count",
+                  method="/dttgf.v1.RoutePlanner/SubmitJob") >= 1
+
+
+# ------------------------------------------------------------------ request ids and logs
+def test_request_ids_are_kept_when_tame_and_made_otherwise(client: TestClient) -> None:
+    assert client.get("/healthz", headers={"X-Request-ID": "abc-123"}).headers[
+        "x-request-id"] == "abc-123"
+    made = client.get("/healthz").headers["x-request-id"]
+    assert re.fullmatch(r"[0-9a-f]{32}", made)
+    # Anything that could forge a log line or a header is replaced.
+    bad = client.get("/healthz", headers={"X-Request-ID": 'x" {"level": "ERROR"'})
+    assert re.fullmatch(r"[0-9a-f]{32}", bad.headers["x-request-id"])
+    assert client.get("/healthz").headers["x-request-id"] != made
+
+
+def test_json_log_lines_carry_the_request_and_job_ids_and_no_coordinates_or_keys(
+        redis_client: redis.Redis, capfd: pytest.CaptureFixture[str]) -> None:
+    s = make_settings(queue_name="dttgf-test-ops-logs", log_format="json")
+    secret = "Bearer s3cr3t-token-never-logged"
+    sites = [{"x": 123456.789, "y": 4321.5}, {"x": 1.25, "y": 98765.4321},
+             {"x": 5.5, "y": 6.5}]
+    with TestClient(create_app(s)) as c:
+        capfd.readouterr()
+        resp = c.post("/v1/jobs", json={"sites": sites},
+                      headers={"X-Request-ID": "req-logs-1", "Authorization": secret})
+        assert resp.status_code == 202
+        job = resp.json()["job_id"]
+        bad = c.post("/v1/jobs", json={"sites": [*sites, {"x": 1e300, "y": 2}]},
+                     headers={"X-Request-ID": "req-logs-2", "Authorization": secret})
+        assert bad.status_code == 422
+        err = capfd.readouterr().err
+    lines = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
+    access = [x for x in lines if x["logger"] == "dttgf.access"]
+    [submit] = [x for x in access if x["request_id"] == "req-logs-1"]
+    assert submit["job_id"] == job and submit["status"] == 202
+    assert submit["method"] == "POST" and submit["route"] == "/v1/jobs"
+    assert submit["duration_ms"] > 0 and submit["level"] == "INFO"
+    [refused] = [x for x in access if x["request_id"] == "req-logs-2"]
+    assert refused["status"] == 422 and refused["job_id"] is None
+    for text in ("123456.789", "98765.4321", "4321.5", "s3cr3t", "Bearer", "1e+300"):
+        assert text not in err
+
+
+def test_text_logs_name_the_ids_too(redis_client: redis.Redis,
+                                    capfd: pytest.CaptureFixture[str]) -> None:
+    with TestClient(create_app(make_settings(log_format="text"))) as c:
+        capfd.readouterr()
+        c.get(f"/v1/jobs/{'0' * 32}", headers={"X-Request-ID": "req-text-1"})
+        err = capfd.readouterr().err
+    [line] = [x for x in err.splitlines() if "req-text-1" in x]
+    assert "dttgf.access GET /v1/jobs/{job_id} 404" in line
+    assert f"[request_id=req-text-1 job_id={'0' * 32}]" in line
+
+
+# ------------------------------------------------------------------ gzip
+def test_large_responses_are_gzipped_small_ones_are_not(client: TestClient) -> None:
+    big = client.get("/v1/solvers", headers={"Accept-Encoding": "gzip"})
+    assert big.status_code == 200 and big.headers.get("content-encoding") == "gzip"
+    assert int(big.headers["content-length"]) < len(big.content)  # decoded by httpx
+    assert big.json()["solvers"]
+    small = client.get("/healthz", headers={"Accept-Encoding": "gzip"})
+    assert "content-encoding" not in small.headers and small.json() == {"status": "ok"}
+    # Only for clients that ask.
+    plain = client.get("/v1/solvers", headers={"Accept-Encoding": "identity"})
+    assert "content-encoding" not in plain.headers
+    assert plain.json() == big.json()
+
+
+def test_gzip_can_be_turned_off(redis_client: redis.Redis) -> None:
+    with TestClient(create_app(make_settings(gzip_min_bytes=0))) as c:
+        resp = c.get("/v1/solvers", headers={"Accept-Encoding": "gzip"})
+        assert "content-encoding" not in resp.headers
+
+
+# ------------------------------------------------------------------ worker liveness
+def test_a_worker_drops_out_of_the_live_set_after_its_ttl(redis_client: redis.Redis) -> None:
+    beat(redis_client, "ops-test-short", 0.5)
+    beat(redis_client, "ops-test-long", 60)
+    assert {"ops-test-short", "ops-test-long"} <= set(workers_alive(redis_client))
+    time.sleep(0.8)
+    alive = set(workers_alive(redis_client))
+    assert "ops-test-short" not in alive and "ops-test-long" in alive
+    # Pruned, not only hidden: the set holds live workers only.
+    assert redis_client.zscore("dttgf:workers", "ops-test-short") is None
+    forget_worker(redis_client, "ops-test-long")
+    assert "ops-test-long" not in workers_alive(redis_client)
+
+
+def test_a_killed_worker_drops_out_after_its_ttl(redis_client: redis.Redis) -> None:
+    pool = WorkerPool(redis_client)
+    before = set(workers_alive(redis_client))
+    proc = pool.start()
+    try:
+        [name] = set(workers_alive(redis_client)) - before
+        assert f"-{proc.pid}-" in name
+        proc.send_signal(signal.SIGKILL)  # no clean stop: its beats just end
+        proc.wait(timeout=10)
+        killed = time.monotonic()
+        assert name in workers_alive(redis_client)  # its last beat has not lapsed yet
+        while name in workers_alive(redis_client):
+            # Heartbeat TTL: max(3 s, lease_ttl_s = 2 s in the tests), plus a margin.
+            assert time.monotonic() - killed < 6, "a dead worker stayed in the live set"
+            time.sleep(0.1)
+    finally:
+        pool.stop()
+
+
+# ------------------------------------------------------------------ admission totals
+_SIZES = st.tuples(st.integers(1, 100_000), st.sampled_from([0.5, 1.0, 2.0, 10.0, 3600.0]))
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=st.lists(st.tuples(st.booleans(), st.integers(0, 7), _SIZES), max_size=30))
+def test_the_queued_totals_match_the_members(redis_client: redis.Redis,
+                                             ops: list[tuple[bool, int, tuple[int, float]]]
+                                             ) -> None:
+    """Admitting (forced) and releasing jobs in any order, re-admitting one already
+    queued or releasing one that is not: the O(1) totals equal the sums over the members."""
+    redis_client.delete(*queued_keys())
+    s = make_settings(max_queued_jobs=1_000_000)
+    adm = Admission(redis_client, s)
+    release = redis_client.register_script(RELEASE_QUEUED_LUA)
+    for add, k, (n, tl) in ops:
+        job = f"{k:032x}"
+        if add:
+            adm.admit(job, n, tl, force=True)
+        else:
+            release(keys=list(queued_keys()), args=[job])
+    zset, sizes, totals = queued_keys()
+    members = {as_text(k): as_text(v).split() for k, v in redis_client.hgetall(sizes).items()}
+    assert set(members) == {as_text(m) for m in redis_client.zrange(zset, 0, -1)}  # type: ignore[arg-type]
+    got = {as_text(k): float(v) for k, v in redis_client.hgetall(totals).items()}
+    want_n = sum(int(a) for a, _ in members.values())
+    want_tl = sum(float(b) for _, b in members.values())
+    want_work = sum(int(a) * float(b) for a, b in members.values())
+    if ops:
+        assert got["count"] == len(members)
+        assert got["n"] == want_n
+        assert got["tl"] == pytest.approx(want_tl)
+        assert got["work"] == pytest.approx(want_work)
+    redis_client.delete(*queued_keys())
