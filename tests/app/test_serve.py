@@ -81,15 +81,22 @@ class Serve:
             self.p.wait(timeout=60)
 
 
-def proc_children(ppid: int) -> list[int]:
-    """PIDs of the children of ``ppid``."""
+def proc_children(ppid: int, needle: str = "") -> list[int]:
+    """PIDs of the children of ``ppid`` whose command line contains ``needle``."""
     out = []
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             with contextlib.suppress(OSError, IndexError, ValueError):
-                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == ppid:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == ppid \
+                        and needle in cmd:
                     out.append(int(d.name))
     return sorted(out)
+
+
+def api_processes(master: int) -> list[int]:
+    """The API processes uvicorn's supervisor ``master`` runs (not its resource tracker)."""
+    return proc_children(master, "spawn_main")
 
 
 def _get(url: str) -> dict:
@@ -287,10 +294,10 @@ def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: 
         assert not (metrics_dir / "counter_999999.db").exists()
         (master,) = srv.children("uvicorn")
         deadline = time.monotonic() + 60
-        while len(proc_children(master)) < 2:
+        while len(api_processes(master)) < 2:
             assert time.monotonic() < deadline, srv.text()
             time.sleep(0.2)
-        apis = proc_children(master)
+        apis = api_processes(master)
         assert len(apis) == 2
         sites = [{"x": 123456.789 + i, "y": float((i * 53) % 97)} for i in range(30)]
         req = urllib.request.Request(
@@ -329,7 +336,7 @@ def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: 
         os.kill(apis[0], signal.SIGKILL)
         deadline = time.monotonic() + 60
         while True:
-            now = proc_children(master)
+            now = api_processes(master)
             if len(now) == 2 and apis[0] not in now:
                 break
             assert time.monotonic() < deadline, f"the API process was not replaced: {now}"
