@@ -36,6 +36,7 @@ import numpy as np
 import redis
 
 from benchmarks.serve_harness import ROOT, free_port
+from benchmarks.soak import git_commit, machine
 
 
 def sites(n: int, seed: int) -> list[dict[str, float]]:
@@ -78,7 +79,8 @@ def parse_wrk(out: str) -> dict[str, Any]:
 
 
 def loadavg() -> str:
-    return Path("/proc/loadavg").read_text().split(" ", 3)[:3].__repr__()
+    """The 1, 5 and 15 minute load averages."""
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -138,8 +140,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             except subprocess.TimeoutExpired:
                 serve.kill()
             r.flushdb()
-    return {"code": str(code), "api_workers": args.api_workers or 1, "sites": args.sites,
-            "seconds": args.seconds, "rows": rows}
+    return {"label": args.label or git_commit(), "code": str(code),
+            "api_workers": args.api_workers or 1, "sites": args.sites,
+            "seconds": args.seconds, "machine": machine(),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "rows": rows}
 
 
 def main() -> None:
@@ -151,9 +155,12 @@ def main() -> None:
     ap.add_argument("--sites", type=int, default=50)
     ap.add_argument("--api-workers", type=int, default=None)
     ap.add_argument("--code", default=None, help="run the service from this checkout")
+    ap.add_argument("--label", default=None, help="what --code is (default: this commit)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     rep = run(args)
+    print(f"{rep['label']}, {rep['api_workers']} API process(es), {rep['machine']}, "
+          f"{rep['date']}")
     if args.out:
         Path(args.out).write_text(json.dumps(rep, indent=1))
 

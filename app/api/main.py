@@ -194,7 +194,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_min_bytes,
                            compresslevel=5)
     # Outermost: it sees the final status and the matched route of every request.
-    app.add_middleware(Observe, access_log=settings.access_log)
+    app.add_middleware(Observe, access_log=settings.access_log, mounts=tuple(
+        r.path for r in app.router.routes if isinstance(r, Mount)))
 
     @app.exception_handler(DTTGFError)
     async def _dttgf_error(request: Request, exc: DTTGFError) -> JSONResponse:

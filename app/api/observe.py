@@ -25,21 +25,29 @@ _LOCATION = b"/v1/jobs/"
 _QUIET = frozenset({"/healthz", "/readyz", "/metrics"})
 
 
-def route_template(scope: Scope) -> str:
-    """The path template of the route that served ``scope`` (``unmatched``: none)."""
+def route_template(scope: Scope, mounts: tuple[str, ...] = ()) -> str:
+    """The path template of the route that served ``scope``: a mounted app's files are
+    ``<mount>/{path}`` (FastAPI does not name a mount in the scope), ``unmatched`` when no
+    route matched."""
     route = scope.get("route")
     path = getattr(route, "path", None)
-    if not isinstance(path, str):
-        return "unmatched"
-    return path or "/"
+    if isinstance(path, str):
+        return path or "/"
+    req = scope.get("path", "")
+    for m in mounts:
+        if req.startswith(m + "/"):
+            return m + "/{path}"
+    return "unmatched"
 
 
 class Observe:
     """Request id, access log and metrics for every HTTP request of the app."""
 
-    def __init__(self, app: ASGIApp, access_log: bool = True) -> None:
+    def __init__(self, app: ASGIApp, access_log: bool = True,
+                 mounts: tuple[str, ...] = ()) -> None:
         self.app = app
         self.access_log = access_log
+        self.mounts = mounts
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -74,7 +82,7 @@ class Observe:
         finally:
             seconds = time.perf_counter() - t0
             method = scope.get("method", "?")
-            route = route_template(scope)
+            route = route_template(scope, self.mounts)
             HTTP_REQUESTS.labels(method=method, route=route, status=str(status)).inc()
             HTTP_SECONDS.labels(method=method, route=route).observe(seconds)
             if self.access_log:

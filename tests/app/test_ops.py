@@ -66,6 +66,7 @@ def test_metrics_count_requests_by_route_template_and_status(redis_client: redis
         assert c.get(f"/v1/jobs/{job}").status_code == 200
         assert c.get(f"/v1/jobs/{'0' * 32}").status_code == 404
         assert c.get("/no/such/route").status_code == 404
+        assert c.get("/console/console.js").status_code == 200
         resp = c.get("/metrics")
         assert resp.status_code == 200
         assert resp.headers["content-type"].startswith("text/plain")
@@ -87,6 +88,8 @@ def test_metrics_count_requests_by_route_template_and_status(redis_client: redis
                  status="404") == 1
     assert delta("dttgf_http_requests_total", method="GET", route="unmatched",
                  status="404") == 1
+    assert delta("dttgf_http_requests_total", method="GET", route="/console/{path}",
+                 status="200") == 1
     assert job not in after
     assert delta("dttgf_submit_duration_seconds_count", outcome="ok") == 1
     assert delta("dttgf_http_request_duration_seconds_count", method="POST",
