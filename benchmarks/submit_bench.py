@@ -35,7 +35,7 @@ import httpx
 import numpy as np
 import redis
 
-from benchmarks.serve_harness import ROOT, free_port
+from benchmarks.serve_harness import ROOT, free_port, proc_children
 from benchmarks.soak import git_commit, machine
 
 
@@ -76,6 +76,21 @@ def parse_wrk(out: str) -> dict[str, Any]:
     return {"rps": rps, "requests": total, "p50_ms": pct.get("50"), "p90_ms": pct.get("90"),
             "p99_ms": pct.get("99"), "non_2xx": int(bad.group(1)) if bad else 0,
             "socket_errors": errors.group(1) if errors else ""}
+
+
+def api_cpu_s(serve_pid: int) -> float:
+    """CPU seconds (user + system) used so far by serve's API processes: uvicorn and, with
+    ``--api-workers``, the children it forks."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for master in proc_children(serve_pid, "uvicorn"):
+        for pid in [master, *proc_children(master, "")]:
+            try:
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            total += (int(fields[11]) + int(fields[12])) / tick
+    return total
 
 
 def loadavg() -> str:
@@ -121,16 +136,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                            capture_output=True, check=True)
             for c in args.clients:
                 before = loadavg()
+                cpu0 = api_cpu_s(serve.pid)
                 out = subprocess.run(
                     ["wrk", "-t1", f"-c{c}", f"-d{args.seconds}s", "--latency",
                      "--timeout", "10s", "-s", str(script), base + "/v1/jobs"],
                     capture_output=True, text=True, check=True).stdout
                 row = {"clients": c, **parse_wrk(out), "loadavg_before": before,
                        "loadavg_after": loadavg(), "queued": r.zcard("dttgf:queued")}
+                # CPU per submit: the API's own cost, which other load on the machine
+                # changes far less than it changes the throughput.
+                row["api_cpu_ms_per_submit"] = round(
+                    1e3 * (api_cpu_s(serve.pid) - cpu0) / max(1, row["requests"]), 3)
                 rows.append(row)
                 print(f"{c:>3} connections: {row['rps']:7.1f} submits/s  p50 "
                       f"{row['p50_ms']:.1f} ms  p90 {row['p90_ms']:.1f} ms  p99 "
-                      f"{row['p99_ms']:.1f} ms  non-2xx {row['non_2xx']}  "
+                      f"{row['p99_ms']:.1f} ms  non-2xx {row['non_2xx']}  API CPU "
+                      f"{row['api_cpu_ms_per_submit']:.2f} ms/submit  "
                       f"load {before} -> {row['loadavg_after']}", flush=True)
             httpx.delete(f"{base}/v1/jobs/{busy['job_id']}")
         finally:

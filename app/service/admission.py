@@ -6,16 +6,17 @@ new job's stays within ``max_queued_work``; past either it is refused with
 :class:`~app.service.errors.QueueFullError` (503 + Retry-After) and nothing is written.
 An empty queue takes any job, so no valid job is refused for ever.
 
-**Why it cannot drift.** There are no counters. The queued jobs are a hash (job id ->
-``"n tl"``) beside a sorted set (job id -> when its queued TTL ends), both under
-:func:`app.service.store.queued_keys`, and the check is one Lua script that first drops
-the members whose TTL ended (RQ dropped those jobs: ``ttl=pending_ttl_s``), then counts
-the hash and sums its sizes, then adds the job: atomic under concurrent submits, and
-recomputed from the members every time, so a missed decrement cannot accumulate. A job
-leaves the hash when it starts (:meth:`JobStore.start`) or ends for any reason
-(:meth:`JobStore.finish`: done, failed, cancelled), in the same transaction as that
-change of status; a worker's retry of a lost job puts it back (``force``: it was admitted
-before). The sum is over at most ``max_queued_jobs`` members, the cap itself.
+**Why it cannot drift.** The queued jobs are a hash (job id -> ``"n tl"``) beside a
+sorted set (job id -> when its queued TTL ends), and their totals (count, sites, time
+limits, work) a third hash, all under :func:`app.service.store.queued_keys`. Every change
+of membership is one Lua step that changes the totals with it: admitting (which first
+drops the members whose TTL ended: RQ dropped those jobs, ``ttl=pending_ttl_s``) and
+releasing (``RELEASE_QUEUED_LUA``: a job starts, :meth:`JobStore.start`, or ends for any
+reason, :meth:`JobStore.finish`, in the same transaction as that change of status). So a
+decrement cannot be missed, and a submit reads the totals in O(1) instead of summing the
+members (docs/decisions.md §23). A count that disagrees with the sizes hash's ``HLEN``
+(a member changed outside these scripts) makes the script sum the members again, once.
+A worker's retry of a lost job puts it back (``force``: it was admitted before).
 
 Synchronous solves are not counted here: each API process bounds its own
 (``sync_max_concurrent``, :class:`SyncSlots`).

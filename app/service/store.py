@@ -9,8 +9,9 @@ one, ``dttgf:job:<id>:best`` (the best tour so far: a hash of ``tour``, binary, 
 (score: its ``created_at``), the index of ``GET /v1/jobs``. Running jobs are in
 the set ``dttgf:running`` and hold a lease key renewed by their worker; queued (async)
 jobs are in ``dttgf:queued`` (a sorted set, score: when their queued TTL ends) and
-``dttgf:queued:jobs`` (a hash, ``"<n_sites> <time_limit_s>"`` each), the admission
-control's view of the queue (:mod:`app.service.admission`);
+``dttgf:queued:jobs`` (a hash, ``"<n_sites> <time_limit_s>"`` each) with their totals in
+``dttgf:queued:totals``, the admission control's view of the queue
+(:mod:`app.service.admission`);
 live workers are members of the sorted set ``dttgf:workers`` (score: when their last
 heartbeat expires, in Redis's clock), so finding them is O(workers), never a SCAN of the
 keyspace. The stage
@@ -287,8 +288,8 @@ return 1
 
 # The queued jobs' totals (count, sites, time limits, work) are kept in a hash beside the
 # members and changed only in the same script step as the members they count, so a
-# submit reads them in O(1) instead of summing every queued job (that sum cost 1.5 ms of
-# Redis time a submit at 1,000 queued jobs, 14 ms at 20,000: docs/decisions.md §23). A
+# submit reads them in O(1) instead of summing every queued job (that sum cost 1.1 ms of
+# Redis time a submit at 1,000 queued jobs, 23 ms at 20,000: docs/decisions.md §23). A
 # count that disagrees with the sizes hash's HLEN (a member written or removed outside
 # these scripts) makes the script sum the members again, once.
 QUEUED_TOTALS_LUA = """
