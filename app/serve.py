@@ -10,6 +10,10 @@ workers are each restarted when they exit, after a wait that doubles while they 
 failing fast (1 s to 30 s); restarting one never touches the others, so a running job's
 worker is not stopped because the API died. Every child gets SIGTERM if ``dttgf serve``
 itself dies (Linux), so no orphan keeps the data directory. Ctrl-C stops everything.
+``--api-workers N`` runs N API processes on the one port (uvicorn's supervisor, which
+replaces one that dies). Every child writes its Prometheus values to one
+``PROMETHEUS_MULTIPROC_DIR``, emptied on start, which ``/metrics`` sums
+(:mod:`app.service.metrics`).
 
 The API answers at once, but a worker first loads every numba kernel (and
 compiles them when the cache is cold, on a fresh install) before it

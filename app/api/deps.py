@@ -100,16 +100,7 @@ async def run_plan(request: Request, body: bytes, fn: Callable[[PlanRequest], T]
         raise RequestValidationError(errors) from None
 
 
-async def _read_plan(request: Request, sync: bool) -> PlanRequest:
-    return await run_plan(request, await plan_bytes(request), lambda req: req, sync=sync)
-
-
-async def plan_body(request: Request) -> PlanRequest:
-    """The PlanRequest of a job: its sites counted while the JSON is streamed (413 past
-    ``max_sites``, before any model is built), then validated, off the event loop."""
-    return await _read_plan(request, sync=False)
-
-
 async def sync_plan_body(request: Request) -> PlanRequest:
-    """:func:`plan_body` with the synchronous limit (``sync_max_sites``)."""
-    return await _read_plan(request, sync=True)
+    """The PlanRequest of a synchronous solve, read as :func:`run_plan` reads a job's, with
+    the synchronous limit (``sync_max_sites``)."""
+    return await run_plan(request, await plan_bytes(request), lambda req: req, sync=True)
