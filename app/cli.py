@@ -58,7 +58,7 @@ def _serve(a: argparse.Namespace) -> int:
     from app.serve import serve
 
     host, port, grpc_port = serve_options(a)
-    return serve(host, port, a.workers, grpc_port, a.data_dir)
+    return serve(host, port, a.workers, grpc_port, a.data_dir, a.api_workers)
 
 
 def _worker(a: argparse.Namespace) -> int:
@@ -95,7 +95,9 @@ def _extend(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("serve", help=_COMMANDS["serve"])
     p.add_argument("--host", help="default: DTTGF_API_HOST")
     p.add_argument("--port", type=int, help="default: DTTGF_API_PORT")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="queue workers")
+    p.add_argument("--api-workers", type=int, default=1,
+                   help="API processes on the one port (their metrics are summed)")
     p.add_argument("--grpc-port", type=int, help="default: DTTGF_GRPC_PORT")
     p.add_argument("--data-dir", type=Path, default=None,
                    help="where the embedded Redis keeps its append-only file (ignored with "

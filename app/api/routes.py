@@ -7,7 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Header, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import authorize, get_service, owner, plan_body, sync_plan_body
+from app.api.deps import authorize, get_service, owner, plan_bytes, run_plan, sync_plan_body
 from app.api.problems import problems
 from app.service.access import Caller
 from app.service.jobs import PlannerService, catalog
@@ -38,7 +38,9 @@ Who = Annotated[Caller | None, Depends(authorize)]
 # The plan body is read by a dependency (counted while streamed, validated off the event
 # loop: app/api/deps.py), so the document gets its schema here; Swagger UI's "Try it out"
 # offers the examples, one per site kind and use (each a valid request).
-PlanBody = Annotated[PlanRequest, Depends(plan_body)]
+# A submit reads its body as bytes: parsing, validating and queueing run together in one
+# thread (app/api/deps.py: run_plan).
+RawPlanBody = Annotated[bytes, Depends(plan_bytes)]
 SyncPlanBody = Annotated[PlanRequest, Depends(sync_plan_body)]
 _PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
     "application/json": {"schema": {"$ref": "#/components/schemas/PlanRequest"},
@@ -48,8 +50,9 @@ _PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
 @router.post("/jobs", status_code=status.HTTP_202_ACCEPTED, response_model=SubmitResponse,
              tags=["jobs"], responses=problems(400, 401, 409, 413, 422, 429, 503),
              openapi_extra=_PLAN_BODY)
-def submit_job(
-    req: PlanBody, response: Response, svc: Service, caller: Who,
+async def submit_job(
+    # The caller before the body: a request without a key gets its 401 unread.
+    request: Request, caller: Who, body: RawPlanBody, response: Response, svc: Service,
     idempotency_key: Annotated[str | None, Header(
         alias="Idempotency-Key", description="makes the submit safe to retry: a retry "
         "with the same key (per API key, for DTTGF_IDEMPOTENCY_TTL_S) and the same request "
@@ -65,7 +68,8 @@ def submit_job(
     queue holds DTTGF_MAX_QUEUED_JOBS jobs or DTTGF_MAX_QUEUED_WORK site-seconds of work
     (sites × time_limit_s) already; 429 with Retry-After when the API key holds its
     max_jobs queued or running jobs or its max_work of queued work."""
-    done = svc.submit_job(req, caller=caller, idempotency_key=idempotency_key)
+    done = await run_plan(request, body, lambda req: svc.submit_job(
+        req, caller=caller, idempotency_key=idempotency_key))
     view = done.view
     response.headers["Location"] = f"/v1/jobs/{view.job_id}"
     if done.replayed:
@@ -165,7 +169,7 @@ def cancel_job(job_id: str, svc: Service, caller: Who) -> JobView:
 
 @router.post("/solve", response_model=PlanResult, tags=["plans"],
              responses=problems(400, 401, 413, 422, 429, 503), openapi_extra=_PLAN_BODY)
-def solve_now(req: SyncPlanBody, svc: Service, caller: Who) -> PlanResult:
+def solve_now(caller: Who, req: SyncPlanBody, svc: Service) -> PlanResult:
     """Plan a small site set synchronously (at most DTTGF_SYNC_MAX_SITES sites) and answer
     with the result: the same request and result as a job, without polling. 503 when no
     worker finishes it in its time limit plus a margin (it is then cancelled), and at

@@ -6,16 +6,17 @@ new job's stays within ``max_queued_work``; past either it is refused with
 :class:`~app.service.errors.QueueFullError` (503 + Retry-After) and nothing is written.
 An empty queue takes any job, so no valid job is refused for ever.
 
-**Why it cannot drift.** There are no counters. The queued jobs are a hash (job id ->
-``"n tl"``) beside a sorted set (job id -> when its queued TTL ends), both under
-:func:`app.service.store.queued_keys`, and the check is one Lua script that first drops
-the members whose TTL ended (RQ dropped those jobs: ``ttl=pending_ttl_s``), then counts
-the hash and sums its sizes, then adds the job: atomic under concurrent submits, and
-recomputed from the members every time, so a missed decrement cannot accumulate. A job
-leaves the hash when it starts (:meth:`JobStore.start`) or ends for any reason
-(:meth:`JobStore.finish`: done, failed, cancelled), in the same transaction as that
-change of status; a worker's retry of a lost job puts it back (``force``: it was admitted
-before). The sum is over at most ``max_queued_jobs`` members, the cap itself.
+**Why it cannot drift.** The queued jobs are a hash (job id -> ``"n tl"``) beside a
+sorted set (job id -> when its queued TTL ends), and their totals (count, sites, time
+limits, work) a third hash, all under :func:`app.service.store.queued_keys`. Every change
+of membership is one Lua step that changes the totals with it: admitting (which first
+drops the members whose TTL ended: RQ dropped those jobs, ``ttl=pending_ttl_s``) and
+releasing (``RELEASE_QUEUED_LUA``: a job starts, :meth:`JobStore.start`, or ends for any
+reason, :meth:`JobStore.finish`, in the same transaction as that change of status). So a
+decrement cannot be missed, and a submit reads the totals in O(1) instead of summing the
+members (docs/decisions.md §23). A count that disagrees with the sizes hash's ``HLEN``
+(a member changed outside these scripts) makes the script sum the members again, once.
+A worker's retry of a lost job puts it back (``force``: it was admitted before).
 
 Synchronous solves are not counted here: each API process bounds its own
 (``sync_max_concurrent``, :class:`SyncSlots`).
@@ -42,7 +43,9 @@ import redis
 from app.core.config import Settings
 from app.service.access import Caller
 from app.service.errors import QueueFullError, QuotaExceededError, SyncBusyError, store_error
+from app.service.metrics import limit_hit
 from app.service.store import (
+    QUEUED_TOTALS_LUA,
     as_text,
     owner_keys,
     queued_keys,
@@ -50,17 +53,20 @@ from app.service.store import (
     workers_alive,
 )
 
-# KEYS: the queued set (score: deadline), the sizes hash; the key's queued-or-running set
-# (score: deadline) and its queued sizes hash; the idempotency record.
+# KEYS: the queued set (score: deadline), the sizes hash, the totals hash (queued_keys());
+# the key's queued-or-running set (score: deadline) and its queued sizes hash; the
+# idempotency record.
 # ARGV: 1 now, 2 job id, 3 n, 4 time limit, 5 deadline, 6 max jobs, 7 max work,
 # 8 force ("1": no check), 9 queued ("1": counts in the service's queue, an async job),
 # 10 owner ("1": counts for the key), 11 key max jobs, 12 key max work,
 # 13 idempotency record ("": none), 14 its TTL in seconds.
 # Returns {admitted (0/1; 2: the idempotency record exists, nothing done), reason, count,
 # work, sum_n, sum_tl, key jobs, key queued count, key work, key sum_n, key sum_tl, record}.
-_ADMIT = """
+# The service's totals are kept (O(1), QUEUED_TOTALS_LUA); a key's are summed from its
+# own members, which its max_jobs bounds.
+_ADMIT = QUEUED_TOTALS_LUA + """
 if ARGV[13] ~= '' then
-  local old = redis.call('GET', KEYS[5])
+  local old = redis.call('GET', KEYS[6])
   if old then return {2, 'replay', '0', '0', '0', '0', '0', '0', '0', '0', '0', old} end
 end
 local now = tonumber(ARGV[1])
@@ -86,22 +92,25 @@ local queued = ARGV[9] == '1'
 local owned = ARGV[10] == '1'
 local n = tonumber(ARGV[3])
 local tl = tonumber(ARGV[4])
+local t = nil
 local g = {0, 0, 0, 0}
 local k = {0, 0, 0, 0}
 local kjobs = 0
 if queued then
-  sweep(KEYS[1], KEYS[2])
-  g = sums(KEYS[2])
+  t = totals()
+  for _, id in ipairs(redis.call('ZRANGEBYSCORE', KEYS[1], '-inf', now)) do drop(t, id) end
+  t = save(t)
+  g = {t[1], t[4], t[2], t[3]}
 end
 if owned then
-  sweep(KEYS[3], KEYS[4])
-  kjobs = redis.call('ZCARD', KEYS[3])
-  k = sums(KEYS[4])
+  sweep(KEYS[4], KEYS[5])
+  kjobs = redis.call('ZCARD', KEYS[4])
+  k = sums(KEYS[5])
 end
+local function f(x) return string.format('%.17g', x) end
 local function out(ok, why)
-  return {ok, why, tostring(g[1]), tostring(g[2]), tostring(g[3]), tostring(g[4]),
-          tostring(kjobs), tostring(k[1]), tostring(k[2]), tostring(k[3]), tostring(k[4]),
-          ''}
+  return {ok, why, tostring(g[1]), f(g[2]), f(g[3]), f(g[4]),
+          tostring(kjobs), tostring(k[1]), f(k[2]), f(k[3]), f(k[4]), ''}
 end
 if ARGV[8] ~= '1' then
   -- The key's own limits first: over them, the key is told (429), not the service full.
@@ -118,20 +127,23 @@ if ARGV[8] ~= '1' then
 end
 local size = ARGV[3] .. ' ' .. ARGV[4]
 if queued then
+  -- A retried job admitted again (force) replaces its own entry in the totals.
+  if redis.call('HEXISTS', KEYS[2], ARGV[2]) == 1 then drop(t, ARGV[2]) end
   redis.call('ZADD', KEYS[1], ARGV[5], ARGV[2])
   redis.call('HSET', KEYS[2], ARGV[2], size)
+  save({t[1] + 1, t[2] + n, t[3] + tl, t[4] + n * tl})
 end
 if owned then
   -- NX: a retried job keeps the deadline of its first admission.
-  redis.call('ZADD', KEYS[3], 'NX', ARGV[5], ARGV[2])
-  if queued then redis.call('HSET', KEYS[4], ARGV[2], size) end
+  redis.call('ZADD', KEYS[4], 'NX', ARGV[5], ARGV[2])
+  if queued then redis.call('HSET', KEYS[5], ARGV[2], size) end
 end
-if ARGV[13] ~= '' then redis.call('SET', KEYS[5], ARGV[13], 'EX', ARGV[14]) end
+if ARGV[13] ~= '' then redis.call('SET', KEYS[6], ARGV[13], 'EX', ARGV[14]) end
 return out(1, 'ok')
 """
 
-# How long the live-worker count used by Retry-After estimates is reused (a SCAN of the
-# keyspace per refused submit would make a flood of refusals costly).
+# How long the live-worker count used by Retry-After estimates is reused (a Redis call
+# per refused submit would add to a flood of refusals).
 WORKERS_CACHE_S = 5.0
 
 
@@ -189,6 +201,8 @@ class Admission:
         kj, kc, kw, ksn, kst = (int(res[6]), int(res[7]), float(res[8]), float(res[9]),
                                 float(res[10]))
         job_work = n_sites * time_limit_s
+        limit_hit({"key_jobs": "key_jobs", "key_work": "key_work",
+                   "jobs": "queued_jobs"}.get(why, "queued_work"))
         if why == "key_jobs" and caller is not None:
             # A place frees when one of its jobs ends: about a queued one's time limit
             # (this job's, when none of its jobs is queued), over the live workers.
@@ -284,6 +298,7 @@ class SyncSlots:
         now = time.monotonic()
         with self._lock:
             if len(self._ends) >= self.size:
+                limit_hit("sync_solves")
                 soonest = min(self._ends.values()) - now
                 raise SyncBusyError(
                     f"{self.size} synchronous solves are running on this server, the most it "

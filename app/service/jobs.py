@@ -43,6 +43,7 @@ from app.service.errors import (
 )
 from app.service.limits import check_client_params, client_maxima, host_only_params
 from app.service.listing import list_jobs
+from app.service.metrics import timed_submit
 from app.service.plans import (
     job_fleet,
     name_site,
@@ -141,6 +142,12 @@ def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> Non
     enqueue(store.r, store.settings, job_id, queue_name, h["params"], attempt=attempts)
 
 
+
+def _queued_view(job_id: str, req: PlanRequest, created_at: float) -> JobView:
+    """The view of a job just queued, as written (not read back from Redis)."""
+    return JobView(job_id=job_id, status="queued", progress=Progress(), error=None,
+                   n_sites=len(req.sites), attempts=0, created_at=created_at)
+
 class PlannerService:
     """One instance per process; holds the Redis client and the queues."""
 
@@ -238,10 +245,12 @@ class PlannerService:
 
     def submit(self, req: PlanRequest, *, sync: bool = False,
                caller: Caller | None = None) -> JobView:
-        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits)."""
-        params = self.validate(req, sync=sync, caller=caller)
-        job_id = self._submit(req, sync=sync, params=params, caller=caller)[0]
-        return self.view(job_id, owner=caller.name if caller else None)
+        """Validate and queue a job (``sync``: on the synchronous queue, smaller limits).
+        The view is the one just written, not read back: one round trip less a submit."""
+        with timed_submit():
+            params = self.validate(req, sync=sync, caller=caller)
+            job_id, _, created_at = self._submit(req, sync=sync, params=params, caller=caller)
+        return _queued_view(job_id, req, created_at)
 
     def submit_job(self, req: PlanRequest, *, caller: Caller | None = None,
                    idempotency_key: str | None = None) -> Submitted:
@@ -249,15 +258,16 @@ class PlannerService:
         key), a retry of the same request returns the first job (``replayed``); the same
         key with another request is an IdempotencyMismatchError (422), and a retry while
         the first is still being submitted an IdempotencyInProgressError (409)."""
-        params = self.validate(req, caller=caller)
         owner = caller.name if caller else None
-        idem = None
-        if idempotency_key is not None:
-            idem = idempotency_record(owner, idempotency_key, req)
-        job_id, _, found = self._submit(req, sync=False, params=params, caller=caller,
-                                        idempotency=idem)
+        with timed_submit():
+            params = self.validate(req, caller=caller)
+            idem = None
+            if idempotency_key is not None:
+                idem = idempotency_record(owner, idempotency_key, req)
+            job_id, found, created_at = self._submit(req, sync=False, params=params,
+                                                     caller=caller, idempotency=idem)
         if found is None:
-            return Submitted(self.view(job_id, owner=owner), replayed=False)
+            return Submitted(_queued_view(job_id, req, created_at), replayed=False)
         fingerprint, _, first = found.partition(" ")
         if idem is None or fingerprint != idem[1]:
             raise IdempotencyMismatchError(
@@ -283,15 +293,15 @@ class PlannerService:
         owner = caller.name if caller else None
         # A slot of this process's sync_max_concurrent, or a 503 at once (SyncBusyError).
         with self.sync_slots.hold(wait_s):
-            job_id, params, _ = self._submit(req, sync=True, params=params, caller=caller)
+            job_id, _, _ = self._submit(req, sync=True, params=params, caller=caller)
             return self.wait(job_id, wait_s, owner=owner)
 
     def _submit(self, req: PlanRequest, *, sync: bool, params: dict[str, Any],
                 caller: Caller | None = None, idempotency: tuple[str, str] | None = None
-                ) -> tuple[str, dict[str, Any], str | None]:
-        """Admit and queue a validated request. Returns (job id, params, None), or, when
-        the ``idempotency`` record (its Redis key, its value) exists already, (the id
-        that was not used, params, the record's value) with nothing written."""
+                ) -> tuple[str, str | None, float]:
+        """Admit and queue a validated request. Returns (job id, None, its created_at), or,
+        when the ``idempotency`` record (its Redis key, its value) exists already, (the id
+        that was not used, the record's value, 0.0) with nothing written."""
         job_id = uuid.uuid4().hex
         owner = caller.name if caller else None
         idem = (idempotency[0], f"{idempotency[1]} {job_id}") if idempotency else None
@@ -301,7 +311,7 @@ class PlannerService:
             found = self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]),
                                          queued=not sync, caller=caller, idempotency=idem)
             if found is not None:
-                return job_id, params, found
+                return job_id, found, 0.0
         coords = stored_coords(req)
         extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
         ids = req.site_ids()
@@ -338,7 +348,7 @@ class PlannerService:
             if not sync or caller is not None:
                 self.admission.release(job_id, owner, idem[0] if idem else None)
             raise self._store_error(exc) from None
-        return job_id, params, None
+        return job_id, None, now
 
     def max_job_age_s(self) -> float:
         """The longest a job's hash lives after its submit: queued and running under

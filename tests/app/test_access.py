@@ -306,7 +306,7 @@ def test_the_key_counts_follow_a_job_through_start_retry_and_failure(
     reap.tick()
     assert svc.view(job_id).status == "failed"
     assert key_counts(r, who.name) == (0, 0)
-    zset, sizes = queued_keys()
+    zset, sizes, _ = queued_keys()
     assert r.zscore(zset, job_id) is None and not r.hexists(sizes, job_id)
 
 
@@ -337,7 +337,7 @@ def test_sync_jobs_count_for_their_key_only(redis_client: redis.Redis) -> None:
     who = caller(unique("sync"), max_jobs=1)
     req = PlanRequest.model_validate(body())
     job_id = svc.submit(req, sync=True, caller=who).job_id
-    zset, _ = queued_keys()
+    zset, _, _ = queued_keys()
     assert key_counts(r, who.name) == (1, 0) and r.zscore(zset, job_id) is None
     with pytest.raises(QuotaExceededError):
         svc.submit(req, sync=True, caller=who)
