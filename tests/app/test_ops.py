@@ -21,8 +21,11 @@ from app.api.main import create_app
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import build_server
+from app.service.access import KeyRegistry
 from app.service.admission import Admission
 from app.service.store import (
+    API_KEY_NAMES,
+    API_KEYS,
     RELEASE_QUEUED_LUA,
     as_text,
     beat,
@@ -161,19 +164,25 @@ def test_request_ids_are_kept_when_tame_and_made_otherwise(client: TestClient) -
 def test_json_log_lines_carry_the_request_and_job_ids_and_no_coordinates_or_keys(
         redis_client: redis.Redis, capfd: pytest.CaptureFixture[str]) -> None:
     s = make_settings(queue_name="dttgf-test-ops-logs", log_format="json")
-    secret = "Bearer s3cr3t-token-never-logged"
+    # A real key (the service is then closed): its value must never reach a log line.
+    key = KeyRegistry(redis_client).add("ops-logs")
+    secret = f"Bearer {key}"
     sites = [{"x": 123456.789, "y": 4321.5}, {"x": 1.25, "y": 98765.4321},
              {"x": 5.5, "y": 6.5}]
-    with TestClient(create_app(s)) as c:
-        capfd.readouterr()
-        resp = c.post("/v1/jobs", json={"sites": sites},
-                      headers={"X-Request-ID": "req-logs-1", "Authorization": secret})
-        assert resp.status_code == 202
-        job = resp.json()["job_id"]
-        bad = c.post("/v1/jobs", json={"sites": [*sites, {"x": 1e300, "y": 2}]},
-                     headers={"X-Request-ID": "req-logs-2", "Authorization": secret})
-        assert bad.status_code == 422
-        err = capfd.readouterr().err
+    try:
+        with TestClient(create_app(s)) as c:
+            capfd.readouterr()
+            resp = c.post("/v1/jobs", json={"sites": sites},
+                          headers={"X-Request-ID": "req-logs-1", "Authorization": secret})
+            assert resp.status_code == 202
+            job = resp.json()["job_id"]
+            bad = c.post("/v1/jobs", json={"sites": [*sites, {"x": 1e300, "y": 2}]},
+                         headers={"X-Request-ID": "req-logs-2", "Authorization": secret})
+            assert bad.status_code == 422
+            err = capfd.readouterr().err
+    finally:
+        # The suite shares one Redis DB: the rest of it runs open (no key).
+        redis_client.delete(API_KEYS, API_KEY_NAMES)
     lines = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
     access = [x for x in lines if x["logger"] == "dttgf.access"]
     [submit] = [x for x in access if x["request_id"] == "req-logs-1"]
@@ -182,7 +191,7 @@ def test_json_log_lines_carry_the_request_and_job_ids_and_no_coordinates_or_keys
     assert submit["duration_ms"] > 0 and submit["level"] == "INFO"
     [refused] = [x for x in access if x["request_id"] == "req-logs-2"]
     assert refused["status"] == 422 and refused["job_id"] is None
-    for text in ("123456.789", "98765.4321", "4321.5", "s3cr3t", "Bearer", "1e+300"):
+    for text in ("123456.789", "98765.4321", "4321.5", key, "Bearer", "1e+300"):
         assert text not in err
 
 
