@@ -276,7 +276,8 @@ def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: 
     worker's and gRPC server's) are summed by /metrics of either, from the multiprocess
     directory serve empties on start. A killed API process is replaced and its counts
     stay in the sums. The JSON log has an access line with the request and job ids, and
-    neither the sites' coordinates nor the Authorization header."""
+    not the sites' coordinates (no key in a log line: tests/app/test_ops.py, with a real
+    key; here the service runs open, where any key sent is refused)."""
     import grpc
 
     from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
@@ -303,8 +304,7 @@ def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: 
         req = urllib.request.Request(
             srv.base + "/v1/jobs", method="POST",
             data=json.dumps({"sites": sites, "time_limit_s": 0.3}).encode(),
-            headers={"content-type": "application/json", "x-request-id": "serve-req-1",
-                     "authorization": "Bearer serve-s3cr3t"})
+            headers={"content-type": "application/json", "x-request-id": "serve-req-1"})
         with urllib.request.urlopen(req, timeout=10) as resp:
             job = json.load(resp)["job_id"]
             assert resp.headers["x-request-id"] == "serve-req-1"
@@ -358,4 +358,4 @@ def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: 
     [submit] = [x for x in lines if x.get("request_id") == "serve-req-1"]
     assert submit["logger"] == "dttgf.access" and submit["job_id"] == job
     assert submit["status"] == 202 and submit["route"] == "/v1/jobs"
-    assert "123456.789" not in log and "s3cr3t" not in log and "Bearer" not in log
+    assert "123456.789" not in log
