@@ -7,9 +7,10 @@ append-only file (fsync every second), so jobs, queued, running and finished, su
 restart of ``dttgf serve`` or of the machine; a lock in the data directory keeps two
 ``dttgf serve`` off one data set. Children are supervised: the API, gRPC server and
 workers are each restarted when they exit, after a wait that doubles while they keep
-failing fast (1 s to 30 s); restarting one never touches the others, so a running job's
-worker is not stopped because the API died. Every child gets SIGTERM if ``dttgf serve``
-itself dies (Linux), so no orphan keeps the data directory. Ctrl-C stops everything.
+failing fast (1 s to 30 s; a child that ran 10 s is not failing fast); restarting one
+never touches the others, so a running job's worker is not stopped because the API
+died. Every child gets SIGTERM if ``dttgf serve`` itself dies (Linux), so no orphan keeps
+the data directory. Ctrl-C stops everything.
 
 The API answers at once, but a worker first loads every numba kernel (and
 compiles them when the cache is cold, on a fresh install) before it
@@ -38,10 +39,13 @@ from typing import IO, Any
 
 from app.core.config import get_settings
 
-# Restart waits of a supervised child: first, growth factor, cap (seconds); a child that
-# ran this long before it exited starts again after the first wait.
+# Restart waits of a supervised child: first, growth factor, cap (seconds). The wait grows
+# only over consecutive fast exits (a crash loop: a bad setting, a port taken, an import
+# error exits within seconds); a child that ran HEALTHY_S before it exited was fine until
+# something killed it (an OOM kill, an operator, a fault) and starts again after the first
+# wait (docs/decisions.md §24).
 BACKOFF = (1.0, 2.0, 30.0)
-HEALTHY_S = 60.0
+HEALTHY_S = 10.0
 
 
 def default_data_dir() -> Path:
@@ -148,7 +152,9 @@ def _wait_http(url: str, timeout: float) -> bool:
 
 @dataclass
 class Child:
-    """One supervised process: restarted when it exits, after a growing wait."""
+    """One supervised process: restarted when it exits, after a wait that grows while it
+    keeps exiting within ``healthy_s`` of its start and is back to the first after a run
+    that lasted longer."""
 
     name: str
     cmd: list[str]
@@ -158,11 +164,21 @@ class Child:
     wait_s: float = BACKOFF[0]
     restart_at: float | None = None
     restarts: int = field(default=0)
+    # Consecutive exits within healthy_s of a start.
+    fast_exits: int = 0
+    backoff: tuple[float, float, float] = BACKOFF
+    healthy_s: float = HEALTHY_S
 
     def start(self) -> None:
         self.proc = _spawn(self.cmd, self.env)
         self.started = time.monotonic()
         self.restart_at = None
+
+    def next_wait(self, ran: float) -> float:
+        """The wait before the next start of a child that exited after ``ran`` seconds."""
+        first, factor, cap = self.backoff
+        self.fast_exits = 0 if ran >= self.healthy_s else self.fast_exits + 1
+        return min(cap, first * factor ** max(0, self.fast_exits - 1))
 
     def check(self, now: float) -> None:
         """Restart the process if it exited and its wait is over."""
@@ -170,8 +186,7 @@ class Child:
             return
         if self.restart_at is None and self.proc.poll() is not None:
             ran = now - self.started
-            self.wait_s = BACKOFF[0] if ran > HEALTHY_S else \
-                min(BACKOFF[2], self.wait_s * BACKOFF[1]) if self.restarts else BACKOFF[0]
+            self.wait_s = self.next_wait(ran)
             self.restart_at = now + self.wait_s
             print(f"dttgf: {self.name} exited ({self.proc.returncode}) after {ran:.0f} s; "
                   f"restarting in {self.wait_s:.0f} s", file=sys.stderr, flush=True)

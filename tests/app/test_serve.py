@@ -235,3 +235,43 @@ def test_serve_restarts_its_redis_and_the_service_comes_back(tmp_path: Path) -> 
         assert srv.children("-m workers") == [worker], "the worker was restarted"
     finally:
         srv.stop()
+
+
+def test_restart_waits_grow_over_fast_exits_and_reset_after_a_healthy_run(
+        tmp_path: Path) -> None:
+    """A real child that exits at once waits longer each time (a crash loop), up to the
+    cap; one that ran ``healthy_s`` waits the first wait again (it was killed, not
+    failing), and so does the first fast exit after it."""
+    from app.serve import Child
+
+    life = tmp_path / "life_s"
+    life.write_text("0")
+    script = f"import time; time.sleep(float(open({str(life)!r}).read()))"
+    child = Child("probe", [sys.executable, "-c", script], dict(os.environ),
+                  backoff=(0.05, 2.0, 0.2), healthy_s=1.0)
+    waits: list[float] = []
+
+    def exits(n: int) -> None:
+        deadline = time.monotonic() + 60
+        while len(waits) < n:
+            pending = child.restart_at
+            child.check(time.monotonic())
+            if pending is None and child.restart_at is not None:
+                waits.append(child.wait_s)
+            assert time.monotonic() < deadline, waits
+            time.sleep(0.01)
+
+    child.start()
+    try:
+        exits(4)
+        assert waits == [0.05, 0.1, 0.2, 0.2]
+        # Written while the next start waits (0.2 s): that run lasts longer than healthy_s.
+        life.write_text("1.5")
+        exits(5)
+        assert waits[4] == 0.05, waits
+        life.write_text("0")
+        exits(7)
+        assert waits[5:] == [0.05, 0.1], waits
+    finally:
+        child.stop()
+        child.join(timeout=5)
