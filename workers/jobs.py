@@ -73,6 +73,7 @@ class JobCallbacks:
         self._last_tour = -math.inf
         self._unpublished = False  # an improvement with a tour came after the last publish
         self._final_due = False
+        self._last_away_log = -math.inf
 
     def _publish(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -83,12 +84,25 @@ class JobCallbacks:
         frac = _STAGE_START.get(self.stage or "", 0.0)
         if self.stage in ("warmup", "decode", "route"):
             frac = max(frac, min(0.99, elapsed / max(self.time_limit, 1e-9)))
-        if not self.store.update(self.job_id, progress={
+        try:
+            found = self.store.update(self.job_id, progress={
                 "stage": self.stage, "fraction": round(frac, 4),
                 "best_length_m": self.best, "elapsed_s": round(elapsed, 3),
-                "tour_version": self.tour_version}):
+                "tour_version": self.tour_version})
+        except redis.RedisError as exc:
+            # Redis is away (restarting, failing over): progress is best effort, the plan
+            # goes on and its result waits for Redis (plan()).
+            self._store_away(exc)
+            return
+        if not found:
             # Redis lost the job (flushed, restarted empty): nobody can read the result.
             self.lost = True
+
+    def _store_away(self, exc: redis.RedisError) -> None:
+        now = time.monotonic()
+        if now - self._last_away_log > 5.0:
+            self._last_away_log = now
+            log.warning("job %s: Redis unreachable (%s); planning on", self.job_id, exc)
 
     def on_stage_start(self, stage: str) -> None:
         self.stage = stage
@@ -123,8 +137,13 @@ class JobCallbacks:
         if at.size:
             tour = np.roll(tour, -int(at[0]))
         version = self.tour_version + 1
-        if not self.store.put_best(self.job_id, codec.pack(tour=tour.astype(np.int32)),
-                                   float(length), stage, version):
+        try:
+            found = self.store.put_best(self.job_id, codec.pack(tour=tour.astype(np.int32)),
+                                        float(length), stage, version)
+        except redis.RedisError as exc:
+            self._store_away(exc)
+            return
+        if not found:
             self.lost = True
             return
         self.tour_version = version
@@ -138,7 +157,10 @@ class JobCallbacks:
         now = time.monotonic()
         if not self._cancelled and now - self._last_poll >= self.cancel_poll:
             self._last_poll = now
-            self._cancelled = bool(self.r.exists(cancel_key(self.job_id)))
+            try:
+                self._cancelled = bool(self.r.exists(cancel_key(self.job_id)))
+            except redis.RedisError as exc:
+                self._store_away(exc)
         return self._cancelled or self.lost
 
 
@@ -168,24 +190,57 @@ def plan(job_id: str) -> None:
     lease.start()
     t_start = time.monotonic()
     try:
-        result, tour_version = _run(r, settings, store, job_id, h)
-        length_m = result.totals.length_m if result.totals is not None else result.length_m
-        store.finish(job_id, result.status, result=result.model_dump(), length_m=length_m,
-                     progress={"stage": "done", "fraction": 1.0,
-                               "best_length_m": result.length_m,
-                               "elapsed_s": round(time.monotonic() - t_start, 3),
-                               "tour_version": tour_version})
-    except DTTGFError as exc:
-        # Meant for users (bad input found while planning, a missing model, ...).
-        log.warning("job %s failed: %s", job_id, exc)
-        store.finish(job_id, "failed", error={"type": type(exc).__name__, "message": str(exc)})
-    except Exception:
-        log.exception("job %s failed", job_id)
-        store.finish(job_id, "failed", error={"type": "InternalError",
-                                              "message": INTERNAL_ERROR.format(job_id)})
+        try:
+            result, tour_version = _run(r, settings, store, job_id, h)
+        except DTTGFError as exc:
+            # Meant for users (bad input found while planning, a missing model, ...).
+            log.warning("job %s failed: %s", job_id, exc)
+            outcome: dict[str, Any] = {"status": "failed", "error": {
+                "type": type(exc).__name__, "message": str(exc)}}
+        except Exception:
+            log.exception("job %s failed", job_id)
+            outcome = {"status": "failed", "error": {
+                "type": "InternalError", "message": INTERNAL_ERROR.format(job_id)}}
+        else:
+            length_m = result.totals.length_m if result.totals is not None else result.length_m
+            outcome = {"status": result.status, "result": result.model_dump(),
+                       "length_m": length_m,
+                       "progress": {"stage": "done", "fraction": 1.0,
+                                    "best_length_m": result.length_m,
+                                    "elapsed_s": round(time.monotonic() - t_start, 3),
+                                    "tour_version": tour_version}}
+        finish_when_reachable(store, job_id, outcome)
     finally:
         lease.stop()
         lease.join(timeout=1)
+
+
+# Waits between tries of a job's final write while Redis is away: first, factor, cap (s).
+FINISH_BACKOFF = (0.2, 2.0, 5.0)
+# Redis errors that pass: away or restarting (LOADING its AOF), a Sentinel failover's
+# demoted master, full (finished results are evicted or expire; queued jobs start).
+TRANSIENT = (redis.ConnectionError, redis.TimeoutError, redis.exceptions.ReadOnlyError,
+             redis.exceptions.OutOfMemoryError)
+
+
+def finish_when_reachable(store: JobStore, job_id: str, outcome: dict[str, Any]) -> None:
+    """Write the job's end (``outcome``: status and fields of :meth:`JobStore.finish`),
+    waiting out a Redis that is away: the lease thread keeps trying to renew meanwhile, and
+    the reapers leave a job alone for a lease TTL after Redis comes back, so an outage
+    costs the job no attempt (docs/decisions.md §24). RQ's job timeout bounds the wait."""
+    first, factor, cap = FINISH_BACKOFF
+    wait = first
+    fields = dict(outcome)
+    status = fields.pop("status")
+    while True:
+        try:
+            store.finish(job_id, status, **fields)
+            return
+        except TRANSIENT as exc:
+            log.warning("job %s: cannot record its end yet (%s); retrying in %.1f s",
+                        job_id, exc, wait)
+            time.sleep(wait)
+            wait = min(cap, wait * factor)
 
 
 def _run(r: redis.Redis, settings: Settings, store: JobStore, job_id: str,

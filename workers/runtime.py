@@ -10,12 +10,22 @@ import socket
 import threading
 import time
 import uuid
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, cast
 
 import redis
 
 from app.core.config import Settings
-from app.service.store import RUNNING, JobStore, as_text, lease_key, worker_key
+from app.service.store import (
+    RUNNING,
+    WAITING,
+    JobStore,
+    as_text,
+    decode_job,
+    job_key,
+    lease_key,
+    worker_key,
+)
 
 if TYPE_CHECKING:
     from rq.job import Job
@@ -180,10 +190,19 @@ class Lease(_Loop):
 
 
 class Reaper(_Loop):
-    """Finds running jobs whose worker died (lease lapsed): retries once, then fails.
+    """Finds jobs that a dead worker left behind and queues them again.
 
-    Every worker runs one; ``SREM`` on the running set is the claim, so only one
-    reaper acts on a lost job even with workers on several hosts.
+    * A running job whose lease lapsed (its worker died): retried once, then failed.
+    * A queued job whose RQ entry a worker took off the queue and never started (it died
+      between RQ's dequeue and the job's start, a window RQ leaves open when a worker
+      listens to several queues): queued again, the same attempt (docs/decisions.md §24).
+
+    Every worker runs one. Each claim is a WATCH on the job's hash and one MULTI with the
+    requeue, so only one reaper acts on a lost job, and a reaper that dies mid-way leaves
+    the job as it was (a claim that was an SREM of its own, then the requeue, could lose
+    the job between the two). After the reaper's Redis comes back (and when it starts) it
+    reaps nothing for a lease TTL: a Redis outage longer than a lease expires the leases
+    of live workers too, which renew them within a third of that.
     """
 
     def __init__(self, r: redis.Redis, settings: Settings) -> None:
@@ -191,31 +210,107 @@ class Reaper(_Loop):
         self.r = r
         self.settings = settings
         self.store = JobStore(r, settings)
+        # monotonic time of the first tick that reached Redis after one that did not
+        self.up_since: float | None = None
+        # queued job -> when this reaper first found it on no RQ queue
+        self.off_queue: dict[str, float] = {}
 
     def tick(self) -> None:
+        now = time.monotonic()
+        try:
+            self.r.ping()
+            if self.up_since is None:
+                self.up_since = now
+            if now - self.up_since < self.settings.lease_ttl_s:
+                return
+            self.reap_running()
+            self.redeliver_waiting(now)
+        except redis.RedisError:
+            self.up_since = None
+            raise
+
+    def reap_running(self) -> None:
         for raw in self.r.smembers(RUNNING):
             job_id = as_text(raw)
-            if self.r.exists(lease_key(job_id)):
-                continue
-            if not self.r.srem(RUNNING, job_id):
-                continue  # another reaper (or the worker itself) took it
-            try:
-                h = self.store.get(job_id)
-            except Exception:
-                continue
-            if h["status"] != "running":
-                continue
-            attempts = int(h.get("attempts", 0))
-            if attempts < self.settings.max_attempts:
-                # Imported here: the service layer pulls in numpy, which must not
-                # load before configure_threads has set the BLAS thread caps.
-                from app.service.jobs import retry
+            if not self.r.exists(lease_key(job_id)):
+                self._claim(job_id, self._reap)
 
-                log.warning("job %s lost its worker; retrying (attempt %d)", job_id,
-                            attempts + 1)
-                retry(self.store, job_id, h, attempts)
-            else:
-                self.store.finish(job_id, "failed", error={
-                    "type": "worker_lost",
-                    "message": f"the worker running the job died {attempts} times "
-                               f"(last: {h.get('worker', '?')}); giving up"})
+    def _claim(self, job_id: str,
+               act: Callable[[redis.client.Pipeline, str, dict[str, Any]], bool]) -> None:
+        """WATCH the job's hash and lease, read it, and let ``act`` queue its writes in MULTI
+        (False: nothing to do); a concurrent change of either (another reaper, the worker's
+        own progress or renewal) aborts it, for the next tick to look again."""
+        with self.r.pipeline() as p:
+            try:
+                p.watch(job_key(job_id), lease_key(job_id))
+                raw = p.hgetall(job_key(job_id))
+                h = decode_job(raw) if raw else {}
+                if not act(p, job_id, h):
+                    return
+                p.execute()
+            except redis.WatchError:
+                return
+
+    def _reap(self, p: redis.client.Pipeline, job_id: str, h: dict[str, Any]) -> bool:
+        if p.exists(lease_key(job_id)):
+            return False
+        p.multi()
+        p.srem(RUNNING, job_id)
+        if h.get("status") != "running":
+            return True  # finished (or gone): only the stale running entry goes
+        attempts = int(h.get("attempts", 0))
+        if attempts < self.settings.max_attempts:
+            # Imported here: the service layer pulls in numpy, which must not
+            # load before configure_threads has set the BLAS thread caps.
+            from app.service.jobs import retry
+
+            log.warning("job %s lost its worker; retrying (attempt %d)", job_id, attempts + 1)
+            retry(self.store, job_id, h, attempts, pipeline=p)
+        else:
+            self.store.finish(job_id, "failed", pipeline=p, error={
+                "type": "worker_lost",
+                "message": f"the worker running the job died {attempts} times "
+                           f"(last: {h.get('worker', '?')}); giving up"})
+        return True
+
+    def redeliver_waiting(self, now: float) -> None:
+        """Queue again the queued jobs that have been on no RQ queue for a lease TTL (a
+        live worker starts what it took within milliseconds)."""
+        grace = self.settings.lease_ttl_s
+        old = [as_text(x) for x in cast("list[bytes]", self.r.zrangebyscore(
+            WAITING, "-inf", time.time() - grace))]
+        if not old:
+            self.off_queue.clear()
+            return
+        on_queue: set[str] = set()
+        for name in {self.settings.queue_name, self.settings.sync_queue_name,
+                     *self._queues_of(old)}:
+            # RQ ids start with the dttgf job id (app.service.jobs.rq_job_id).
+            on_queue.update(as_text(x)[:32] for x in self.r.lrange(f"rq:queue:{name}", 0, -1))
+        self.off_queue = {j: t for j, t in self.off_queue.items() if j in old}
+        for job_id in old:
+            if job_id in on_queue:
+                self.off_queue.pop(job_id, None)
+                continue
+            first = self.off_queue.setdefault(job_id, now)
+            if now - first >= grace:
+                self.off_queue.pop(job_id, None)
+                self._claim(job_id, self._redeliver)
+
+    def _queues_of(self, job_ids: list[str]) -> set[str]:
+        p = self.r.pipeline(transaction=False)
+        for j in job_ids:
+            p.hget(job_key(j), "queue")
+        return {as_text(q) for q in p.execute() if q}
+
+    def _redeliver(self, p: redis.client.Pipeline, job_id: str, h: dict[str, Any]) -> bool:
+        p.multi()
+        if h.get("status") != "queued":
+            p.zrem(WAITING, job_id)  # started, finished or gone: nothing is waiting
+            return True
+        from app.service.jobs import redeliver
+
+        rq_id = redeliver(self.store, job_id, h, pipeline=p)
+        log.warning("job %s was taken off its queue by a worker that died before starting "
+                    "it; queued again as %s", job_id, rq_id)
+        return True

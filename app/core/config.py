@@ -80,6 +80,12 @@ class Settings(BaseSettings):
     # Jobs.
     job_timeout_margin_s: float = Field(60.0, ge=0)
     result_ttl_s: int = Field(7 * 24 * 3600, ge=1)
+    # Finished jobs kept at most (count, and bytes their keys take in Redis): past either
+    # the oldest finished jobs are evicted before their result TTL, so that results,
+    # which the queue caps do not bound, never fill Redis (docs/decisions.md §24). 256 MiB
+    # is a quarter of the embedded Redis's maxmemory (redis_maxmemory_bytes).
+    max_finished_jobs: int = Field(10_000, ge=1)
+    max_finished_bytes: int = Field(256 * 1024 * 1024, ge=1)
     pending_ttl_s: int = Field(2 * 24 * 3600, ge=60)
     progress_interval_s: float = Field(0.25, gt=0)
     # A running job publishes its best tour so far (GET /v1/jobs/{id}/best) at most

@@ -113,6 +113,15 @@ class Admission:
                    f"retry in about {math.ceil(wait)} s, or send a smaller job")
         raise QueueFullError(msg, retry_after_s=wait)
 
+    @staticmethod
+    def readmit(p: redis.client.Pipeline, settings: Settings, job_id: str, n_sites: int,
+                time_limit_s: float) -> None:
+        """Count ``job_id`` as queued again without the check, inside pipeline ``p``: a job
+        that was admitted once and is queued again (its worker died)."""
+        zset, sizes = queued_keys()
+        p.zadd(zset, {job_id: time.time() + settings.pending_ttl_s})
+        p.hset(sizes, job_id, f"{int(n_sites)} {float(time_limit_s)!r}")
+
     def release(self, job_id: str) -> None:
         """Stop counting ``job_id`` (its submit failed after it was admitted)."""
         zset, sizes = queued_keys()

@@ -67,6 +67,7 @@ from app.service.store import (
     cancel_key,
     job_key,
     jobs_key,
+    mark_waiting,
     sites_key,
     workers_alive,
 )
@@ -81,10 +82,12 @@ PLAN_FUNC = "workers.jobs.plan"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
 
-def rq_job_id(job_id: str, attempt: int) -> str:
-    """The RQ job that runs attempt ``attempt`` (0 first) of the dttgf job ``job_id``."""
-    return job_id if attempt == 0 else f"{job_id}-retry{attempt}"
-
+def rq_job_id(job_id: str, attempt: int, redelivery: int = 0) -> str:
+    """The RQ job that runs attempt ``attempt`` (0 first) of the dttgf job ``job_id``;
+    ``redelivery`` K > 0: the K-th time it was queued again because a worker took it off
+    the queue and died before starting it (the attempt did not begin)."""
+    base = job_id if attempt == 0 else f"{job_id}-retry{attempt}"
+    return base if redelivery == 0 else f"{base}-r{redelivery}"
 
 # A deterministic job's time limit is a work budget in nominal seconds, which a loaded
 # or slower machine takes longer to do: it gets this many time limits before RQ kills it.
@@ -99,34 +102,63 @@ def run_allowance(params: dict[str, Any]) -> float:
 
 
 def enqueue(r: redis.Redis, settings: Settings, job_id: str, queue_name: str,
-            params: dict[str, Any], *, attempt: int = 0,
+            params: dict[str, Any], *, rq_id: str | None = None, at_front: bool = False,
             pipeline: redis.client.Pipeline | None = None) -> None:
-    """Queue ``workers.jobs.plan(job_id)`` on ``queue_name`` (inside ``pipeline`` when
-    given: the caller's transaction then writes the job and its queue entry together).
+    """Queue ``workers.jobs.plan(job_id)`` on ``queue_name`` as RQ job ``rq_id`` (default:
+    the first attempt's), inside ``pipeline`` when given: the caller's transaction then
+    writes the job and its queue entry together.
 
     RQ kills the run after :func:`run_allowance` plus ``job_timeout_margin_s``
     and drops it if it waited ``pending_ttl_s`` in the queue (the job's keys
-    expire then too). A retry goes to the front: its job has waited already.
+    expire then too). A retry goes to the front (``at_front``): its job has waited already.
     """
     timeout = math.ceil(run_allowance(params) + settings.job_timeout_margin_s)
     Queue(queue_name, connection=r).enqueue_call(
-        PLAN_FUNC, args=(job_id,), job_id=rq_job_id(job_id, attempt), timeout=timeout,
+        PLAN_FUNC, args=(job_id,), job_id=rq_id or rq_job_id(job_id, 0), timeout=timeout,
         result_ttl=0, failure_ttl=settings.result_ttl_s, ttl=settings.pending_ttl_s,
-        at_front=attempt > 0, pipeline=pipeline)
+        at_front=at_front, pipeline=pipeline)
 
 
-def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int) -> None:
-    """Queue a job whose worker died (``h``: its hash, after ``attempts`` attempts) again."""
+def _requeue(store: JobStore, job_id: str, h: dict[str, Any], rq_id: str,
+             fields: dict[str, Any], pipeline: redis.client.Pipeline | None) -> None:
+    """Put a job back on the queue it was sent to (``h``: its hash), as RQ job ``rq_id``,
+    status ``queued`` plus ``fields``, in one transaction: ``pipeline`` (in MULTI, the
+    caller executes it) or one of its own."""
     # Jobs submitted before the queue was recorded can only have been async.
     queue_name = h.get("queue") or store.settings.queue_name
-    # Queued before it is enqueued: a worker that takes it at once must not skip it.
-    store.update(job_id, status="queued", progress={}, lost_worker=h.get("worker", "?"),
-                 rq_job=rq_job_id(job_id, attempts))
+    p = pipeline
+    if p is None:
+        p = store.r.pipeline()
+        p.multi()
+    # Queued in the same transaction as the queue entry: a worker that takes it at once
+    # sees it queued, and a failure between the two leaves neither.
+    store.update_in(p, job_id, status="queued", rq_job=rq_id, **fields)
     if queue_name == store.settings.queue_name:
         # Admitted before: counted as queued again without the check.
-        Admission(store.r, store.settings).admit(
-            job_id, int(h.get("n", 0)), float(h["params"]["time_limit_s"]), force=True)
-    enqueue(store.r, store.settings, job_id, queue_name, h["params"], attempt=attempts)
+        Admission.readmit(p, store.settings, job_id, int(h.get("n", 0)),
+                          float(h["params"]["time_limit_s"]))
+    mark_waiting(p, job_id, time.time())
+    enqueue(store.r, store.settings, job_id, queue_name, h["params"], rq_id=rq_id,
+            at_front=True, pipeline=p)
+    if pipeline is None:
+        p.execute()
+
+
+def retry(store: JobStore, job_id: str, h: dict[str, Any], attempts: int, *,
+          pipeline: redis.client.Pipeline | None = None) -> None:
+    """Queue a job whose worker died (``h``: its hash, after ``attempts`` attempts) again."""
+    _requeue(store, job_id, h, rq_job_id(job_id, attempts),
+             {"progress": {}, "lost_worker": h.get("worker", "?")}, pipeline)
+
+
+def redeliver(store: JobStore, job_id: str, h: dict[str, Any], *,
+              pipeline: redis.client.Pipeline | None = None) -> str:
+    """Queue again a queued job whose RQ entry a worker took and never started (it died in
+    between): the same attempt, under a new RQ id, which is returned."""
+    k = int(h.get("redeliveries", 0)) + 1
+    rq_id = rq_job_id(job_id, int(h.get("attempts", 0)), k)
+    _requeue(store, job_id, h, rq_id, {"redeliveries": k}, pipeline)
+    return rq_id
 
 
 class PlannerService:
@@ -255,6 +287,7 @@ class PlannerService:
             # older than any job can live are trimmed here, expired ones while listing.
             p.zadd(index, {job_id: now})
             p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
+            mark_waiting(p, job_id, now)
             # In the same MULTI: a submit that fails leaves no job without its queue entry
             # (found by the soak: Redis stopping between the two left one queued forever).
             enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p)

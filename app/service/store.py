@@ -10,7 +10,12 @@ one, ``dttgf:job:<id>:best`` (the best tour so far: a hash of ``tour``, binary, 
 the set ``dttgf:running`` and hold a lease key renewed by their worker; queued (async)
 jobs are in ``dttgf:queued`` (a sorted set, score: when their queued TTL ends) and
 ``dttgf:queued:jobs`` (a hash, ``"<n_sites> <time_limit_s>"`` each), the admission
-control's view of the queue (:mod:`app.service.admission`);
+control's view of the queue (:mod:`app.service.admission`); every queued job, sync or
+async, is also in ``dttgf:waiting`` (a sorted set, score: when its current RQ entry was
+queued), which the reapers check for jobs that a worker took off the RQ queue and died
+before starting (:class:`workers.runtime.Reaper`). Finished jobs are in
+``dttgf:finished`` (score: when they finished) beside ``dttgf:finished:bytes`` (the memory
+their keys take), the budget that evicts the oldest (:meth:`JobStore.finish`);
 workers announce themselves with ``dttgf:worker:<name>`` keys. The stage
 caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
 """
@@ -43,6 +48,11 @@ JOBS = "dttgf:jobs"
 # Queued async jobs: member job id, score the time its queued TTL ends; and their sizes.
 QUEUED = "dttgf:queued"
 QUEUED_JOBS = "dttgf:queued:jobs"
+# Every queued job (sync or async), score: when its current RQ entry was queued.
+WAITING = "dttgf:waiting"
+# Finished jobs, score: finished_at; and the bytes their keys take in Redis.
+FINISHED = "dttgf:finished"
+FINISHED_BYTES = "dttgf:finished:bytes"
 
 # A job id is what submit makes (uuid4().hex); anything else is unknown without asking Redis.
 JOB_ID = re.compile(r"[0-9a-f]{32}")
@@ -223,7 +233,8 @@ def as_text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
 
-def _decode(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
+def decode_job(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
+    """A job hash as HGETALL returns it, its JSON fields parsed."""
     out: dict[str, Any] = {}
     for k, v in raw.items():
         key = as_text(k)
@@ -259,12 +270,59 @@ return 1
 """
 
 
+# A finished job joins the finished index (its bytes measured by MEMORY USAGE); then the
+# oldest finished jobs are evicted, every key of theirs and their entry in the jobs index,
+# while more than ARGV[4] jobs or ARGV[5] bytes are kept (the newest always stays). Members
+# whose result TTL ended (their keys expired) leave first. Recomputed from the members each
+# time, as admission is: no counter to drift.
+# KEYS: finished zset, bytes hash, jobs index. ARGV: job id, now, result ttl, max jobs,
+# max bytes, the job key prefix. Returns the number evicted.
+_KEEP = """
+local id, now, ttl = ARGV[1], tonumber(ARGV[2]), tonumber(ARGV[3])
+local prefix = ARGV[6]
+local old = redis.call('ZRANGEBYSCORE', KEYS[1], '-inf', now - ttl)
+for _, o in ipairs(old) do redis.call('HDEL', KEYS[2], o) end
+if #old > 0 then redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', now - ttl) end
+local key = prefix .. id
+if redis.call('EXISTS', key) == 1 then
+  local b = 0
+  for _, k in ipairs({key, key .. ':sites', key .. ':best'}) do
+    b = b + (tonumber(redis.call('MEMORY', 'USAGE', k)) or 0)
+  end
+  redis.call('ZADD', KEYS[1], now, id)
+  redis.call('HSET', KEYS[2], id, b)
+end
+local total = 0
+for _, v in ipairs(redis.call('HVALS', KEYS[2])) do total = total + tonumber(v) end
+local count = redis.call('ZCARD', KEYS[1])
+local evicted = 0
+while count > 1 and (count > tonumber(ARGV[4]) or total > tonumber(ARGV[5])) do
+  local oldest = redis.call('ZPOPMIN', KEYS[1])[1]
+  total = total - (tonumber(redis.call('HGET', KEYS[2], oldest)) or 0)
+  redis.call('HDEL', KEYS[2], oldest)
+  local k = prefix .. oldest
+  redis.call('DEL', k, k .. ':sites', k .. ':best', k .. ':cancel', k .. ':lease')
+  redis.call('ZREM', KEYS[3], oldest)
+  count = count - 1
+  evicted = evicted + 1
+end
+return evicted
+"""
+
+
 def release_queued(p: redis.client.Pipeline, job_id: str) -> None:
-    """Take ``job_id`` out of the admission control's queued jobs (in pipeline ``p``):
-    when it starts, ends, or is cancelled. Idempotent."""
+    """Take ``job_id`` out of the queued jobs (in pipeline ``p``): the admission control's
+    and the reapers' (:data:`WAITING`), when it starts, ends, or is cancelled. Idempotent."""
     zset, sizes = queued_keys()
     p.zrem(zset, job_id)
     p.hdel(sizes, job_id)
+    p.zrem(WAITING, job_id)
+
+
+def mark_waiting(p: redis.client.Pipeline, job_id: str, at: float) -> None:
+    """Record (in pipeline ``p``) that ``job_id`` was put on an RQ queue at ``at``
+    (``time.time()``): a reaper queues it again if a worker takes it off and never starts it."""
+    p.zadd(WAITING, {job_id: at})
 
 
 def _flat(fields: Mapping[FieldT, EncodableT]) -> list[EncodableT]:
@@ -287,6 +345,7 @@ class JobStore:
         self._hset_existing = r.register_script(_HSET_EXISTING)
         self._put_best = r.register_script(_PUT_BEST)
         self._start = r.register_script(_START)
+        self._keep = r.register_script(_KEEP)
 
     def get(self, job_id: str) -> dict[str, Any]:
         check_job_id(job_id)
@@ -296,7 +355,7 @@ class JobStore:
             raise store_error(exc, self.settings.retry_after_s) from None
         if not raw:
             raise JobNotFoundError(job_id)
-        h = _decode(raw)
+        h = decode_job(raw)
         if "status" not in h or "params" not in h:
             raise JobLostError(job_id)
         return h
@@ -305,6 +364,10 @@ class JobStore:
         """Set fields of an existing job. Returns False, writing nothing, when the job's
         hash is gone: a write must never bring back a job as a shell of a few fields."""
         return bool(self._hset_existing(keys=[job_key(job_id)], args=_flat(_encode(fields))))
+
+    def update_in(self, p: redis.client.Pipeline, job_id: str, **fields: Any) -> None:
+        """:meth:`update` inside pipeline ``p`` (the caller executes it)."""
+        self._hset_existing(keys=[job_key(job_id)], args=_flat(_encode(fields)), client=p)
 
     def put_best(self, job_id: str, tour: bytes, length: float, stage: str,
                  version: int) -> bool:
@@ -332,17 +395,23 @@ class JobStore:
         started = p.execute()[0]
         return bool(started)
 
-    def finish(self, job_id: str, status: str, **fields: Any) -> None:
+    def finish(self, job_id: str, status: str, *, pipeline: redis.client.Pipeline | None = None,
+               **fields: Any) -> None:
         """Move to a terminal state and start the result TTL on every key of the job.
         A job whose hash is gone stays gone (nothing is written but the clean-up).
+        With ``pipeline`` (in MULTI) the commands join it and the caller executes them.
 
         The sites live on only beside a result, whose exports need them (a cancelled
         running job keeps its best plan as its result, and its sites); a job that ends
-        without one (cancelled while queued, failed) drops them at once."""
-        ttl = self.settings.result_ttl_s
+        without one (cancelled while queued, failed) drops them at once. The job then
+        joins the finished jobs, of which at most ``max_finished_jobs`` and
+        ``max_finished_bytes`` are kept: the oldest are evicted (docs/decisions.md §24)."""
+        s = self.settings
+        ttl = s.result_ttl_s
         enc = _encode(fields)
-        enc.update(status=status, finished_at=str(time.time()))
-        p = self.r.pipeline()
+        now = time.time()
+        enc.update(status=status, finished_at=str(now))
+        p = pipeline if pipeline is not None else self.r.pipeline()
         self._hset_existing(keys=[job_key(job_id)], args=_flat(enc), client=p)
         for key in (job_key(job_id), best_key(job_id)):
             p.expire(key, ttl)
@@ -353,7 +422,11 @@ class JobStore:
         p.delete(cancel_key(job_id), lease_key(job_id))
         p.srem(RUNNING, job_id)
         release_queued(p, job_id)
-        p.execute()
+        self._keep(keys=[FINISHED, FINISHED_BYTES, jobs_key()],
+                   args=[job_id, repr(now), str(ttl), str(s.max_finished_jobs),
+                         str(s.max_finished_bytes), job_key("")], client=p)
+        if pipeline is None:
+            p.execute()
 
 
 def workers_alive(r: redis.Redis) -> list[str]:

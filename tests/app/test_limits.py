@@ -501,3 +501,93 @@ def test_job_ids_are_what_submit_makes() -> None:
     for bad in ("nope", uuid.uuid4().hex + ":sites", uuid.uuid4().hex.upper(), "", "*"):
         with pytest.raises(Exception, match="no job"):
             check_job_id(bad)
+
+
+# ------------------------------------------------------------------ finished results
+def _private_redis(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, redis.Redis, str]:
+    port = free_port()
+    proc = subprocess.Popen([redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1",
+                             "--save", "", "--appendonly", "no", "--dir", str(tmp_path),
+                             *extra], stdout=subprocess.DEVNULL)
+    r = redis.Redis(port=port)
+    for _ in range(100):
+        try:
+            r.ping()
+            break
+        except redis.ConnectionError:
+            time.sleep(0.05)
+    return proc, r, f"redis://127.0.0.1:{port}/0"
+
+
+def _result(n: int) -> dict[str, Any]:
+    """What a worker stores for a plan of ``n`` sites (the fields that take the room)."""
+    return {"tour": [f"s{i}" for i in range(n)], "tour_indices": list(range(n)),
+            "length_m": float(n), "routes": []}
+
+
+def test_the_oldest_finished_jobs_are_evicted_past_the_count(tmp_path: Path) -> None:
+    proc, r, url = _private_redis(tmp_path)
+    try:
+        s = make_settings(redis_url=url, queue_name="dttgf-test-finished", max_finished_jobs=3)
+        svc = PlannerService(r, s)
+        req = PlanRequest(sites=sites(20), time_limit_s=1.0)
+        ids = [svc.submit(req).job_id for _ in range(6)]
+        for job_id in ids[:5]:
+            svc.store.finish(job_id, "succeeded", result=_result(20), length_m=20.0)
+        # The two oldest finished are gone with every key of theirs and their list entry;
+        # the queued one is untouched.
+        for job_id in ids[:2]:
+            assert not r.exists(job_key(job_id), f"{job_key(job_id)}:sites")
+        listed = {j.job_id for j in svc.list_jobs(limit=100).jobs}
+        assert listed == set(ids[2:])
+        assert [svc.view(j).status for j in ids[2:]] == ["succeeded"] * 3 + ["queued"]
+        assert svc.store.get(ids[2])["result"] == _result(20)
+    finally:
+        proc.terminate()
+        proc.wait()
+
+
+def test_finished_results_never_fill_redis_so_submits_keep_being_stored(
+        tmp_path: Path) -> None:
+    """Redis with a maxmemory (policy noeviction, as serve and compose run it): finishing
+    far more results than it holds keeps them within max_finished_bytes, and every submit
+    is stored. With the budget at the maxmemory instead, a submit meets the full Redis:
+    a 503 saying so (the positive control), never a 500."""
+    proc, r, url = _private_redis(tmp_path, "--maxmemory", str(8 * 2**20),
+                                  "--maxmemory-policy", "noeviction")
+    try:
+        base = int(r.info("memory")["used_memory"])
+        for budget, expect_full in ((2 * 2**20, False), (64 * 2**20, True)):
+            r.flushdb()
+            s = make_settings(redis_url=url, queue_name="dttgf-test-finished-mem",
+                              max_finished_bytes=budget)
+            with TestClient(create_app(s)) as c:
+                store = JobStore(r, s)
+                codes: list[int] = []
+                body = {"sites": sites(2000), "time_limit_s": 1}
+                for _ in range(150):  # ~65 KB each: 10 MB of results in all
+                    resp = c.post("/v1/jobs", json=body)
+                    codes.append(resp.status_code)
+                    if resp.status_code != 202:
+                        break
+                    try:
+                        store.finish(resp.json()["job_id"], "succeeded",
+                                     result=_result(2000), length_m=1.0)
+                    except redis.exceptions.OutOfMemoryError:
+                        if not expect_full:
+                            raise
+                        resp = c.post("/v1/jobs", json=body)
+                        codes.append(resp.status_code)
+                        break
+                if codes[-1] != 202:
+                    assert codes[-1] == 503 and resp.json()["detail"] == STORE_FULL, resp.text
+                kept = sum(int(v) for v in r.hvals("dttgf:finished:bytes"))
+            if expect_full:
+                assert codes[-1] == 503, codes
+            else:
+                assert codes == [202] * 150
+                assert kept <= budget
+                assert int(r.info("memory")["used_memory"]) - base < 8 * 2**20
+    finally:
+        proc.terminate()
+        proc.wait()

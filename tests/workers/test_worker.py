@@ -77,3 +77,53 @@ def test_the_worker_waits_for_redis_and_takes_jobs_again(tmp_path: Path) -> None
             server.terminate()
             server.wait(timeout=30)
     assert worker.returncode == 0, log.read_text()[-3000:]
+
+
+def test_a_redis_outage_longer_than_the_lease_costs_the_running_job_nothing(
+        tmp_path: Path) -> None:
+    """Redis stops (SHUTDOWN, the AOF kept) while a job runs and stays away for more than
+    two leases (2 s each here), so the job's lease has expired when it comes back. The
+    worker plans on, writes its result once Redis is back, and no reaper (its own or
+    another worker's) takes the job for lost: one attempt, succeeded."""
+    port = free_port()
+    url = f"redis://127.0.0.1:{port}/0"
+    r = redis.Redis.from_url(url)
+    env = {**os.environ, **ENV, "DTTGF_REDIS_URL": url}
+    server = _redis(port, tmp_path)
+    logs = [tmp_path / f"worker{k}.log" for k in range(2)]
+    workers = []
+    for log in logs:
+        with open(log, "w") as f:
+            workers.append(subprocess.Popen([sys.executable, "-m", "workers"], env=env,
+                                            stdout=f, stderr=f, text=True))
+    try:
+        deadline = time.monotonic() + 600  # a cold numba cache compiles first
+        while len(workers_alive(r)) < 2:
+            assert all(w.poll() is None for w in workers)
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        with TestClient(create_app(make_settings(redis_url=url))) as c:
+            sites = [{"x": float(i % 47), "y": float(i // 47)} for i in range(2000)]
+            job_id = c.post("/v1/jobs", json={"sites": sites, "time_limit_s": 10}).json()["job_id"]
+            wait_status(c, job_id, {"running"}, timeout=60)
+            time.sleep(1)
+            server.terminate()  # SIGTERM: a clean SHUTDOWN, the AOF flushed
+            server.wait(timeout=30)
+            time.sleep(5)
+            server = _redis(port, tmp_path)
+            view = wait_status(c, job_id, {"succeeded", "failed", "cancelled"}, timeout=120)
+        text = "".join(log.read_text() for log in logs)
+        assert view["status"] == "succeeded", (view, text[-3000:])
+        assert view["attempts"] == 1, (view, text[-3000:])
+        assert "lost its worker" not in text
+        assert all(w.poll() is None for w in workers)
+    finally:
+        for w in workers:
+            w.terminate()
+        for w in workers:
+            try:
+                w.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                w.kill()
+        server.terminate()
+        server.wait(timeout=30)
