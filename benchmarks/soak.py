@@ -723,6 +723,9 @@ class Soak:
                       "max_restart_wait_s": max((int(w) for *_, w in restarts), default=0),
                       "reaper_retries": len(re.findall(r"lost its worker; retrying", log)),
                       "reaper_gave_up": len(re.findall(r"died \d+ times", log)),
+                      # Jobs a worker took off the queue and died before starting.
+                      "reaper_redeliveries": len(re.findall(
+                          r"taken off its queue by a worker that died", log)),
                       "skipped_not_queued": len(re.findall(r"; not running it", log)),
                       "job_tracebacks": len(re.findall(r"dttgf.worker job \S+ failed", log)),
                       "starts": self.serve.starts},
@@ -954,8 +957,9 @@ def table(rep: dict[str, Any]) -> str:
         ("serve restarts of children (max wait s)",
          f"{rep['serve']['restarts']} {rep['serve']['restarts_by_child']} "
          f"({rep['serve']['max_restart_wait_s']})"),
-        ("reaper retries / gave up", f"{rep['serve']['reaper_retries']} / "
-                                     f"{rep['serve']['reaper_gave_up']}"),
+        ("reaper retries / gave up / redelivered (dequeued, never started)",
+         f"{rep['serve']['reaper_retries']} / {rep['serve']['reaper_gave_up']} / "
+         f"{rep['serve'].get('reaper_redeliveries', 0)}"),
         ("wall s: total / submitting / drained", f"{rep['wall_s']['total']} / "
          f"{rep['wall_s']['submitting']} / {rep['wall_s']['to_drained']}"),
     ]

@@ -282,12 +282,16 @@ class Reaper(_Loop):
         if not old:
             self.off_queue.clear()
             return
+        from rq import Queue
+
         on_queue: set[str] = set()
         for name in {self.settings.queue_name, self.settings.sync_queue_name,
                      *self._queues_of(old)}:
+            key = Queue.redis_queue_namespace_prefix + name
             # RQ ids start with the dttgf job id (app.service.jobs.rq_job_id).
-            on_queue.update(as_text(x)[:32] for x in self.r.lrange(f"rq:queue:{name}", 0, -1))
-        self.off_queue = {j: t for j, t in self.off_queue.items() if j in old}
+            on_queue.update(as_text(x)[:32] for x in self.r.lrange(key, 0, -1))
+        still = set(old)
+        self.off_queue = {j: t for j, t in self.off_queue.items() if j in still}
         for job_id in old:
             if job_id in on_queue:
                 self.off_queue.pop(job_id, None)
