@@ -45,12 +45,14 @@ def test_soak_tiny(tmp_path: Path, mode: str, jobs: int) -> None:
     p = _run(["benchmarks.soak", "--mode", mode, "--jobs", str(jobs), "--kill-every", "3",
               "--redis-down-s", "2", "--settle-s", "2", "--min-tl", "0.1", "--max-tl", "0.3",
               "--max-sites", "120", "--p-cancel", "0.2", "--invalid", "3", "--backlog", "4",
-              # Bounded: a job still not terminal at the deadline is counted as lost (the
-              # full soak's figures say whether any is; this checks the script and counts).
+              # Bounded: a job still not terminal at the deadline is counted as lost.
               "--deadline", "150", "--out", str(out)], timeout=400)
     assert p.returncode == 0, p.stdout[-4000:] + p.stderr[-4000:]
     rep = json.loads(out.read_text())
     assert rep["accepted"] == jobs
+    # Nothing lost: a worker killed between RQ's dequeue and the job's start lost one job
+    # in about 1 run in 8 of this size until reapers queued such jobs again (§24).
+    assert rep["lost"] == 0, rep["details"]["lost"]
     assert sum(rep["classes"].values()) == jobs, rep["classes"]
     f = rep["faults"]
     assert f["worker_kills"] >= 1 and f["api_kills"] == 1 and f["redis_restarts"] == 1, f
