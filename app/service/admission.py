@@ -154,6 +154,25 @@ def idempotency_ttl(s: Settings) -> int:
     return min(s.idempotency_ttl_s, s.pending_ttl_s, s.result_ttl_s)
 
 
+def _admit_call(s: Settings, job_id: str, n_sites: int, time_limit_s: float, *,
+                force: bool, queued: bool, caller: Caller | None, owner: str | None,
+                idempotency: tuple[str, str] | None) -> tuple[list[str], list[str]]:
+    """The KEYS and ARGV of one call of the admission script (:data:`_ADMIT`)."""
+    now = time.time()
+    owner = caller.name if caller is not None else owner
+    active, sizes = owner_keys(owner) if owner is not None else ("", "")
+    idem_key, idem_value = idempotency or ("", "")
+    keys = [*queued_keys(), active or "-", sizes or "-", idem_key or "-"]
+    args = [repr(now), job_id, str(int(n_sites)), repr(float(time_limit_s)),
+            repr(now + s.pending_ttl_s), str(s.max_queued_jobs),
+            repr(float(s.queued_work_limit())), "1" if force else "0",
+            "1" if queued else "0", "1" if owner is not None else "0",
+            str(caller.max_jobs if caller else 0),
+            repr(float(caller.max_work if caller else 0)),
+            idem_value, str(idempotency_ttl(s))]
+    return keys, args
+
+
 class Admission:
     """The queue cap of one service process (see the module doc)."""
 
@@ -176,20 +195,10 @@ class Admission:
         admission; when the record exists already nothing is done and its value is
         returned (else None)."""
         s = self.settings
-        now = time.time()
-        owner = caller.name if caller is not None else owner
-        active, sizes = owner_keys(owner) if owner is not None else ("", "")
-        idem_key, idem_value = idempotency or ("", "")
+        keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=force, queued=queued,
+                                 caller=caller, owner=owner, idempotency=idempotency)
         try:
-            res = self._admit(
-                keys=[*queued_keys(), active or "-", sizes or "-", idem_key or "-"],
-                args=[repr(now), job_id, str(int(n_sites)), repr(float(time_limit_s)),
-                      repr(now + s.pending_ttl_s), str(s.max_queued_jobs),
-                      repr(float(s.queued_work_limit())), "1" if force else "0",
-                      "1" if queued else "0", "1" if owner is not None else "0",
-                      str(caller.max_jobs if caller else 0),
-                      repr(float(caller.max_work if caller else 0)),
-                      idem_value, str(idempotency_ttl(s))])
+            res = self._admit(keys=keys, args=args)
         except redis.RedisError as exc:
             raise store_error(exc, s.retry_after_s) from None
         ok, why = int(res[0]), as_text(res[1])
@@ -230,6 +239,16 @@ class Admission:
                    f"{s.queued_work_limit():.3g} this server queues (DTTGF_MAX_QUEUED_WORK); "
                    f"retry in about {math.ceil(wait)} s, or send a smaller job")
         raise QueueFullError(msg, retry_after_s=wait)
+
+    @staticmethod
+    def readmit(p: redis.client.Pipeline, settings: Settings, job_id: str, n_sites: int,
+                time_limit_s: float, *, queued: bool, owner: str | None) -> None:
+        """Count ``job_id`` again without the checks, inside pipeline ``p``: a job that was
+        admitted once and is queued again (its worker died), in the service's queue
+        (``queued``: an async job) and still its key's (``owner``)."""
+        keys, args = _admit_call(settings, job_id, n_sites, time_limit_s, force=True,
+                                 queued=queued, caller=None, owner=owner, idempotency=None)
+        p.register_script(_ADMIT)(keys=keys, args=args, client=p)
 
     def release(self, job_id: str, owner: str | None = None,
                 idempotency_key: str | None = None) -> None:

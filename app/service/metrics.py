@@ -69,8 +69,9 @@ CACHE_LOOKUPS = Counter(
     "dttgf_cache_lookups", "Stage cache lookups in the workers, by cache and result",
     ["cache", "result"])
 LEASES_REAPED = Counter(
-    "dttgf_leases_reaped", "Running jobs whose worker died (lease lapsed), by what the "
-    "reaper did", ["action"])
+    "dttgf_leases_reaped", "Jobs whose worker died (a running job's lease lapsed, or a job "
+    "taken off its queue was never started), by what the reaper did: retried, failed, "
+    "redelivered", ["action"])
 JOBS_ENDED = Counter(
     "dttgf_jobs_ended", "Jobs that reached a terminal status in this host's workers",
     ["status"])

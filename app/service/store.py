@@ -11,10 +11,14 @@ the set ``dttgf:running`` and hold a lease key renewed by their worker; queued (
 jobs are in ``dttgf:queued`` (a sorted set, score: when their queued TTL ends) and
 ``dttgf:queued:jobs`` (a hash, ``"<n_sites> <time_limit_s>"`` each) with their totals in
 ``dttgf:queued:totals``, the admission control's view of the queue
-(:mod:`app.service.admission`);
-live workers are members of the sorted set ``dttgf:workers`` (score: when their last
-heartbeat expires, in Redis's clock), so finding them is O(workers), never a SCAN of the
-keyspace. The stage
+(:mod:`app.service.admission`); every queued job, sync or async, is also in
+``dttgf:waiting`` (a sorted set, score: when its current RQ entry was queued), which the
+reapers check for jobs that a worker took off the RQ queue and died before starting
+(:class:`workers.runtime.Reaper`). Finished jobs are in ``dttgf:finished`` (score: when
+they finished) beside ``dttgf:finished:bytes`` (the memory their keys take), the budget
+that evicts the oldest (:meth:`JobStore.finish`); live workers are members of the sorted
+set ``dttgf:workers`` (score: when their last heartbeat expires, in Redis's clock), so
+finding them is O(workers), never a SCAN of the keyspace. The stage
 caches live under ``dttgf:tri:<digest>`` and ``dttgf:heat:<digest>``.
 
 API keys (:mod:`app.service.access`): ``dttgf:keys`` maps the sha256 of each live key to
@@ -56,6 +60,11 @@ QUEUED = "dttgf:queued"
 QUEUED_JOBS = "dttgf:queued:jobs"
 # Their count and sums (count, n, tl, work), kept beside them by the same scripts.
 QUEUED_TOTALS = "dttgf:queued:totals"
+# Every queued job (sync or async), score: when its current RQ entry was queued.
+WAITING = "dttgf:waiting"
+# Finished jobs, score: finished_at; and the bytes their keys take in Redis.
+FINISHED = "dttgf:finished"
+FINISHED_BYTES = "dttgf:finished:bytes"
 
 # A job id is what submit makes (uuid4().hex); anything else is unknown without asking Redis.
 JOB_ID = re.compile(r"[0-9a-f]{32}")
@@ -282,7 +291,8 @@ def as_text(value: bytes | str) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
 
-def _decode(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
+def decode_job(raw: Mapping[bytes | str, bytes | str]) -> dict[str, Any]:
+    """A job hash as HGETALL returns it, its JSON fields parsed."""
     out: dict[str, Any] = {}
     for k, v in raw.items():
         key = as_text(k)
@@ -374,13 +384,54 @@ return 1
 """
 
 
+# A finished job joins the finished index (its bytes measured by MEMORY USAGE); then the
+# oldest finished jobs are evicted, every key of theirs and their entry in the jobs index,
+# while more than ARGV[4] jobs or ARGV[5] bytes are kept (the newest always stays). Members
+# whose result TTL ended (their keys expired) leave first. Recomputed from the members each
+# time, as admission is: no counter to drift.
+# KEYS: finished zset, bytes hash, jobs index. ARGV: job id, now, result ttl, max jobs,
+# max bytes, the job key prefix. Returns the number evicted.
+_KEEP = """
+local id, now, ttl = ARGV[1], tonumber(ARGV[2]), tonumber(ARGV[3])
+local prefix = ARGV[6]
+local old = redis.call('ZRANGEBYSCORE', KEYS[1], '-inf', now - ttl)
+for _, o in ipairs(old) do redis.call('HDEL', KEYS[2], o) end
+if #old > 0 then redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', now - ttl) end
+local key = prefix .. id
+if redis.call('EXISTS', key) == 1 then
+  local b = 0
+  for _, k in ipairs({key, key .. ':sites', key .. ':best'}) do
+    b = b + (tonumber(redis.call('MEMORY', 'USAGE', k)) or 0)
+  end
+  redis.call('ZADD', KEYS[1], now, id)
+  redis.call('HSET', KEYS[2], id, b)
+end
+local total = 0
+for _, v in ipairs(redis.call('HVALS', KEYS[2])) do total = total + tonumber(v) end
+local count = redis.call('ZCARD', KEYS[1])
+local evicted = 0
+while count > 1 and (count > tonumber(ARGV[4]) or total > tonumber(ARGV[5])) do
+  local oldest = redis.call('ZPOPMIN', KEYS[1])[1]
+  total = total - (tonumber(redis.call('HGET', KEYS[2], oldest)) or 0)
+  redis.call('HDEL', KEYS[2], oldest)
+  local k = prefix .. oldest
+  redis.call('DEL', k, k .. ':sites', k .. ':best', k .. ':cancel', k .. ':lease')
+  redis.call('ZREM', KEYS[3], oldest)
+  count = count - 1
+  evicted = evicted + 1
+end
+return evicted
+"""
+
+
 def release_queued(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
-    """Take ``job_id`` out of the admission control's queued jobs and their totals (in
-    pipeline ``p``), the service's and its key's: when it starts, ends, or is cancelled.
-    Idempotent."""
+    """Take ``job_id`` out of the queued jobs (in pipeline ``p``): the admission control's,
+    with their totals, its key's (``owner``) and the reapers' (:data:`WAITING`), when it
+    starts, ends, or is cancelled. Idempotent."""
     p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id], client=p)
     if owner is not None:
         p.hdel(owner_keys(owner)[1], job_id)
+    p.zrem(WAITING, job_id)
 
 
 def release_active(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
@@ -388,6 +439,12 @@ def release_active(p: redis.client.Pipeline, job_id: str, owner: str | None) -> 
     release_queued(p, job_id, owner)
     if owner is not None:
         p.zrem(owner_keys(owner)[0], job_id)
+
+
+def mark_waiting(p: redis.client.Pipeline, job_id: str, at: float) -> None:
+    """Record (in pipeline ``p``) that ``job_id`` was put on an RQ queue at ``at``
+    (``time.time()``): a reaper queues it again if a worker takes it off and never starts it."""
+    p.zadd(WAITING, {job_id: at})
 
 
 def _flat(fields: Mapping[FieldT, EncodableT]) -> list[EncodableT]:
@@ -410,6 +467,7 @@ class JobStore:
         self._hset_existing = r.register_script(_HSET_EXISTING)
         self._put_best = r.register_script(_PUT_BEST)
         self._start = r.register_script(_START)
+        self._keep = r.register_script(_KEEP)
 
     def get(self, job_id: str, owner: str | None = None) -> dict[str, Any]:
         """The job's hash. ``owner``: the caller's API key name, which must be the job's
@@ -421,7 +479,7 @@ class JobStore:
             raise store_error(exc, self.settings.retry_after_s) from None
         if not raw:
             raise JobNotFoundError(job_id)
-        h = _decode(raw)
+        h = decode_job(raw)
         if owner is not None and job_owner(h) != owner:
             raise JobNotFoundError(job_id)
         if "status" not in h or "params" not in h:
@@ -432,6 +490,10 @@ class JobStore:
         """Set fields of an existing job. Returns False, writing nothing, when the job's
         hash is gone: a write must never bring back a job as a shell of a few fields."""
         return bool(self._hset_existing(keys=[job_key(job_id)], args=_flat(_encode(fields))))
+
+    def update_in(self, p: redis.client.Pipeline, job_id: str, **fields: Any) -> None:
+        """:meth:`update` inside pipeline ``p`` (the caller executes it)."""
+        self._hset_existing(keys=[job_key(job_id)], args=_flat(_encode(fields)), client=p)
 
     def put_best(self, job_id: str, tour: bytes, length: float, stage: str,
                  version: int) -> bool:
@@ -460,19 +522,25 @@ class JobStore:
         started = p.execute()[0]
         return bool(started)
 
-    def finish(self, job_id: str, status: str, *, owner: str | None, **fields: Any) -> None:
+    def finish(self, job_id: str, status: str, *, owner: str | None,
+               pipeline: redis.client.Pipeline | None = None, **fields: Any) -> None:
         """Move to a terminal state and start the result TTL on every key of the job.
         A job whose hash is gone stays gone (nothing is written but the clean-up). It
         leaves the admission control's counts, its key's (``owner``) included: every
         end of a job (done, failed, cancelled, given up by the reaper) comes here.
+        With ``pipeline`` (in MULTI) the commands join it and the caller executes them.
 
         The sites live on only beside a result, whose exports need them (a cancelled
         running job keeps its best plan as its result, and its sites); a job that ends
-        without one (cancelled while queued, failed) drops them at once."""
-        ttl = self.settings.result_ttl_s
+        without one (cancelled while queued, failed) drops them at once. The job then
+        joins the finished jobs, of which at most ``max_finished_jobs`` and
+        ``max_finished_bytes`` are kept: the oldest are evicted (docs/decisions.md §24)."""
+        s = self.settings
+        ttl = s.result_ttl_s
         enc = _encode(fields)
-        enc.update(status=status, finished_at=str(time.time()))
-        p = self.r.pipeline()
+        now = time.time()
+        enc.update(status=status, finished_at=str(now))
+        p = pipeline if pipeline is not None else self.r.pipeline()
         self._hset_existing(keys=[job_key(job_id)], args=_flat(enc), client=p)
         for key in (job_key(job_id), best_key(job_id)):
             p.expire(key, ttl)
@@ -483,7 +551,11 @@ class JobStore:
         p.delete(cancel_key(job_id), lease_key(job_id))
         p.srem(RUNNING, job_id)
         release_active(p, job_id, owner)
-        p.execute()
+        self._keep(keys=[FINISHED, FINISHED_BYTES, jobs_key()],
+                   args=[job_id, repr(now), str(ttl), str(s.max_finished_jobs),
+                         str(s.max_finished_bytes), job_key("")], client=p)
+        if pipeline is None:
+            p.execute()
 
 
 def workers_alive(r: redis.Redis) -> list[str]:

@@ -359,3 +359,43 @@ def test_api_workers_share_one_port_one_metrics_set_and_are_restarted(tmp_path: 
     assert submit["logger"] == "dttgf.access" and submit["job_id"] == job
     assert submit["status"] == 202 and submit["route"] == "/v1/jobs"
     assert "123456.789" not in log
+
+
+def test_restart_waits_grow_over_fast_exits_and_reset_after_a_healthy_run(
+        tmp_path: Path) -> None:
+    """A real child that exits at once waits longer each time (a crash loop), up to the
+    cap; one that ran ``healthy_s`` waits the first wait again (it was killed, not
+    failing), and so does the first fast exit after it."""
+    from app.serve import Child
+
+    life = tmp_path / "life_s"
+    life.write_text("0")
+    script = f"import time; time.sleep(float(open({str(life)!r}).read()))"
+    child = Child("probe", [sys.executable, "-c", script], dict(os.environ),
+                  backoff=(0.05, 2.0, 0.2), healthy_s=1.0)
+    waits: list[float] = []
+
+    def exits(n: int) -> None:
+        deadline = time.monotonic() + 60
+        while len(waits) < n:
+            pending = child.restart_at
+            child.check(time.monotonic())
+            if pending is None and child.restart_at is not None:
+                waits.append(child.wait_s)
+            assert time.monotonic() < deadline, waits
+            time.sleep(0.01)
+
+    child.start()
+    try:
+        exits(4)
+        assert waits == [0.05, 0.1, 0.2, 0.2]
+        # Written while the next start waits (0.2 s): that run lasts longer than healthy_s.
+        life.write_text("1.5")
+        exits(5)
+        assert waits[4] == 0.05, waits
+        life.write_text("0")
+        exits(7)
+        assert waits[5:] == [0.05, 0.1], waits
+    finally:
+        child.stop()
+        child.join(timeout=5)
