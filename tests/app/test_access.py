@@ -298,12 +298,13 @@ def test_the_key_counts_follow_a_job_through_start_retry_and_failure(
     assert key_counts(r, who.name) == (1, 0)
     # Its worker dies; the reaper queues it again: queued work again, counted once.
     r.delete(f"dttgf:job:{job_id}:lease")
+    # reap_running, not tick: a new reaper waits a lease TTL before it reaps (§24).
     reap = Reaper(r, s)
-    reap.tick()
+    reap.reap_running()
     assert svc.view(job_id).status == "queued" and key_counts(r, who.name) == (1, 1)
     # It dies once more: failed for good, and out of every count.
     assert svc.store.start(job_id, "lost-host-2-abc", 2, owner=who.name)
-    reap.tick()
+    reap.reap_running()
     assert svc.view(job_id).status == "failed"
     assert key_counts(r, who.name) == (0, 0)
     zset, sizes, _ = queued_keys()
