@@ -1,9 +1,8 @@
-# dttgf on one GPU host:
+# dttgf on one GPU host (Compose v2 `docker compose`, or Debian's docker-compose 1.29):
 #   cp .env.example .env && docker compose up -d --build && docker compose up -d --scale worker=4
+# docker/check.sh builds and runs this file end to end on a machine without a registry.
 # For the CUDA image with GPU workers add the override:
 #   docker compose -f docker-compose.yml -f docker/compose.gpu.yml up -d --build
-name: dttgf
-
 x-dttgf-env: &dttgf-env
   # The password goes into a URL: make it URL-safe (openssl rand -hex 24).
   DTTGF_REDIS_URL: redis://:${DTTGF_REDIS_PASSWORD:?a Redis password}@redis:6379/0
@@ -34,6 +33,10 @@ x-dttgf-image: &dttgf-image
     dockerfile: docker/Dockerfile
     args:
       TORCH_VARIANT: ${DTTGF_TORCH_VARIANT:?cpu or cuda}
+      # Without a registry (docker/check.sh): a local Debian image, and where torch lies.
+      BASE_IMAGE: ${DTTGF_BASE_IMAGE:-python:3.11-slim}
+      TORCH_INDEX_URL: ${DTTGF_TORCH_INDEX_URL:-}
+      TORCH_FIND_LINKS: ${DTTGF_TORCH_FIND_LINKS:-}
 
 services:
   redis:
@@ -46,8 +49,9 @@ services:
               "--requirepass", "${DTTGF_REDIS_PASSWORD:?a Redis password}",
               "--maxmemory", "${DTTGF_REDIS_MAXMEMORY:-2gb}",
               "--maxmemory-policy", "noeviction"]
-    # The image's entrypoint starts as root, chowns /data and drops to the redis user:
-    # that needs these three back (the dttgf images run as uid 10001 and need none).
+    # The official image's entrypoint starts as root, chowns /data and drops to the redis
+    # user: that needs these three back (the dttgf images run as uid 10001 and need none;
+    # docker/check.sh's local Redis image starts as the redis user and uses none of them).
     cap_add: [CHOWN, SETUID, SETGID]
     environment:
       REDISCLI_AUTH: ${DTTGF_REDIS_PASSWORD:?a Redis password}
@@ -57,7 +61,8 @@ services:
       - redis-data:/data
     healthcheck:
       test: ["CMD", "redis-cli", "ping"]
-      interval: 5s
+      # The first check runs one interval after the start, and the others wait for it.
+      interval: 2s
       timeout: 3s
       retries: 10
     restart: unless-stopped

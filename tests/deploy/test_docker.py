@@ -1,4 +1,5 @@
-"""Deployment files checked without a Docker engine (none runs on CI).
+"""Deployment files checked without a Docker engine (docker/check.sh, run by .ci/run,
+builds the image and runs the stack for real).
 
 The health checks run for real: each kind against its service started as the
 compose file starts it, on a private redis-server.
@@ -308,3 +309,64 @@ def test_image_installs_the_bundled_checkpoints() -> None:
     bundled = {p for p in (pkg / "data" / "checkpoints").rglob("*") if p.is_file()}
     assert {pkg / "data/checkpoints/pomo/pomo.pt", pkg / "data/checkpoints/gcn/gcn.pt"} <= bundled
     assert bundled <= shipped
+
+
+def test_compose_file_is_one_compose_v1_reads() -> None:
+    # Debian's docker-compose 1.29 rejects top-level keys the later spec added (`name`).
+    assert set(COMPOSE) <= {"services", "volumes", "networks"} | {
+        k for k in COMPOSE if k.startswith("x-")}
+    assert set(GPU) <= {"services"}
+
+
+def test_compose_build_args_are_dockerfile_args() -> None:
+    declared = set(re.findall(r"^ARG (\w+)", DOCKERFILE, flags=re.M))
+    for name, s in COMPOSE["services"].items():
+        if "build" in s:
+            assert set(s["build"]["args"]) <= declared, name
+    # Every FROM names the base image by its argument, so a local base image can stand in.
+    froms = re.findall(r"^FROM (\S+)", DOCKERFILE, flags=re.M)
+    assert froms and all(f == "${BASE_IMAGE}" for f in froms)
+
+
+def test_env_example_names_every_variable() -> None:
+    used: set[str] = set()
+    for f in (ROOT / "docker-compose.yml", ROOT / "docker" / "compose.gpu.yml"):
+        used |= set(re.findall(r"\$\{(\w+)", f.read_text()))
+    example = (ROOT / ".env.example").read_text()
+    named = set(re.findall(r"^#? ?(\w+)=", example, flags=re.M))
+    assert used <= named, sorted(used - named)
+
+
+def _entrypoint(env: dict[str, str], *argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["sh", str(ROOT / "docker" / "entrypoint.sh"), *argv],
+                          env={**os.environ, **env}, capture_output=True, text=True, timeout=30)
+
+
+def test_entrypoint_copies_the_numba_cache_then_runs_the_command(tmp_path: Path) -> None:
+    seed = tmp_path / "seed"
+    (seed / "dttgf_core").mkdir(parents=True)
+    (seed / "dttgf_core" / "tour.nbi").write_bytes(b"index")
+    cache = tmp_path / "tmp" / "numba-cache"
+    res = _entrypoint({"NUMBA_CACHE_SEED": str(seed), "NUMBA_CACHE_DIR": str(cache)},
+                      sys.executable, "-c",
+                      "import os, sys; print(open(os.path.join(os.environ['NUMBA_CACHE_DIR'],"
+                      " 'dttgf_core', 'tour.nbi')).read()); sys.exit(3)")
+    # The command's own exit status, and the cache in place before it started.
+    assert res.returncode == 3, res.stderr
+    assert res.stdout.strip() == "index"
+
+
+def test_entrypoint_runs_the_command_without_a_seed(tmp_path: Path) -> None:
+    cache = tmp_path / "numba-cache"
+    res = _entrypoint({"NUMBA_CACHE_SEED": str(tmp_path / "none"), "NUMBA_CACHE_DIR": str(cache)},
+                      "echo", "up")
+    assert res.returncode == 0 and res.stdout.strip() == "up", res.stderr
+    assert not cache.exists()
+
+
+def test_ci_runs_the_docker_check() -> None:
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert re.search(r"^\s*(\S*/)?docker/check\.sh\b", ci, flags=re.M)
+    script = ROOT / "docker" / "check.sh"
+    assert os.access(script, os.X_OK)
+    assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
