@@ -9,7 +9,9 @@ Brings the stack up from built images, then checks, in order:
 - a 2,000-site lat/lon job submitted over REST and watched over gRPC (WatchJob): every
   site exactly once, ``length_m`` equal to the closed geodesic length recomputed here with
   pyproj.Geod;
-- the worker container killed (SIGKILL) mid-job: the job is retried and succeeds;
+- the worker killed mid-job, its process (SIGKILL from the host: the restart policy
+  restarts it) and then its container (`docker kill`; `up -d` starts it): each job is
+  retried and succeeds;
 - the Redis container restarted: the finished and queued jobs are still there (AOF on
   the volume), and the queued ones then run;
 - ``--scale worker=2``: both workers take jobs (the worker that ran each job is read
@@ -32,6 +34,7 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -234,11 +237,15 @@ def step_cold_start(stack: Stack) -> None:
     doc = stack.wait_ready(timeout=180)
     figure("cold_start_to_readyz_s", f"{time.monotonic() - t0:.1f}")
     (worker,) = stack.containers("worker")
-    k = kernels_ready_s(worker)
-    figure("worker_kernels_ready_s", f"{k:.1f}")
-    # A compilation takes tens of seconds (about 55 s in a fresh venv): loading is seconds.
-    check(k < 15, f"the worker took {k:.1f} s to get its kernels: the image's numba cache "
-          "was not used")
+    figure("worker_kernels_ready_s", f"{kernels_ready_s(worker):.1f}")
+    # Every kernel came from the image's cache: numba writes an index or code file for
+    # each kernel it compiles, and the entrypoint's copy keeps the seed's sizes and times.
+    listing = "find . -type f -printf '%P %s %T@\\n' | sort"
+    seed, used = (docker("exec", worker, "sh", "-c", f"cd {d} && {listing}")
+                  for d in ("/opt/numba-cache", "/tmp/numba-cache"))
+    check(bool(seed.strip()), "the image has an empty numba cache")
+    check(used == seed, "the worker compiled kernels the image's numba cache should have "
+          f"held: {sorted(set(used.splitlines()) - set(seed.splitlines()))[:5]}")
     uid = docker("exec", worker, "id", "-u").strip()
     check(uid == "10001", f"the worker runs as uid {uid}")
     check(inspect(worker, "{{.HostConfig.ReadonlyRootfs}}") == "true", "root fs not read-only")
@@ -264,31 +271,58 @@ def step_geographic_job(stack: Stack) -> str:
     return job_id
 
 
-def step_kill_worker(stack: Stack) -> None:
-    pts = sites(N_SITES, seed=21)
-    job_id = stack.submit({"sites": pts, "time_limit_s": 20})
+def _kill_mid_job(stack: Stack, seed: int, kill: Callable[[str], object]) -> tuple[str, str]:
+    """Submit a job, let it run 3 s, kill its worker with ``kill``; (job id, worker id)."""
+    pts = sites(N_SITES, seed=seed)
+    job_id = stack.submit({"sites": pts, "time_limit_s": 10})
     deadline = time.monotonic() + 60
     while stack.job(job_id)["status"] != "running":
         check(time.monotonic() < deadline, "the job never started")
         time.sleep(0.2)
     time.sleep(3)
     (worker,) = stack.containers("worker")
-    restarts = int(inspect(worker, "{{.RestartCount}}"))
-    docker("kill", worker)
-    say(f"killed worker {worker} mid-job {job_id}")
+    kill(worker)
+    return job_id, worker
+
+
+def _retried(stack: Stack, job_id: str, seed: int) -> None:
     doc = stack.wait_job(job_id, timeout=180)
     check(doc["status"] == "succeeded", f"after the kill the job is {doc}")
     check(doc["attempts"] == 2, f"the job ran {doc['attempts']} time(s), not 2")
-    check(int(inspect(worker, "{{.RestartCount}}")) == restarts + 1,
-          "the killed worker was not restarted by its restart policy")
-    check_tour(pts, stack.result(job_id), "retried job")
+    check_tour(sites(N_SITES, seed=seed), stack.result(job_id), "retried job")
+
+
+def step_kill_worker(stack: Stack) -> None:
+    # A worker that dies (SIGKILL of its process from the host, as the OOM killer or a
+    # crash does): the restart policy brings the container back, the job is retried.
+    restarts: dict[str, int] = {}
+
+    def crash(worker: str) -> None:
+        restarts[worker] = int(inspect(worker, "{{.RestartCount}}"))
+        subprocess.run(["kill", "-KILL", inspect(worker, "{{.State.Pid}}")], check=True)
+
+    job_id, worker = _kill_mid_job(stack, 21, crash)
+    say(f"SIGKILLed the process of worker {worker} mid-job {job_id}")
+    _retried(stack, job_id, 21)
+    check(int(inspect(worker, "{{.RestartCount}}")) == restarts[worker] + 1,
+          "the dead worker was not restarted by its restart policy")
     say(f"job {job_id} retried on the restarted worker and succeeded")
+    # `docker kill` of the container: Docker counts it as the operator's stop, and
+    # unless-stopped leaves it down (seen with Docker 20.10); `up -d` starts it again,
+    # and the job it was running is retried there.
+    job_id, worker = _kill_mid_job(stack, 22, lambda c: docker("kill", c))
+    say(f"docker kill of worker container {worker} mid-job {job_id}")
+    time.sleep(2)
+    check(inspect(worker, "{{.State.Running}}") == "false", "docker kill left it running")
+    stack.compose("up", "-d", "--no-build")
+    _retried(stack, job_id, 22)
+    say(f"job {job_id} retried after `up -d` and succeeded")
 
 
 def step_restart_redis(stack: Stack, finished: str) -> None:
     before = stack.result(finished)
     # One long job keeps the single worker busy, so the next two stay queued.
-    pts = sites(300, seed=22)
+    pts = sites(300, seed=30)
     busy = stack.submit({"sites": pts, "time_limit_s": 15})
     deadline = time.monotonic() + 60
     while stack.job(busy)["status"] != "running":
