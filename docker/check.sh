@@ -54,6 +54,10 @@ cleanup() {
     log "stopping the dockerd this script started (its data root keeps the images)"
     $SUDO kill "$STARTED_DOCKERD" 2>/dev/null
     for _ in $(seq 100); do $SUDO kill -0 "$STARTED_DOCKERD" 2>/dev/null || break; sleep 0.2; done
+    # What it leaves mounted (its data root bound on itself, the default netns under its
+    # exec root); deepest first.
+    findmnt -rn -o TARGET | grep -E "^($DOCKER_ROOT|$RUN_DIR)(/|$)" | sort -r \
+      | while read -r m; do $SUDO umount "$m"; done
   fi
   rm -rf "$WORK"
   log "exit $rc after $(( $(date +%s) - T0 )) s"
