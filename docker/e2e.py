@@ -141,7 +141,8 @@ class Stack:
             try:
                 code, doc = self.http("GET", "/readyz", timeout=5)
                 last = (code, doc)
-                if code == 200 and len(doc.get("workers", [])) >= workers:
+                # /readyz counts the live workers (never names them: issue 19).
+                if code == 200 and int(doc.get("workers", 0)) >= workers:
                     return dict(doc)
             except (OSError, ValueError) as exc:  # not listening yet, or a reset
                 last = exc
