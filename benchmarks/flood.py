@@ -75,6 +75,7 @@ def probe_main(base: str, grpc_port: int, out: Path, every: float, timeout: floa
             for name in ("/healthz", "/readyz", "grpc"):
                 t0 = time.time()
                 t = time.perf_counter()
+                detail = None
                 try:
                     if name == "grpc":
                         r = hstub.Check(health_pb2.HealthCheckRequest(service=""),
@@ -84,12 +85,18 @@ def probe_main(base: str, grpc_port: int, out: Path, every: float, timeout: floa
                     else:
                         resp = c.get(name)
                         code, ok = str(resp.status_code), resp.status_code == 200
+                        if not ok:
+                            # Why it was not ready (the problem's detail), not just that.
+                            detail = resp.text[:300]
                 except grpc.RpcError as exc:
                     code, ok = exc.code().name, False
                 except httpx.HTTPError as exc:
                     code, ok = type(exc).__name__, False
-                f.write(json.dumps({"t": t0, "probe": name, "ok": ok, "code": code,
-                                    "ms": round(1e3 * (time.perf_counter() - t), 1)}) + "\n")
+                line = {"t": t0, "probe": name, "ok": ok, "code": code,
+                        "ms": round(1e3 * (time.perf_counter() - t), 1)}
+                if detail is not None:
+                    line["detail"] = detail
+                f.write(json.dumps(line) + "\n")
                 f.flush()
             stop.wait(max(0.0, t_next - time.monotonic()))
     ch.close()

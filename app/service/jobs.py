@@ -78,8 +78,8 @@ from app.service.store import (
     job_owner,
     jobs_key,
     mark_waiting,
+    queue_workers_alive,
     sites_key,
-    workers_alive,
 )
 from dttgf_core.errors import InvalidInputError, TooLargeError
 from dttgf_core.registry import Registry
@@ -532,11 +532,18 @@ class PlannerService:
 
     # ------------------------------------------------------------ service info
     def ready(self) -> dict[str, Any]:
+        # One round trip, not four: under a flood of large bodies the parsing threads hold
+        # the GIL for long stretches (pydantic-core validates a whole site list without
+        # releasing it), and each return from a Redis call waits for it again (BENCHMARKS.md,
+        # "Issue 18: /readyz behind a flood of large jobs").
         try:
-            self.r.ping()
-            workers = workers_alive(self.r)
-            running = self.r.scard(RUNNING)
-            queued = self.queue.count + self.sync_queue.count
+            p = self.r.pipeline(transaction=False)
+            queue_workers_alive(p)
+            p.scard(RUNNING)
+            p.llen(self.queue.key)
+            p.llen(self.sync_queue.key)
+            workers, running, queued_async, queued_sync = p.execute()
+            queued = int(queued_async) + int(queued_sync)
         except redis.RedisError as exc:
             raise self._store_error(exc) from None
         if not workers:

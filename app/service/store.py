@@ -558,6 +558,12 @@ class JobStore:
             p.execute()
 
 
+def queue_workers_alive(p: redis.client.Pipeline) -> None:
+    """Queue in ``p`` the command whose reply :func:`workers_alive` reads (the names of the
+    live workers, as bytes), for a caller that batches it with others."""
+    p.eval(_ALIVE, 1, WORKERS)
+
+
 def workers_alive(r: redis.Redis) -> list[str]:
     """The names of the workers whose heartbeat has not expired (those that have are
     removed on the way): O(workers), whatever the size of the keyspace."""
