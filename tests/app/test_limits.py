@@ -292,19 +292,9 @@ def test_an_unreachable_store_is_a_generic_503_and_a_logged_detail(
 
 
 def test_a_full_redis_is_a_503_that_says_so(tmp_path: Path) -> None:
-    port = free_port()
-    proc = subprocess.Popen([redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1",
-                             "--save", "", "--appendonly", "no", "--dir", str(tmp_path)],
-                            stdout=subprocess.DEVNULL)
-    r = redis.Redis(port=port)
+    proc, r, url = _private_redis(tmp_path)
     try:
-        for _ in range(100):
-            try:
-                r.ping()
-                break
-            except redis.ConnectionError:
-                time.sleep(0.05)
-        s = make_settings(redis_url=f"redis://127.0.0.1:{port}/0", queue_name="dttgf-test-oom")
+        s = make_settings(redis_url=url, queue_name="dttgf-test-oom")
         with TestClient(create_app(s)) as c:
             r.config_set("maxmemory", 1)  # policy noeviction: every write is refused
             full = c.post("/v1/jobs", json={"sites": SITES})
