@@ -312,3 +312,44 @@ def brute_force_route(coords, start: int, end: int | None = None,
             best_len = length
             best = order
     return best, best_len
+
+
+# -- partitioned search: a cell's sub-problem -------------------------------------------------
+
+
+def cell_subproblem_naive(tour, cell, fixed=None) -> tuple[list[int], set[frozenset[int]],
+                                                           set[int]]:
+    """A cell's sub-problem by walking the tour once: (its nodes in tour order, from any
+    piece start; the fixed pairs; the exits). Pieces are maximal runs of consecutive cell
+    nodes; one-node pieces are dropped; consecutive kept nodes that are not neighbours in
+    the tour are a fixed pair, the first of them (in tour direction) an exit. ``fixed``: a
+    pair of tour neighbours whose edge is not the cell's to change (it ends a piece)."""
+    t = [int(v) for v in tour]
+    n = len(t)
+    inside = {int(v) for v in cell}
+    cut = frozenset(fixed) if fixed is not None else None
+
+    def joined(a, b):
+        return a in inside and b in inside and frozenset((a, b)) != cut
+
+    if all(joined(t[i - 1], t[i]) for i in range(n)):
+        return t, set(), set()
+    starts = [i for i in range(n) if t[i] in inside and not joined(t[i - 1], t[i])]
+    pieces = []
+    for s in starts:
+        run = [t[s]]
+        i = s + 1
+        while joined(t[(i - 1) % n], t[i % n]):
+            run.append(t[i % n])
+            i += 1
+        pieces.append(run)
+    kept = [v for run in pieces if len(run) > 1 for v in run]
+    pairs: set[frozenset[int]] = set()
+    exits: set[int] = set()
+    where = {v: i for i, v in enumerate(t)}
+    for i, a in enumerate(kept):
+        b = kept[(i + 1) % len(kept)]
+        if (where[b] - where[a]) % n != 1 or frozenset((a, b)) == cut:
+            pairs.add(frozenset((a, b)))
+            exits.add(a)
+    return kept, pairs, exits

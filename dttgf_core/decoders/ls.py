@@ -58,6 +58,7 @@ from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.params import bounded, build_params, host_only
 
 _cand = lazy_module("dttgf_core.decoders._kernels.candidates")
+_partition = lazy_module("dttgf_core.decoders.partition")
 _construct = lazy_module("dttgf_core.decoders._kernels.construct")
 _search = lazy_module("dttgf_core.decoders._kernels.search")
 _rng = lazy_module("dttgf_core._kernels.rng")
@@ -111,6 +112,10 @@ class LSParams:
     limit and ``time_budget`` (an explicit ``max_kicks`` still caps it); a fixed
     rate of the order of this project's dev machine, so that a deterministic run
     takes roughly its time limit there.
+    partition_n: above this many nodes the search runs cell by cell
+    (:mod:`dttgf_core.decoders.partition`, docs/decisions.md §28) on cells of at most
+    cell_size nodes, partition_rounds rounds without a deadline (under one, rounds go on
+    until it); 0: always.
     """
 
     k: int = bounded(20, default=5)
@@ -127,6 +132,9 @@ class LSParams:
     stall_kicks: int | None = bounded(10_000_000, default=None)
     max_kicks: int | None = bounded(10_000_000, default=None)
     kick_rate: float = bounded(200_000.0, default=2000.0)
+    partition_n: int = bounded(100_000_000, default=200_000)
+    cell_size: int = bounded(1_000_000, default=10_000)
+    partition_rounds: int = bounded(100, default=3)
 
     def __post_init__(self) -> None:
         if self.k < 2:
@@ -154,6 +162,12 @@ class LSParams:
             raise ValueError(f"time_budget must be > 0, got {self.time_budget}")
         if not self.kick_rate > 0:
             raise ValueError(f"kick_rate must be > 0, got {self.kick_rate}")
+        if self.cell_size < 100:
+            raise ValueError(f"cell_size must be >= 100, got {self.cell_size}")
+        if self.partition_rounds < 1:
+            raise ValueError(f"partition_rounds must be >= 1, got {self.partition_rounds}")
+        if self.partition_n < 0:
+            raise ValueError(f"partition_n must be >= 0, got {self.partition_n}")
         for name in ("stall_kicks", "max_kicks"):
             val = getattr(self, name)
             if val is not None and val < 0:
@@ -186,22 +200,37 @@ def alpha_candidates(coords: np.ndarray, graph: EdgeSet, k: int,
     rounds, down to one: alpha on plain lengths), so a short deadline at large n is
     still kept.
     """
+    return alpha_candidates_pi(coords, graph, k, ascent_iters, time_left)[0]
+
+
+def alpha_candidates_pi(coords: np.ndarray, graph: EdgeSet, k: int,
+                        ascent_iters: int = 300, time_left: float = float("inf"),
+                        pi: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`alpha_candidates`, and the Held-Karp potentials it used: float64 (n,).
+
+    With ``pi`` given, no ascent runs: alpha is measured with those potentials (the
+    partitioned search keeps each node's potential from its first cell, docs/decisions.md
+    §28, and reuses it in later cells).
+    """
     n = coords.shape[0]
     kk = min(k, n - 1)
     knn = knn_lists(coords, max(kk, 10))
+    zero = np.zeros(n)
     if n < 4:
-        return knn[:, :kk]
+        return knn[:, :kk], zero
     pairs = np.concatenate([
         np.stack([graph.u, graph.v], axis=1).astype(np.int64),
         np.stack([np.repeat(np.arange(n), knn.shape[1]), knn.ravel()], axis=1)])
     pool = EdgeSet.from_pairs(n, pairs, coords)
-    step = 0.2 * float(pool.length.mean()) if pool.m else 0.0
-    pi, bound = held_karp_pi(pool, ascent_iters, step, _ASCENT_SHARE * time_left)
-    if not np.isfinite(bound):
-        return knn[:, :kk]
-    alpha = _cand.alpha_values(n, pool.u, pool.v, pool.length, pi)
-    return _cand.alpha_candidates(n, pool.indptr, pool.indices, pool.slot_edge,
-                                     pool.length, alpha, kk)
+    if pi is None:
+        step = 0.2 * float(pool.length.mean()) if pool.m else 0.0
+        pi, bound = held_karp_pi(pool, ascent_iters, step, _ASCENT_SHARE * time_left)
+        if not np.isfinite(bound):
+            return knn[:, :kk], zero
+    alpha = _cand.alpha_values(n, pool.u, pool.v, pool.length,
+                               np.ascontiguousarray(pi, dtype=np.float64))
+    return (_cand.alpha_candidates(n, pool.indptr, pool.indices, pool.slot_edge,
+                                   pool.length, alpha, kk), pi)
 
 
 def held_karp_pi(pool: EdgeSet, iters: int, step: float,
@@ -292,6 +321,9 @@ class LS:
         tour = _construct.greedy_tour(coords, e.u, e.v, order, grid_side(n))
         if n < 4:
             return tour
+        if n > p.partition_n and n > p.cell_size:
+            # Too large for one search over the whole tour: docs/decisions.md §28.
+            return _partition.improve_partitioned(coords, tour, ctx, p)
         neigh = candidate_lists(heatmap, coords, p.k, p.candidates, p.ascent_iters,
                                 ctx.time_left())
         return improve_tour(coords, tour, neigh, ctx, p)
