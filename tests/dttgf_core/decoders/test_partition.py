@@ -59,6 +59,7 @@ def test_subproblem_matches_a_walk_of_the_tour(n, seed, frac, closed):
     kept, pairs, exits = cell_subproblem_naive(tour, cell, None if closed else (0, n - 1))
     assert (got is None) == (len(kept) == 0)
     assume(got is not None)
+    assert got is not None
     nodes, partner, is_exit = got
     # Same cyclic order, same direction (the tour's).
     at = kept.index(int(nodes[0]))
@@ -92,6 +93,7 @@ def test_splice_swaps_exactly_the_free_edges_of_the_cell(n, seed, frac, closed):
     assume(cell.shape[0] >= 2)
     sub = subproblem(tour, _pos(tour), cell, closed)
     assume(sub is not None and sub[0].shape[0] >= 4)
+    assert sub is not None
     nodes, partner, is_exit = sub
     m = nodes.shape[0]
     cyc = _random_fixed_respecting_cycle(m, partner, rng, 20)
@@ -187,10 +189,14 @@ def test_a_deadline_ends_the_partitioned_search_and_a_cancel_too():
 def test_ls_partitions_above_partition_n_only(monkeypatch):
     import dttgf_core.decoders.partition as part
 
-    calls = []
+    calls: list[int] = []
     real = part.improve_partitioned
-    monkeypatch.setattr(part, "improve_partitioned",
-                        lambda *a, **k: calls.append(1) or real(*a, **k))
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(part, "improve_partitioned", counted)
     unit = make_instance(np.random.default_rng(2).random((600, 2))).unit
     g = delaunay_graph(unit)
     hm = Heatmap(g, np.ones(g.m))
