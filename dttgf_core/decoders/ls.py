@@ -440,6 +440,9 @@ def descend(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: SearchCont
     "ls", params_class=LSParams, kind="decoder",
     stops="the time limit; without one, max_kicks (min(10 n, 100000)) or stall_kicks (2 n) "
           "kicks without a new best, or time_budget seconds; in deterministic mode "
-          "time limit x kick_rate kicks; an explicit max_kicks ends it earlier in any mode")
+          "time limit x kick_rate kicks; an explicit max_kicks ends it earlier in any mode; "
+          "above partition_n (200000) sites, which it searches cell by cell, the same per "
+          "cell, and without a time limit or in deterministic mode after partition_rounds "
+          "(3) rounds of cells")
 def _make(**params: object) -> LS:
     return LS(build_params(LSParams, "decoder_params", params))
