@@ -77,16 +77,19 @@ def _json_params(text: str | None, what: str) -> dict:
     return val
 
 
-def _load_kernels(args: argparse.Namespace, routing: bool = False) -> float:
+def _load_kernels(args: argparse.Namespace, routing: bool = False, n: int = 0) -> float:
     """Load the chosen solver's and decoder's kernels (and with ``routing`` the fleet
-    kernels) before ``--time-limit`` starts (:func:`dttgf_core.pipeline.load_kernels`).
+    kernels; for ``n`` sites above `ls`'s ``partition_n``, its cell-by-cell search's)
+    before ``--time-limit`` starts (:func:`dttgf_core.pipeline.load_kernels`).
     Returns seconds."""
+    from dttgf_core.decoders.ls import LSParams
     from dttgf_core.pipeline import load_kernels
 
+    dparams = _json_params(args.decoder_params, "decoder-params")
+    above = n > int((dparams or {}).get("partition_n", LSParams().partition_n))
     return load_kernels(solver=args.solver, decoder=args.decoder, warmup=args.warmup,
                         solver_params=_json_params(args.solver_params, "solver-params"),
-                        decoder_params=_json_params(args.decoder_params, "decoder-params"),
-                        routing=routing)
+                        decoder_params=dparams, routing=routing, partition=above)
 
 
 def _startup(kernels_s: float | None, quiet: bool) -> dict[str, float]:
@@ -199,7 +202,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
         # A bad suffix fails before the solve, not after it.
         format_for_suffix(Path(args.export).suffix)
-    kernels_s = _load_kernels(args, routing=fleet is not None) \
+    kernels_s = _load_kernels(args, routing=fleet is not None, n=sites.n) \
         if args.time_limit is not None else None
     bar = ProgressBar(args.time_limit, enabled=not args.quiet)
     startup = _startup(kernels_s, args.quiet)

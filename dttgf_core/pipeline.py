@@ -356,7 +356,7 @@ def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
                  decoder: str = defaults.DECODER, warmup: bool | None = None,
                  solver_params: dict[str, Any] | None = None,
                  decoder_params: dict[str, Any] | None = None,
-                 routing: bool = False) -> float:
+                 routing: bool = False, partition: bool = False) -> float:
     """Solve ``n`` random points once so that the numba kernels this configuration
     reaches are loaded (or compiled, on a cold cache) and learned models are in
     memory. Returns seconds.
@@ -371,6 +371,8 @@ def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
     ``routing``: also plan a range-limited fleet and an open path over the same points,
     which reaches the split, inter-route and path-search kernels (the path kernels are
     a separate compilation of the search, see ``dttgf_core/_kernels/tour.py``).
+    ``partition``: with the `ls` decoder, also run its cell-by-cell search (the one it
+    uses above ``partition_n`` sites, docs/decisions.md §28) on a small instance.
     """
     t = time.perf_counter()
     pts = np.random.default_rng(0).random((n, 2))
@@ -388,4 +390,10 @@ def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
         solve(pts, solver=solver, decoder=decoder, warmup=warmup, time_limit=LOAD_WORK_S,
               deterministic=True, solver_params=solver_params,
               decoder_params=decoder_params, fleet=fleet)
+    if partition and decoder == "ls":
+        # Two cells of the smallest size the params allow.
+        cells = {"partition_n": 0, "cell_size": 100}
+        solve(np.random.default_rng(1).random((240, 2)), solver=solver, decoder=decoder,
+              warmup=warmup, time_limit=LOAD_WORK_S, deterministic=True,
+              solver_params=solver_params, decoder_params={**(decoder_params or {}), **cells})
     return time.perf_counter() - t

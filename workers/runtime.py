@@ -98,7 +98,7 @@ def preload(torch_device: str = "auto") -> float:
                 raise
     load_kernels(n=120, solver="insertion", decoder="greedy", warmup=True)
     for decoder in DECODERS.names():
-        load_kernels(n=120, decoder=decoder)
+        load_kernels(n=120, decoder=decoder, partition=True)
     # The default decoder once more, with fleets: split, inter-route and path kernels.
     load_kernels(n=120, routing=True)
     return time.perf_counter() - t

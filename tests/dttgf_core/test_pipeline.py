@@ -177,3 +177,19 @@ LONG_SEARCH: dict[str, dict[str, object]] = {
 def test_loading_kernels_is_bounded_whatever_the_params(decoder: str) -> None:
     # The CLI and the worker preload call this before any job; it must not search.
     assert load_kernels(decoder=decoder, decoder_params=LONG_SEARCH.get(decoder)) < 60.0
+
+
+@pytest.mark.parametrize("partition", [False, True])
+def test_loading_kernels_reaches_the_cell_search_only_when_asked(partition, monkeypatch):
+    import dttgf_core.decoders.partition as part
+
+    calls: list[int] = []
+    real = part.improve_partitioned
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(part, "improve_partitioned", counted)
+    load_kernels(decoder="ls", decoder_params=LONG_SEARCH["ls"], partition=partition)
+    assert len(calls) == int(partition)
