@@ -50,6 +50,7 @@ if TYPE_CHECKING:
     from dttgf_core.decoders.ls import LSParams
 
 _part = lazy_module("dttgf_core.decoders._kernels.partition")
+_search = lazy_module("dttgf_core.decoders._kernels.search")
 _tour = lazy_module("dttgf_core._kernels.tour")
 
 # Rotation of the split axes from one round to the next: an irrational turn, so no later
@@ -62,6 +63,8 @@ GLOBAL_K = 8
 # A cell reuses the Held-Karp potentials of earlier cells when at least this share of its
 # nodes has one (the others get 0); otherwise it runs its own ascent.
 PI_REUSE = 0.9
+# Moves per whole-tour search call between checks of the deadline and cancel.
+_MEND_MOVES = 20_000
 # How often the driver polls the caller's cancel while threads search (seconds).
 _POLL_S = 0.05
 
@@ -301,6 +304,31 @@ class _Segment:
         return self.nodes[order]
 
 
+def strays(tour: np.ndarray, neigh: np.ndarray) -> np.ndarray:
+    """int64: the ends of every edge of int32 (n,) ``tour`` that is in neither end's row of
+    int32 (n, k) ``neigh`` (nearest neighbours): where a tour that cells made locally
+    optimal can still be improved by a move over the whole tour."""
+    nxt = np.roll(tour, -1)
+    near = (neigh[tour] == nxt[:, None]).any(axis=1) | (neigh[nxt] == tour[:, None]).any(axis=1)
+    return np.unique(np.concatenate([tour[~near], nxt[~near]])).astype(np.int64)
+
+
+def mend(unit: np.ndarray, tour: np.ndarray, neigh: np.ndarray, ctx: SearchContext,
+         kopt: int) -> np.ndarray:
+    """A copy of int32 (n,) ``tour`` after the whole-tour search (2-opt, Or-opt, k-opt up
+    to ``kopt`` over ``neigh``) started at its :func:`strays` and spreading from there,
+    in bounded calls between checks of ``ctx``."""
+    out = np.ascontiguousarray(tour, dtype=np.int32).copy()
+    while not ctx.should_stop():
+        start = strays(out, neigh)
+        if start.shape[0] == 0:
+            break
+        moves = _search.two_opt_from(unit, out, neigh, start, _MEND_MOVES, True, kopt)
+        if moves < _MEND_MOVES:
+            break
+    return out
+
+
 def improve_partitioned(unit: np.ndarray, tour: np.ndarray, ctx: SearchContext,
                         p: LSParams) -> np.ndarray:
     """Improve int32 (n,) ``tour`` over float64 (n, 2) ``unit`` cell by cell (module
@@ -312,8 +340,6 @@ def improve_partitioned(unit: np.ndarray, tour: np.ndarray, ctx: SearchContext,
     path's ends stay put, so the two join back into one tour); the descent over the whole
     tour between rounds runs on one thread.
     """
-    from dttgf_core.decoders.ls import descend
-
     n = tour.shape[0]
     tour = np.ascontiguousarray(tour, dtype=np.int32).copy()
     pi = np.full(n, np.nan)
@@ -369,11 +395,9 @@ def improve_partitioned(unit: np.ndarray, tour: np.ndarray, ctx: SearchContext,
                 break
             # No cell holds both ends of an edge between far-apart cells (the greedy
             # tour's fragment joins): only a search over the whole tour can remove it.
-            # After a round the tour is locally optimal almost everywhere, so this descent
-            # makes few moves and few long reversals.
             if global_neigh is None:
                 global_neigh = knn_lists(unit, GLOBAL_K)
-            tour = descend(unit, tour, global_neigh, ctx, p.kopt)
+            tour = mend(unit, tour, global_neigh, ctx, p.kopt)
             new = float(_tour.tour_length(unit, tour))
             if new < length - GAIN_EPS:
                 length = new

@@ -107,6 +107,31 @@ def two_opt(coords, tour, neigh, max_moves, or_opt, kopt):
 
 
 @nb.njit(cache=True, nogil=True)
+def two_opt_from(coords, tour, neigh, start, max_moves, or_opt, kopt):
+    """:func:`two_opt` with only the nodes ``start`` (int64 (s,)) active at first, and no
+    sweep: the search spreads from them through the nodes its moves touch, and ends when
+    none of those improves (or after ``max_moves`` moves, -1: no cap). On a tour that is
+    locally optimal but for a few places, this costs the moves at those places instead of
+    a scan of every node. Returns the number of improving moves made."""
+    n = tour.shape[0]
+    if n < 4:
+        return 0
+    pos = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        pos[tour[i]] = i
+    queue = np.empty(n, dtype=np.int64)
+    inq = np.zeros(n, dtype=np.bool_)
+    size = 0
+    for i in range(start.shape[0]):
+        size = push(queue, inq, 0, size, n, start[i])
+    none = no_journal()
+    ubuf = np.zeros(n + 1 if kopt >= 3 else 1, dtype=np.int32)
+    moves, _, _, _, _ = local_search(coords, tour, pos, neigh, queue, inq, 0, size, or_opt,
+                                      max_moves, False, none, 0, ubuf, 0, 0, kopt)
+    return moves
+
+
+@nb.njit(cache=True, nogil=True)
 def ils(coords, tour, best, best_len, neigh, kicks, state, window, or_opt, jour, lk_depth,
         lk_breadth, accept, kopt, ubuf, chain):
     """Iterated local search: local double-bridge kicks, each re-optimised locally.

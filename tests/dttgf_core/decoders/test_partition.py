@@ -212,3 +212,56 @@ def test_ls_partitions_above_partition_n_only(monkeypatch):
 def test_partition_params_reject_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         LSParams(**{field: value})
+
+
+@given(seed=st.integers(0, 2**31), k=st.integers(4, 8))
+@settings(max_examples=30, deadline=None)
+def test_mend_undoes_a_damaging_move_from_the_strays_alone(seed, k):
+    from dttgf_core.decoders._kernels.search import two_opt_from
+    from dttgf_core.decoders.ls import descend
+    from dttgf_core.decoders.partition import strays
+
+    rng = np.random.default_rng(seed)
+    unit = make_instance(rng.random((300, 2))).unit
+    neigh = knn_lists(unit, k)
+    opt = descend(unit, _greedy(unit), neigh, None, 0)
+    # One long reversal: two edges between far-apart nodes, the kind of stray a round of
+    # cells leaves.
+    i, j = sorted(rng.choice(300, 2, replace=False).tolist())
+    assume(j - i >= 3 and i >= 1 and j <= 298)
+
+    def listed(a, b):
+        return b in neigh[a] or a in neigh[b]
+
+    # The move that undoes it adds the two removed edges back: they must be candidates.
+    assume(listed(opt[i - 1], opt[i]) and listed(opt[j], opt[j + 1]))
+    bad = opt.copy()
+    bad[i:j + 1] = bad[i:j + 1][::-1].copy()
+    start = strays(bad, neigh)
+    assume(tour_length(unit, bad) > tour_length(unit, opt) + 1e-9)
+    out = bad.copy()
+    two_opt_from(unit, out, neigh, start, -1, False, 0)
+    assert is_permutation(out, 300)
+    # A 2-opt move at the strays' ends undoes the reversal, so one improving move exists
+    # there; first improvement may then end in another local optimum than ``opt``.
+    assert tour_length(unit, out) < tour_length(unit, bad) - 1e-9
+    # Nothing active, nothing moves.
+    same = bad.copy()
+    assert two_opt_from(unit, same, neigh, np.zeros(0, dtype=np.int64), -1, True, 5) == 0
+    assert np.array_equal(same, bad)
+
+
+def test_strays_are_the_ends_of_edges_outside_both_neighbour_rows():
+    unit = make_instance(np.random.default_rng(4).random((200, 2))).unit
+    neigh = knn_lists(unit, 5)
+    tour = np.random.default_rng(5).permutation(200).astype(np.int32)
+    want = set()
+    for a, b in zip(tour, np.roll(tour, -1), strict=True):
+        if b not in neigh[a] and a not in neigh[b]:
+            want |= {int(a), int(b)}
+    from dttgf_core.decoders.partition import strays
+
+    assert set(strays(tour, neigh).tolist()) == want
+    # Two consecutive edges along a nearest-neighbour path are no strays.
+    assert strays(np.arange(200, dtype=np.int32), np.roll(np.arange(200), -1)[:, None]
+                  .astype(np.int32)).tolist() == []
