@@ -25,7 +25,11 @@ Successive rounds cut the points again with the split axes rotated (a golden-ang
 per round), so that a boundary of one round is inside a cell of the next. Without a
 deadline (and in deterministic mode) the run is ``partition_rounds`` rounds; under a
 deadline the rounds go on until it, the first ``partition_rounds`` planned together so that
-each cell gets its share of the time left.
+each cell gets its share of the time left. The first round only descends; after each round
+:func:`mend` searches the whole tour from its *strays* (edges in neither end's nearest
+neighbours), the one place left where no cell can reach: an edge between far-apart cells.
+With ``threads=2`` each round's cells are searched by two threads on two paths of the tour
+(:class:`_Segment`).
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ _tour = lazy_module("dttgf_core._kernels.tour")
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 # Cells with fewer sub-problem nodes than this are left as they are.
 MIN_CELL = 8
-# Nearest neighbours per node for the descent over the whole tour between rounds.
+# Nearest neighbours per node for the whole-tour search between rounds (:func:`mend`).
 GLOBAL_K = 8
 # A cell reuses the Held-Karp potentials of earlier cells when at least this share of its
 # nodes has one (the others get 0); otherwise it runs its own ascent.
