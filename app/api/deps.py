@@ -27,12 +27,23 @@ from app.service.store import connect
 # shares the limiter of FastAPI's thread pool, so neither waits behind its 40 threads.
 BODY_READERS = 4
 PROBES = 2
+# Plan bodies up to this many bytes (about 300 sites) are parsed, validated and submitted
+# on the event loop (docs/decisions.md §26): that costs less than the wake-up of a thread
+# to do it, and holds the loop for well under a millisecond; larger ones go to the body
+# readers' threads, which keep a flood of big bodies off the loop.
+INLINE_BODY_BYTES = 16 * 1024
 
 T = TypeVar("T")
 
 
-def get_service(request: Request) -> PlannerService:
-    """One PlannerService (one Redis connection pool) per app, created on first use."""
+async def get_service(request: Request) -> PlannerService:
+    """One PlannerService (one Redis connection pool) per app, created on first use.
+    Async so that FastAPI resolves it on the event loop, not in a thread of its pool."""
+    return service_of(request)
+
+
+def service_of(request: Request) -> PlannerService:
+    """:func:`get_service` for callers outside dependency injection (middleware)."""
     state = request.app.state
     svc = getattr(state, "service", None)
     if svc is None:
@@ -46,15 +57,12 @@ async def authorize(request: Request) -> Caller | None:
     request counted against the key's rate: 401 or 429 otherwise. The key's RateLimit
     fields go in ``request.state`` for :class:`app.api.main.RateLimitHeaders`, which adds
     them to whatever response the request gets. A key this process knows to be over its
-    rate is refused on the event loop, without Redis; otherwise the Redis round trips
-    (one, two more for a key's rate) run in FastAPI's thread pool."""
-    svc = get_service(request)
+    rate is refused without Redis; otherwise the Redis round trips (one, two more for a
+    key's rate) are made on the event loop by its asyncio client (docs/decisions.md §26)."""
+    svc = service_of(request)
     header = request.headers.get("authorization")
     try:
-        over = svc.refused(header)
-        if over is not None:
-            raise over
-        caller, rate = await anyio.to_thread.run_sync(svc.authorize, header)
+        caller, rate = await svc.authorize_async(header)
     except RateLimitedError as exc:
         request.state.ratelimit = exc.rate_headers
         raise
@@ -112,20 +120,35 @@ async def run_plan(request: Request, body: bytes, fn: Callable[[PlanRequest], T]
     (413 past ``max_sites``, before any model is built), then validated, then ``fn`` (a
     submit), all in one thread of the body readers' limiter: one hop off the event loop
     a request, not one to parse and another to submit."""
-    svc = get_service(request)
+    svc = service_of(request)
     try:
         return await anyio.to_thread.run_sync(
             lambda: fn(svc.read_plan(body, sync=sync)),
             limiter=limiter("body", BODY_READERS))
     except ValidationError as exc:
-        errors = exc.errors(include_url=False)
-        if errors and errors[0].get("type") == "json_invalid":
-            try:
-                body.decode("utf-8")
-            except UnicodeDecodeError:
-                raise BadRequestError("the body could not be read: send UTF-8 JSON "
-                                      "(application/json)") from None
-        raise RequestValidationError(errors) from None
+        raise plan_error(exc, body) from None
+
+
+def read_plan_inline(request: Request, body: bytes) -> PlanRequest:
+    """The PlanRequest of a job's ``body`` (at most :data:`INLINE_BODY_BYTES`), parsed on
+    the event loop, with :func:`run_plan`'s limits and errors."""
+    try:
+        return service_of(request).read_plan(body)
+    except ValidationError as exc:
+        raise plan_error(exc, body) from None
+
+
+def plan_error(exc: ValidationError, body: bytes) -> Exception:
+    """The answer to a plan body that did not validate: 400 for one that is not UTF-8,
+    else a 422 naming the fields."""
+    errors = exc.errors(include_url=False)
+    if errors and errors[0].get("type") == "json_invalid":
+        try:
+            body.decode("utf-8")
+        except UnicodeDecodeError:
+            return BadRequestError("the body could not be read: send UTF-8 JSON "
+                                   "(application/json)")
+    return RequestValidationError(errors)
 
 
 async def sync_plan_body(request: Request) -> PlanRequest:

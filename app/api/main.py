@@ -20,7 +20,7 @@ from starlette.routing import BaseRoute, Match, Mount
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.api.console import mount_console
-from app.api.deps import PROBES, get_service, limiter
+from app.api.deps import PROBES, limiter, service_of
 from app.api.observe import Observe
 from app.api.problems import component_schemas, problem, problems
 from app.api.routes import router
@@ -123,7 +123,7 @@ class RefuseFullKeys:
                     header = v.decode("latin-1")
                     break
             if header is not None:
-                over = get_service(Request(scope)).refused(header)
+                over = service_of(Request(scope)).refused(header)
                 if over is not None:
                     resp = problem(429, str(over))
                     resp.headers["Retry-After"] = str(retry_after(over))
@@ -322,7 +322,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         they carry hostnames and PIDs). Open to everyone, like /healthz. 503 when the checks take
         longer than DTTGF_READY_TIMEOUT_S (they run in threads of their own, never behind
         the thread pool of the request handlers)."""
-        svc = get_service(request)
+        svc = service_of(request)
         timeout = settings.ready_timeout_s
         try:
             with anyio.fail_after(timeout):
@@ -341,7 +341,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         (PROMETHEUS_MULTIPROC_DIR, set by dttgf serve), and the job counts in Redis."""
         reg = getattr(app.state, "metrics_registry", None)
         if reg is None:
-            svc = get_service(request)
+            svc = service_of(request)
             reg = app.state.metrics_registry = metrics_registry(svc.r, settings)
         body, content_type = exposition(reg)
         return Response(body, media_type=content_type)

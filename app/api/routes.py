@@ -7,7 +7,16 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Header, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import authorize, get_service, owner, plan_bytes, run_plan, sync_plan_body
+from app.api.deps import (
+    INLINE_BODY_BYTES,
+    authorize,
+    get_service,
+    owner,
+    plan_bytes,
+    read_plan_inline,
+    run_plan,
+    sync_plan_body,
+)
 from app.api.problems import problems
 from app.service.access import Caller
 from app.service.jobs import PlannerService, catalog
@@ -52,7 +61,7 @@ _PLAN_BODY: dict[str, Any] = {"requestBody": {"required": True, "content": {
              openapi_extra=_PLAN_BODY)
 async def submit_job(
     # The caller before the body: a request without a key gets its 401 unread.
-    request: Request, caller: Who, body: RawPlanBody, response: Response, svc: Service,
+    request: Request, caller: Who, body: RawPlanBody, svc: Service,
     idempotency_key: Annotated[str | None, Header(
         alias="Idempotency-Key", description="makes the submit safe to retry: a retry "
         "with the same key (per API key, for DTTGF_IDEMPOTENCY_TTL_S) and the same request "
@@ -60,7 +69,7 @@ async def submit_job(
         "one; the same key with another request is a 422, a retry while the first is "
         "still being submitted a 409 (IETF draft-ietf-httpapi-idempotency-key-header)")
     ] = None,
-) -> SubmitResponse:
+) -> Response:
     """Validate a site set (and its fleet) and queue a planning job; 202 with the job id
     and its URL in `Location`. Everything that can be checked without planning is checked
     here (sites, home, vehicles, a site out of every start's range, too little capacity):
@@ -68,13 +77,22 @@ async def submit_job(
     queue holds DTTGF_MAX_QUEUED_JOBS jobs or DTTGF_MAX_QUEUED_WORK site-seconds of work
     (sites × time_limit_s) already; 429 with Retry-After when the API key holds its
     max_jobs queued or running jobs or its max_work of queued work."""
-    done = await run_plan(request, body, lambda req: svc.submit_job(
-        req, caller=caller, idempotency_key=idempotency_key))
+    if len(body) <= INLINE_BODY_BYTES:
+        # On the event loop, with its asyncio Redis client: no thread is woken for a small
+        # job (docs/decisions.md §26); larger bodies are parsed in the body readers' threads.
+        done = await svc.submit_job_async(read_plan_inline(request, body), caller=caller,
+                                          idempotency_key=idempotency_key)
+    else:
+        done = await run_plan(request, body, lambda req: svc.submit_job(
+            req, caller=caller, idempotency_key=idempotency_key))
     view = done.view
-    response.headers["Location"] = f"/v1/jobs/{view.job_id}"
+    headers = {"Location": f"/v1/jobs/{view.job_id}"}
     if done.replayed:
-        response.headers["Idempotent-Replayed"] = "true"
-    return SubmitResponse(job_id=view.job_id, status=view.status)
+        headers["Idempotent-Replayed"] = "true"
+    # The response itself, not a model for FastAPI to validate and serialise again.
+    return Response(SubmitResponse(job_id=view.job_id, status=view.status).model_dump_json(),
+                    status_code=status.HTTP_202_ACCEPTED, headers=headers,
+                    media_type="application/json")
 
 
 @router.get("/jobs", response_model=JobList, tags=["jobs"],

@@ -332,11 +332,16 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
 
     def WatchJob(self, request: pb.JobRef, context: grpc.ServicerContext) -> Iterator[pb.JobUpdate]:
         # A generator cannot use the decorator's abort-on-return path for the
-        # first error, so map it here. The watch counts once against the key's rate.
+        # first error, so map it here. The watch counts once against the key's rate, and
+        # its RateLimit fields (of that count) end the stream as trailing metadata, as
+        # they end every unary call (set now: gRPC sends them when the stream ends).
         try:
-            caller, _ = self.svc.authorize(authorization(context))
+            caller, rate = self.svc.authorize(authorization(context))
         except DTTGFError as exc:
             _abort(context, exc)
+        meta = rate_metadata(rate.headers()) if rate is not None else []
+        if meta:
+            context.set_trailing_metadata(tuple(meta))
         who = _owner(caller)
         gone = threading.Event()
         context.add_callback(gone.set)
@@ -345,7 +350,7 @@ class RoutePlannerServicer(pb_grpc.RoutePlannerServicer):
             try:
                 view = self.svc.view(request.job_id, owner=who)
             except DTTGFError as exc:
-                _abort(context, exc)
+                _abort(context, exc, meta)
             key = (view.status, view.progress.stage, view.progress.fraction,
                    view.progress.best_length_m, view.progress.tour_version)
             if key != last:

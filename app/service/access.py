@@ -29,7 +29,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import redis
+import redis.asyncio as aioredis
 from limits import RateLimitItem, parse
+from limits.aio.storage import RedisStorage as AsyncRedisStorage
+from limits.aio.strategies import MovingWindowRateLimiter as AsyncMovingWindowRateLimiter
 from limits.storage import RedisStorage
 from limits.strategies import MovingWindowRateLimiter
 
@@ -252,12 +255,14 @@ class Access:
         token = bearer_token(authorization)
         try:
             p = self.r.pipeline(transaction=False)
-            p.exists(API_KEY_NAMES)
-            if token is not None:
-                p.hget(API_KEYS, key_digest(token))
+            _key_lookup(p, token)
             found = p.execute()
         except redis.RedisError as exc:
             raise store_error(exc, self.settings.retry_after_s) from None
+        return self._caller_of(found, token)
+
+    def _caller_of(self, found: list[Any], token: str | None) -> Caller | None:
+        """The caller from the replies of :func:`_key_lookup` (see :meth:`caller`)."""
         record = found[1] if token is not None else None
         if record is not None:
             return caller_for(KeyRecord.from_json(record), self.settings)
@@ -280,6 +285,14 @@ class Access:
             reset_at, remaining = self.limiter.get_window_stats(item, caller.name)
         except redis.RedisError as exc:
             raise store_error(exc, self.settings.retry_after_s) from None
+        return self._counted(caller, digest, ok, reset_at, remaining)
+
+    def _counted(self, caller: Caller, digest: str | None, ok: bool, reset_at: float,
+                 remaining: int) -> RateStatus:
+        """Where ``caller`` stands after a hit (``ok``: it fitted) whose window resets at
+        ``reset_at`` with ``remaining`` requests left; RateLimitedError when it did not
+        fit, remembered for :meth:`refused`."""
+        item = caller.rate
         reset_s = max(0, math.ceil(reset_at - time.time()))
         status = RateStatus(limit=item.amount, remaining=max(0, remaining), reset_s=reset_s,
                             window_s=item.get_expiry())
@@ -299,6 +312,57 @@ class Access:
             return None, None
         token = bearer_token(authorization)
         return caller, self.hit(caller, key_digest(token) if token else None)
+
+    async def authorize_async(self, authorization: str | None, aio: AsyncAccess
+                              ) -> tuple[Caller | None, RateStatus | None]:
+        """:meth:`authorize` on an event loop, through ``aio`` (the loop's asyncio client
+        and limiter): the same lookup, the same window in Redis (the ``limits`` library's
+        asyncio strategy runs the same scripts on the same keys), the same answers; no
+        thread is woken for it (docs/decisions.md §26)."""
+        over = self.refused(authorization)
+        if over is not None:
+            raise over
+        token = bearer_token(authorization)
+        try:
+            p = aio.r.pipeline(transaction=False)
+            _key_lookup(p, token)
+            found = await p.execute()
+            caller = self._caller_of(found, token)
+            if caller is None:
+                return None, None
+            ok = await aio.limiter.hit(caller.rate, caller.name)
+            reset_at, remaining = await aio.limiter.get_window_stats(caller.rate, caller.name)
+        except redis.RedisError as exc:
+            raise store_error(exc, self.settings.retry_after_s) from None
+        return caller, self._counted(caller, key_digest(token) if token else None, ok,
+                                     reset_at, remaining)
+
+
+@dataclass(frozen=True)
+class AsyncAccess:
+    """The asyncio side of :class:`Access` on one event loop: the loop's client and a
+    ``limits`` moving-window limiter on its connection pool (keys under the same prefix
+    as the sync limiter's, so both count in one window)."""
+
+    r: aioredis.Redis
+    limiter: AsyncMovingWindowRateLimiter
+
+    @classmethod
+    def on(cls, r: aioredis.Redis) -> AsyncAccess:
+        # (limits types its options as scalars; it hands them to redis.asyncio.Redis.)
+        storage = AsyncRedisStorage("async+redis://", implementation="redispy",
+                                    connection_pool=r.connection_pool,  # type: ignore[arg-type]
+                                    key_prefix=RATE_PREFIX)
+        return cls(r=r, limiter=AsyncMovingWindowRateLimiter(storage))
+
+
+def _key_lookup(p: redis.client.Pipeline | aioredis.client.Pipeline, token: str | None
+                ) -> None:
+    """Queue in ``p`` what :meth:`Access.caller` reads: whether any key was ever added,
+    and the record of ``token``'s digest (when there is a token)."""
+    p.exists(API_KEY_NAMES)
+    if token is not None:
+        p.hget(API_KEYS, key_digest(token))
 
 
 # Keys remembered as over their rate, per process (each entry lives one window at most).

@@ -37,8 +37,11 @@ import math
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any, cast
 
 import redis
+import redis.asyncio as aioredis
+from redis.commands.core import AsyncScript
 
 from app.core.config import Settings
 from app.service.access import Caller
@@ -48,6 +51,7 @@ from app.service.store import (
     QUEUED_TOTALS_LUA,
     as_text,
     owner_keys,
+    queue_workers_alive,
     queued_keys,
     release_active,
     workers_alive,
@@ -201,6 +205,31 @@ class Admission:
             res = self._admit(keys=keys, args=args)
         except redis.RedisError as exc:
             raise store_error(exc, s.retry_after_s) from None
+        return self._answer(res, n_sites, time_limit_s, caller)
+
+    async def admit_async(self, script: AsyncScript, job_id: str, n_sites: int,
+                          time_limit_s: float, *, caller: Caller | None = None,
+                          idempotency: tuple[str, str] | None = None) -> str | None:
+        """:meth:`admit` of a new async job on an event loop: the same script, called
+        through ``script`` (:data:`_ADMIT` registered on the loop's asyncio client), the
+        same answers (docs/decisions.md §26)."""
+        s = self.settings
+        keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=False, queued=True,
+                                 caller=caller, owner=None, idempotency=idempotency)
+        try:
+            res = await script(keys=keys, args=args)
+            if int(res[0]) == 0:
+                # A refusal's Retry-After counts the live workers: fresh, without blocking.
+                await self.live_workers_async(cast(aioredis.Redis, script.registered_client))
+        except redis.RedisError as exc:
+            raise store_error(exc, s.retry_after_s) from None
+        return self._answer(res, n_sites, time_limit_s, caller)
+
+    def _answer(self, res: list[Any], n_sites: int, time_limit_s: float,
+                caller: Caller | None) -> str | None:
+        """What a reply of :data:`_ADMIT` means: None (admitted), the idempotency record's
+        value (it existed), or the refusal raised (see :meth:`admit`)."""
+        s = self.settings
         ok, why = int(res[0]), as_text(res[1])
         if ok == 1:
             return None
@@ -267,6 +296,20 @@ class Admission:
         if now - at > WORKERS_CACHE_S:
             try:
                 n = len(workers_alive(self.r))
+            except redis.RedisError:
+                n = 0
+            self._workers = (now, n)
+        return n
+
+    async def live_workers_async(self, ar: aioredis.Redis) -> int:
+        """:meth:`live_workers` through the asyncio client ``ar`` (the same cache)."""
+        at, n = self._workers
+        now = time.monotonic()
+        if now - at > WORKERS_CACHE_S:
+            try:
+                p = ar.pipeline(transaction=False)
+                queue_workers_alive(p)
+                n = len((await p.execute())[0])
             except redis.RedisError:
                 n = 0
             self._workers = (now, n)

@@ -70,5 +70,16 @@ def parse_plan(body: bytes, max_sites: int, where: str = "a job") -> PlanRequest
     """The request of a JSON ``body`` with at most ``max_sites`` sites: TooLargeError
     (counted while streaming, see the module doc), else pydantic's ValidationError or the
     model."""
-    count_sites(body, max_sites, where)
+    if not fits_uncounted(len(body), max_sites):
+        count_sites(body, max_sites, where)
     return PlanRequest.model_validate_json(body)
+
+
+def fits_uncounted(n_bytes: int, max_sites: int) -> bool:
+    """Whether a body of ``n_bytes`` is too short to pass the limits of
+    :func:`count_sites`, so that counting can be skipped (it costs about as much as
+    validating a small request). An array of k elements takes at least 2k - 1 bytes (a
+    byte a value, a comma between them), and every JSON value starts at a byte of its own,
+    so a body of at most 2 * ``max_sites`` bytes holds at most ``max_sites`` sites, and
+    one of at most the value limit's bytes no more values than that."""
+    return n_bytes <= min(2 * max_sites, max_sites * VALUES_PER_SITE + OTHER_VALUES)

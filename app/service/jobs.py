@@ -10,6 +10,7 @@ async) its job was sent to.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import dataclasses
 import hashlib
@@ -18,17 +19,20 @@ import math
 import re
 import time
 import uuid
+import weakref
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import redis
+import redis.asyncio as aioredis
+from redis.commands.core import AsyncScript
 from redis.typing import EncodableT, FieldT
 from rq import Queue
 
 from app.core.config import Settings
 from app.service import codec
-from app.service.access import Access, Caller, RateStatus
-from app.service.admission import Admission, SyncSlots
+from app.service.access import Access, AsyncAccess, Caller, RateStatus
+from app.service.admission import _ADMIT, Admission, SyncSlots
 from app.service.body import parse_plan
 from app.service.errors import (
     BestTourNotReadyError,
@@ -73,12 +77,15 @@ from app.service.store import (
     as_text,
     best_key,
     cancel_key,
+    connect_async,
+    execute_async,
     idempotency_key,
     job_key,
     job_owner,
     jobs_key,
     mark_waiting,
     queue_workers_alive,
+    release_active,
     sites_key,
 )
 from dttgf_core.errors import InvalidInputError, TooLargeError
@@ -191,6 +198,21 @@ class PlannerService:
         self.admission = Admission(r, settings)
         self.access = Access(r, settings)
         self.sync_slots = SyncSlots(settings.sync_max_concurrent, settings.retry_after_max_s)
+        # The asyncio clients of the REST submit path, one set per event loop (a client's
+        # connections belong to the loop that opened them; a test client runs its own).
+        self._aio: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, AioClients] = \
+            weakref.WeakKeyDictionary()
+
+    def aio(self) -> AioClients:
+        """The asyncio clients of the running event loop (made on first use): its Redis
+        client, the admission script registered on it, its rate limiter."""
+        loop = asyncio.get_running_loop()
+        found = self._aio.get(loop)
+        if found is None:
+            ar = connect_async(self.settings)
+            found = self._aio[loop] = AioClients(r=ar, admit=ar.register_script(_ADMIT),
+                                                 access=AsyncAccess.on(ar))
+        return found
 
     def _store_error(self, exc: BaseException) -> ServiceUnavailableError:
         return store_error(exc, self.settings.retry_after_s)
@@ -269,6 +291,11 @@ class PlannerService:
         RateLimitedError (429) when it may not."""
         return self.access.authorize(authorization)
 
+    async def authorize_async(self, authorization: str | None
+                              ) -> tuple[Caller | None, RateStatus | None]:
+        """:meth:`authorize` on the event loop (REST), through :meth:`aio`."""
+        return await self.access.authorize_async(authorization, self.aio().access)
+
     def refused(self, authorization: str | None) -> RateLimitedError | None:
         """The 429 for a key this process saw over its rate while its window is still
         full (no Redis call: :meth:`app.service.access.Access.refused`)."""
@@ -291,26 +318,60 @@ class PlannerService:
         the first is still being submitted an IdempotencyInProgressError (409)."""
         owner = caller.name if caller else None
         with timed_submit():
-            params = self.validate(req, caller=caller)
-            idem = None
-            if idempotency_key is not None:
-                idem = idempotency_record(owner, idempotency_key, req)
+            params, idem = self._prepare(req, caller, idempotency_key)
             job_id, found, created_at = self._submit(req, sync=False, params=params,
                                                      caller=caller, idempotency=idem)
         if found is None:
             return Submitted(_queued_view(job_id, req, created_at), replayed=False)
-        fingerprint, _, first = found.partition(" ")
-        if idem is None or fingerprint != idem[1]:
-            raise IdempotencyMismatchError(
-                IDEMPOTENCY_FIELD, "was used with a different request; send a new key for "
-                "a new job")
+        first = _replayed_job(found, idem)
         try:
             return Submitted(self.view(first, owner=owner), replayed=True)
         except JobNotFoundError:
-            # The record is written with the admission, the job's hash a moment later.
-            raise IdempotencyInProgressError(
-                "the first request with this Idempotency-Key is still being submitted; "
-                "retry in a second to get its job") from None
+            raise _in_progress() from None
+
+    async def submit_job_async(self, req: PlanRequest, *, caller: Caller | None = None,
+                               idempotency_key: str | None = None) -> Submitted:
+        """:meth:`submit_job` on the event loop, for REST: the same validation, admission
+        script and transaction (queued by :meth:`_job_writes`, sent by the loop's asyncio
+        client), the same answers and errors; no thread is woken (docs/decisions.md §26).
+        Validation runs on the loop, so callers pass small requests only."""
+        owner = caller.name if caller else None
+        aio = self.aio()
+        with timed_submit():
+            params, idem_rec = self._prepare(req, caller, idempotency_key)
+            job_id = uuid.uuid4().hex
+            idem = (idem_rec[0], f"{idem_rec[1]} {job_id}") if idem_rec else None
+            found = await self.admission.admit_async(
+                aio.admit, job_id, len(req.sites), float(params["time_limit_s"]),
+                caller=caller, idempotency=idem)
+            if found is None:
+                try:
+                    # (RQ asks the sync client for the server's version once a process.)
+                    p, created_at = self._job_writes(req, job_id, params, sync=False,
+                                                     owner=owner)
+                    await execute_async(aio.r, p)
+                except redis.RedisError as exc:
+                    await _release_async(aio.r, job_id, owner, idem[0] if idem else None)
+                    raise self._store_error(exc) from None
+        if found is None:
+            return Submitted(_queued_view(job_id, req, created_at), replayed=False)
+        first = _replayed_job(found, idem_rec)
+        try:
+            h = await self.store.get_async(aio.r, first, owner)
+        except JobNotFoundError:
+            raise _in_progress() from None
+        return Submitted(view_of(first, h), replayed=True)
+
+    def _prepare(self, req: PlanRequest, caller: Caller | None, idempotency_key: str | None
+                 ) -> tuple[dict[str, Any], tuple[str, str] | None]:
+        """A job's parameters (:meth:`validate`) and its idempotency record (its Redis
+        key, the request's fingerprint; None without an ``idempotency_key``): the checks
+        of a submit that need no Redis."""
+        params = self.validate(req, caller=caller)
+        idem = None
+        if idempotency_key is not None:
+            idem = idempotency_record(caller.name if caller else None, idempotency_key, req)
+        return params, idem
 
     def solve_now(self, req: PlanRequest, *, caller: Caller | None = None) -> PlanResult:
         """Plan synchronously: submit to the sync queue and wait for the result.
@@ -343,6 +404,22 @@ class PlannerService:
                                          queued=not sync, caller=caller, idempotency=idem)
             if found is not None:
                 return job_id, found, 0.0
+        try:
+            p, now = self._job_writes(req, job_id, params, sync=sync, owner=owner)
+            p.execute()
+        except redis.RedisError as exc:
+            if not sync or caller is not None:
+                self.admission.release(job_id, owner, idem[0] if idem else None)
+            raise self._store_error(exc) from None
+        return job_id, None, now
+
+    def _job_writes(self, req: PlanRequest, job_id: str, params: dict[str, Any], *,
+                    sync: bool, owner: str | None) -> tuple[redis.client.Pipeline, float]:
+        """A pipeline of the sync client, in MULTI and not executed, holding every write of
+        a new admitted job (its sites, its hash, the jobs indexes, the reapers' mark, its
+        RQ job and queue entry), and its created_at. One transaction: a submit that fails
+        leaves no job without its queue entry. :meth:`_submit` executes it; the event
+        loop's submit sends it through its asyncio client (:func:`execute_async`)."""
         coords = stored_coords(req)
         extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
         ids = req.site_ids()
@@ -357,30 +434,24 @@ class PlannerService:
             "params": _json(params), "ids": _json(ids), "progress": _json({})}
         if owner is not None:
             fields["owner"] = owner
-        try:
-            p = self.r.pipeline()
-            # MULTI now: RQ's enqueue into a given pipeline opens the transaction itself
-            # unless the caller has, which it may not do after commands are queued.
-            p.multi()
-            p.set(sites_key(job_id), codec.pack(coords=coords, **extras), ex=ttl)
-            p.hset(job_key(job_id), mapping=fields)
-            p.expire(job_key(job_id), ttl)
-            # The jobs indexes (GET /v1/jobs: the service's and the key's), in the same
-            # transaction as the hash; members older than any job can live are trimmed
-            # here, expired ones while listing.
-            for index in indexes:
-                p.zadd(index, {job_id: now})
-                p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
-            mark_waiting(p, job_id, now)
-            # In the same MULTI: a submit that fails leaves no job without its queue entry
-            # (found by the soak: Redis stopping between the two left one queued forever).
-            enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p)
-            p.execute()
-        except redis.RedisError as exc:
-            if not sync or caller is not None:
-                self.admission.release(job_id, owner, idem[0] if idem else None)
-            raise self._store_error(exc) from None
-        return job_id, None, now
+        p = self.r.pipeline()
+        # MULTI now: RQ's enqueue into a given pipeline opens the transaction itself
+        # unless the caller has, which it may not do after commands are queued.
+        p.multi()
+        p.set(sites_key(job_id), codec.pack(coords=coords, **extras), ex=ttl)
+        p.hset(job_key(job_id), mapping=fields)
+        p.expire(job_key(job_id), ttl)
+        # The jobs indexes (GET /v1/jobs: the service's and the key's), in the same
+        # transaction as the hash; members older than any job can live are trimmed
+        # here, expired ones while listing.
+        for index in indexes:
+            p.zadd(index, {job_id: now})
+            p.zremrangebyscore(index, "-inf", f"({now - self.max_job_age_s()!r}")
+        mark_waiting(p, job_id, now)
+        # In the same MULTI: a submit that fails leaves no job without its queue entry
+        # (found by the soak: Redis stopping between the two left one queued forever).
+        enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p)
+        return p, now
 
     def max_job_age_s(self) -> float:
         """The longest a job's hash lives after its submit: queued and running under
@@ -430,14 +501,7 @@ class PlannerService:
         return parse_upload(body, fmt, max_sites=self.settings.max_sites)
 
     def view(self, job_id: str, *, owner: str | None = None) -> JobView:
-        h = self.store.get(job_id, owner)
-        err = h.get("error")
-        return JobView(
-            job_id=job_id, status=h["status"], progress=Progress(**(h.get("progress") or {})),
-            error=ErrorInfo(**err) if err else None, n_sites=int(h.get("n", 0)),
-            attempts=int(h.get("attempts", 0)),
-            created_at=_float(h.get("created_at")), started_at=_float(h.get("started_at")),
-            finished_at=_float(h.get("finished_at")))
+        return view_of(job_id, self.store.get(job_id, owner))
 
     def job_sites(self, job_id: str, *, owner: str | None = None) -> JobSites:
         """The sites a job plans, as it stores them (for a client that did not submit it,
@@ -560,6 +624,55 @@ class Submitted:
 
     view: JobView
     replayed: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class AioClients:
+    """The asyncio side of a :class:`PlannerService` on one event loop."""
+
+    r: aioredis.Redis
+    admit: AsyncScript  # the admission script (app/service/admission.py) on ``r``
+    access: AsyncAccess
+
+
+def view_of(job_id: str, h: dict[str, Any]) -> JobView:
+    """The view of a job from its decoded hash (:meth:`JobStore.get`)."""
+    err = h.get("error")
+    return JobView(
+        job_id=job_id, status=h["status"], progress=Progress(**(h.get("progress") or {})),
+        error=ErrorInfo(**err) if err else None, n_sites=int(h.get("n", 0)),
+        attempts=int(h.get("attempts", 0)),
+        created_at=_float(h.get("created_at")), started_at=_float(h.get("started_at")),
+        finished_at=_float(h.get("finished_at")))
+
+
+def _replayed_job(found: str, idem: tuple[str, str] | None) -> str:
+    """The job id of an idempotency record's value ``found`` (\"<fingerprint> <job id>\"),
+    or IdempotencyMismatchError when it was written for another request."""
+    fingerprint, _, first = found.partition(" ")
+    if idem is None or fingerprint != idem[1]:
+        raise IdempotencyMismatchError(
+            IDEMPOTENCY_FIELD, "was used with a different request; send a new key for "
+            "a new job")
+    return first
+
+
+def _in_progress() -> IdempotencyInProgressError:
+    # The record is written with the admission, the job's hash a moment later.
+    return IdempotencyInProgressError(
+        "the first request with this Idempotency-Key is still being submitted; "
+        "retry in a second to get its job")
+
+
+async def _release_async(ar: aioredis.Redis, job_id: str, owner: str | None,
+                         idempotency_key: str | None) -> None:
+    """:meth:`Admission.release` through the asyncio client."""
+    with contextlib.suppress(redis.RedisError):
+        p = ar.pipeline()
+        release_active(p, job_id, owner)
+        if idempotency_key:
+            p.delete(idempotency_key)
+        await p.execute()
 
 
 # How the service names the idempotency key in errors (REST header, gRPC field).

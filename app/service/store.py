@@ -41,6 +41,8 @@ from typing import Any
 from urllib.parse import parse_qs, unquote
 
 import redis
+import redis.asyncio as aioredis
+from redis.asyncio.sentinel import Sentinel as AsyncSentinel
 from redis.sentinel import Sentinel
 from redis.typing import EncodableT, FieldT
 
@@ -262,23 +264,62 @@ def connect(settings: Settings, *, blocking: bool = False) -> redis.Redis:
     RQ waits on the queue with a blocking pop longer than any sane timeout. The
     sentinels are always asked with ``redis_socket_timeout_s`` (docs/decisions.md §20).
     """
+    url, opts = _client_options(settings, blocking)
+    if url.startswith(SENTINEL_SCHEME + "://"):
+        u = parse_sentinel_url(url)
+        sentinel = Sentinel(u.sentinels, sentinel_kwargs=_sentinel_kwargs(settings, u))
+        return sentinel.master_for(u.master, db=u.db, username=u.username,
+                                   password=u.password, **opts)
+    return redis.Redis.from_url(url, **opts)
+
+
+def connect_async(settings: Settings) -> aioredis.Redis:
+    """:func:`connect`'s twin for an event loop (``redis.asyncio``, the same package):
+    the same URL forms, timeouts and Sentinel discovery, bytes responses. Its connections
+    belong to the loop that first uses them, so each loop needs a client of its own
+    (:meth:`app.service.jobs.PlannerService.aio`). Used by the REST submit path only
+    (docs/decisions.md §26); everything else keeps the sync client."""
+    url, opts = _client_options(settings, False)
+    if url.startswith(SENTINEL_SCHEME + "://"):
+        u = parse_sentinel_url(url)
+        sentinel = AsyncSentinel(u.sentinels, sentinel_kwargs=_sentinel_kwargs(settings, u))
+        return sentinel.master_for(u.master, db=u.db, username=u.username,
+                                   password=u.password, **opts)
+    return aioredis.Redis.from_url(url, **opts)
+
+
+def _client_options(settings: Settings, blocking: bool) -> tuple[str, dict[str, Any]]:
     if not settings.redis_url:
         raise ServiceUnavailableError("DTTGF_REDIS_URL is not set (dttgf serve starts one)")
     timeout = None if blocking else settings.redis_socket_timeout_s
-    if settings.redis_url.startswith(SENTINEL_SCHEME + "://"):
-        u = parse_sentinel_url(settings.redis_url)
-        sentinel = Sentinel(
-            u.sentinels, sentinel_kwargs={
-                "socket_timeout": settings.redis_socket_timeout_s,
-                "socket_connect_timeout": settings.redis_socket_timeout_s,
-                "username": u.sentinel_username, "password": u.sentinel_password})
-        return sentinel.master_for(
-            u.master, db=u.db, username=u.username, password=u.password,
-            socket_timeout=timeout, socket_connect_timeout=settings.redis_socket_timeout_s,
-            health_check_interval=30)
-    return redis.Redis.from_url(settings.redis_url, socket_timeout=timeout,
-                                socket_connect_timeout=settings.redis_socket_timeout_s,
-                                health_check_interval=30)
+    return settings.redis_url, {"socket_timeout": timeout,
+                                "socket_connect_timeout": settings.redis_socket_timeout_s,
+                                "health_check_interval": 30}
+
+
+def _sentinel_kwargs(settings: Settings, u: SentinelURL) -> dict[str, Any]:
+    return {"socket_timeout": settings.redis_socket_timeout_s,
+            "socket_connect_timeout": settings.redis_socket_timeout_s,
+            "username": u.sentinel_username, "password": u.sentinel_password}
+
+
+async def execute_async(ar: aioredis.Redis, p: redis.client.Pipeline) -> list[Any]:
+    """Send the commands queued in ``p`` (a sync pipeline in MULTI, never executed) as one
+    MULTI/EXEC of the asyncio client ``ar``, and return their replies.
+
+    The writes of a submit are queued by one function into a sync pipeline whichever
+    client sends them (RQ's ``enqueue_call`` takes only a sync pipeline, and writes its
+    job into it), so the REST submit on the event loop and the sync submit of gRPC send
+    the same transaction (docs/decisions.md §26). ``p`` must hold plain commands: a
+    script queued in it would need the sync client's script loading."""
+    if p.scripts:
+        raise ValueError("execute_async sends plain commands; the pipeline holds a script")
+    async with ar.pipeline(transaction=True) as ap:
+        for args, options in p.command_stack:
+            ap.execute_command(*args, **options)
+        replies: list[Any] = await ap.execute()
+    p.reset()
+    return replies
 
 
 def as_bytes(value: bytes | str) -> bytes:
@@ -424,17 +465,21 @@ return evicted
 """
 
 
-def release_queued(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
+def release_queued(p: redis.client.Pipeline | aioredis.client.Pipeline, job_id: str,
+                   owner: str | None) -> None:
     """Take ``job_id`` out of the queued jobs (in pipeline ``p``): the admission control's,
     with their totals, its key's (``owner``) and the reapers' (:data:`WAITING`), when it
     starts, ends, or is cancelled. Idempotent."""
-    p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id], client=p)
+    # (A pipeline is a client of its own kind, sync or asyncio; mypy sees the union.)
+    p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id],
+                                          client=p)  # type: ignore[arg-type]
     if owner is not None:
         p.hdel(owner_keys(owner)[1], job_id)
     p.zrem(WAITING, job_id)
 
 
-def release_active(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
+def release_active(p: redis.client.Pipeline | aioredis.client.Pipeline, job_id: str,
+                   owner: str | None) -> None:
     """Take ``job_id`` out of its key's queued or running jobs (when it ends)."""
     release_queued(p, job_id, owner)
     if owner is not None:
@@ -458,6 +503,20 @@ def _encode(fields: Mapping[str, Any]) -> dict[FieldT, EncodableT]:
 JSON_FIELDS = {"progress", "error", "result", "params", "ids", "geo"}
 
 
+def _checked_job(job_id: str, raw: Mapping[bytes | str, bytes | str],
+                 owner: str | None) -> dict[str, Any]:
+    """The decoded hash of ``job_id`` (HGETALL's ``raw``), checked: not found when empty
+    or another key's (``owner``), lost when its core fields are gone."""
+    if not raw:
+        raise JobNotFoundError(job_id)
+    h = decode_job(raw)
+    if owner is not None and job_owner(h) != owner:
+        raise JobNotFoundError(job_id)
+    if "status" not in h or "params" not in h:
+        raise JobLostError(job_id)
+    return h
+
+
 class JobStore:
     """Typed access to job hashes. Redis errors surface as ServiceUnavailableError."""
 
@@ -477,14 +536,17 @@ class JobStore:
             raw = self.r.hgetall(job_key(job_id))
         except redis.RedisError as exc:
             raise store_error(exc, self.settings.retry_after_s) from None
-        if not raw:
-            raise JobNotFoundError(job_id)
-        h = decode_job(raw)
-        if owner is not None and job_owner(h) != owner:
-            raise JobNotFoundError(job_id)
-        if "status" not in h or "params" not in h:
-            raise JobLostError(job_id)
-        return h
+        return _checked_job(job_id, raw, owner)
+
+    async def get_async(self, ar: aioredis.Redis, job_id: str,
+                        owner: str | None = None) -> dict[str, Any]:
+        """:meth:`get` through the asyncio client ``ar``."""
+        check_job_id(job_id)
+        try:
+            raw = await ar.hgetall(job_key(job_id))
+        except redis.RedisError as exc:
+            raise store_error(exc, self.settings.retry_after_s) from None
+        return _checked_job(job_id, raw, owner)
 
     def update(self, job_id: str, **fields: Any) -> bool:
         """Set fields of an existing job. Returns False, writing nothing, when the job's
@@ -558,7 +620,7 @@ class JobStore:
             p.execute()
 
 
-def queue_workers_alive(p: redis.client.Pipeline) -> None:
+def queue_workers_alive(p: redis.client.Pipeline | aioredis.client.Pipeline) -> None:
     """Queue in ``p`` the command whose reply :func:`workers_alive` reads (the names of the
     live workers, as bytes), for a caller that batches it with others."""
     p.eval(_ALIVE, 1, WORKERS)

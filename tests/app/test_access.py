@@ -499,6 +499,29 @@ def test_grpc_keys_ownership_limits_and_request_id(keys: KeyRegistry,
         pb.JOB_STATUS_CANCELLED)
 
 
+def test_grpc_watch_ends_with_the_rate_limit_trailers(keys: KeyRegistry,
+                                                      grpc_stub: pb_grpc.RoutePlannerStub
+                                                      ) -> None:
+    stub = grpc_stub
+    a = keys.add(unique("wa"), KeyLimits(rate="50/minute"))
+    b = keys.add(unique("wb"))
+    job = stub.SubmitJob(grpc_request(seed=11), metadata=meta(a))
+    stub.CancelJob(pb.JobRef(job_id=job.job_id), metadata=meta(a))
+    # A watch of a finished job: one update, then the end, with the fields of its count.
+    call = stub.WatchJob(pb.JobRef(job_id=job.job_id), metadata=meta(a))
+    updates = list(call)
+    assert [u.job.status for u in updates] == [pb.JOB_STATUS_CANCELLED]
+    trailing = dict(call.trailing_metadata() or ())
+    assert trailing["ratelimit-limit"] == "50" and trailing["ratelimit-policy"] == "50;w=60"
+    assert int(trailing["ratelimit-remaining"]) == 47  # submit, cancel, watch
+    # A watch that fails after it was counted (another key's job) carries them too.
+    call = stub.WatchJob(pb.JobRef(job_id=job.job_id), metadata=meta(b))
+    with pytest.raises(grpc.RpcError) as err:
+        list(call)
+    assert err.value.code() == grpc.StatusCode.NOT_FOUND
+    assert dict(err.value.trailing_metadata() or ())["ratelimit-limit"] == "100"
+
+
 def test_an_idempotency_record_never_outlives_its_job(redis_client: redis.Redis) -> None:
     from app.service.admission import idempotency_ttl
     from app.service.jobs import idempotency_record
