@@ -38,7 +38,7 @@ from limits.strategies import MovingWindowRateLimiter
 
 from app.core.config import Settings
 from app.service.errors import RateLimitedError, UnauthorizedError, store_error
-from app.service.store import API_KEY_NAMES, API_KEYS, RATE_PREFIX, as_text
+from app.service.store import API_KEY_NAMES, API_KEYS, RATE_PREFIX, as_text, within
 from dttgf_core.errors import InvalidInputError
 
 KEY_PREFIX = "dttgf_"
@@ -323,15 +323,17 @@ class Access:
         if over is not None:
             raise over
         token = bearer_token(authorization)
+        wait = self.settings.redis_socket_timeout_s
         try:
             p = aio.r.pipeline(transaction=False)
             _key_lookup(p, token)
-            found = await p.execute()
+            found = await within(wait, p.execute())
             caller = self._caller_of(found, token)
             if caller is None:
                 return None, None
-            ok = await aio.limiter.hit(caller.rate, caller.name)
-            reset_at, remaining = await aio.limiter.get_window_stats(caller.rate, caller.name)
+            ok = await within(wait, aio.limiter.hit(caller.rate, caller.name))
+            reset_at, remaining = await within(
+                wait, aio.limiter.get_window_stats(caller.rate, caller.name))
         except redis.RedisError as exc:
             raise store_error(exc, self.settings.retry_after_s) from None
         return caller, self._counted(caller, key_digest(token) if token else None, ok,

@@ -54,6 +54,7 @@ from app.service.store import (
     queue_workers_alive,
     queued_keys,
     release_active,
+    within,
     workers_alive,
 )
 
@@ -217,7 +218,7 @@ class Admission:
         keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=False, queued=True,
                                  caller=caller, owner=None, idempotency=idempotency)
         try:
-            res = await script(keys=keys, args=args)
+            res = await within(s.redis_socket_timeout_s, script(keys=keys, args=args))
             if int(res[0]) == 0:
                 # A refusal's Retry-After counts the live workers: fresh, without blocking.
                 await self.live_workers_async(cast(aioredis.Redis, script.registered_client))
@@ -309,7 +310,7 @@ class Admission:
             try:
                 p = ar.pipeline(transaction=False)
                 queue_workers_alive(p)
-                n = len((await p.execute())[0])
+                n = len((await within(self.settings.redis_socket_timeout_s, p.execute()))[0])
             except redis.RedisError:
                 n = 0
             self._workers = (now, n)

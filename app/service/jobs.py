@@ -87,6 +87,7 @@ from app.service.store import (
     queue_workers_alive,
     release_active,
     sites_key,
+    within,
 )
 from dttgf_core.errors import InvalidInputError, TooLargeError
 from dttgf_core.registry import Registry
@@ -349,9 +350,11 @@ class PlannerService:
                     # (RQ asks the sync client for the server's version once a process.)
                     p, created_at = self._job_writes(req, job_id, params, sync=False,
                                                      owner=owner)
-                    await execute_async(aio.r, p)
+                    await within(self.settings.redis_socket_timeout_s,
+                                 execute_async(aio.r, p))
                 except redis.RedisError as exc:
-                    await _release_async(aio.r, job_id, owner, idem[0] if idem else None)
+                    await _release_async(aio.r, job_id, owner, idem[0] if idem else None,
+                                         self.settings.redis_socket_timeout_s)
                     raise self._store_error(exc) from None
         if found is None:
             return Submitted(_queued_view(job_id, req, created_at), replayed=False)
@@ -665,14 +668,14 @@ def _in_progress() -> IdempotencyInProgressError:
 
 
 async def _release_async(ar: aioredis.Redis, job_id: str, owner: str | None,
-                         idempotency_key: str | None) -> None:
+                         idempotency_key: str | None, timeout_s: float) -> None:
     """:meth:`Admission.release` through the asyncio client."""
     with contextlib.suppress(redis.RedisError):
         p = ar.pipeline()
         release_active(p, job_id, owner)
         if idempotency_key:
             p.delete(idempotency_key)
-        await p.execute()
+        await within(timeout_s, p.execute())
 
 
 # How the service names the idempotency key in errors (REST header, gRPC field).

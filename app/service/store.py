@@ -32,12 +32,13 @@ library's keys), idempotency records at ``dttgf:idem:<owner>:<sha256 of the key>
 
 from __future__ import annotations
 
+import asyncio
 import json
 import re
 import time
-from collections.abc import Mapping
+from collections.abc import Awaitable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 from urllib.parse import parse_qs, unquote
 
 import redis
@@ -53,6 +54,8 @@ from app.service.errors import (
     ServiceUnavailableError,
     store_error,
 )
+
+T = TypeVar("T")
 
 RUNNING = "dttgf:running"
 # The index of every job, newest last by score = created_at (GET /v1/jobs).
@@ -278,8 +281,14 @@ def connect_async(settings: Settings) -> aioredis.Redis:
     the same URL forms, timeouts and Sentinel discovery, bytes responses. Its connections
     belong to the loop that first uses them, so each loop needs a client of its own
     (:meth:`app.service.jobs.PlannerService.aio`). Used by the REST submit path only
-    (docs/decisions.md §26); everything else keeps the sync client."""
+    (docs/decisions.md §26); everything else keeps the sync client.
+
+    It has no socket timeout of its own: redis.asyncio arms a timer for every reply it
+    reads (each of a pipeline's), which cost a fifth of a submit's CPU on the loop. Its
+    callers bound each call instead, with the same ``redis_socket_timeout_s``
+    (:func:`within`)."""
     url, opts = _client_options(settings, False)
+    opts["socket_timeout"] = None
     if url.startswith(SENTINEL_SCHEME + "://"):
         u = parse_sentinel_url(url)
         sentinel = AsyncSentinel(u.sentinels, sentinel_kwargs=_sentinel_kwargs(settings, u))
@@ -301,6 +310,17 @@ def _sentinel_kwargs(settings: Settings, u: SentinelURL) -> dict[str, Any]:
     return {"socket_timeout": settings.redis_socket_timeout_s,
             "socket_connect_timeout": settings.redis_socket_timeout_s,
             "username": u.sentinel_username, "password": u.sentinel_password}
+
+
+async def within(seconds: float, aw: Awaitable[T]) -> T:
+    """``aw`` (a call of an asyncio client of :func:`connect_async`), bounded as the sync
+    client bounds a call with its socket timeout: redis.TimeoutError past ``seconds``
+    (the cancelled call's connection is closed by redis-py, never reused mid-reply)."""
+    try:
+        async with asyncio.timeout(seconds):
+            return await aw
+    except TimeoutError:
+        raise redis.TimeoutError(f"Redis did not answer within {seconds:g} s") from None
 
 
 async def execute_async(ar: aioredis.Redis, p: redis.client.Pipeline) -> list[Any]:
@@ -543,7 +563,8 @@ class JobStore:
         """:meth:`get` through the asyncio client ``ar``."""
         check_job_id(job_id)
         try:
-            raw = await ar.hgetall(job_key(job_id))
+            raw = await within(self.settings.redis_socket_timeout_s,
+                               ar.hgetall(job_key(job_id)))
         except redis.RedisError as exc:
             raise store_error(exc, self.settings.retry_after_s) from None
         return _checked_job(job_id, raw, owner)

@@ -27,7 +27,7 @@ from app.grpc.server import build_server
 from app.service.access import Caller, KeyLimits, KeyRegistry
 from app.service.body import count_sites, fits_uncounted
 from app.service.errors import IdempotencyInProgressError, QuotaExceededError
-from app.service.jobs import PlannerService
+from app.service.jobs import PlannerService, Submitted
 from app.service.schemas import PlanRequest
 from app.service.store import (
     API_KEY_NAMES,
@@ -71,7 +71,7 @@ def parked(redis_client: redis.Redis) -> Iterator[PlannerService]:
         Queue(name, connection=redis_client).empty()
 
 
-def _job_fields(r: redis.Redis, job_id: str) -> dict[bytes, bytes]:
+def _job_fields(r: redis.Redis, job_id: str) -> dict:
     h = r.hgetall(job_key(job_id))
     # What differs between two submits of one request: when, and the RQ id (the job's).
     for k in (b"created_at", b"rq_job"):
@@ -79,7 +79,7 @@ def _job_fields(r: redis.Redis, job_id: str) -> dict[bytes, bytes]:
     return h
 
 
-def _rq_fields(r: redis.Redis, job_id: str) -> dict[bytes, bytes]:
+def _rq_fields(r: redis.Redis, job_id: str) -> dict:
     h = r.hgetall(f"rq:job:{job_id}")
     for k in (b"created_at", b"enqueued_at", b"data", b"description"):
         h.pop(k, None)
@@ -138,7 +138,7 @@ def test_an_idempotency_key_replays_across_the_two_paths(parked: PlannerService)
     assert first.view.job_id == again.view.job_id == back.view.job_id
     assert back.view.status == "queued" and back.view.n_sites == 12
 
-    async def race(key: str) -> list[object]:
+    async def race(key: str) -> list[Submitted | BaseException]:
         return list(await asyncio.gather(
             *(parked.submit_job_async(req, caller=who, idempotency_key=key)
               for _ in range(2)), return_exceptions=True))
@@ -163,11 +163,11 @@ def test_small_and_large_bodies_answer_alike(redis_client: redis.Redis) -> None:
             job_id = resp.json()["job_id"]
             assert resp.headers["location"] == f"/v1/jobs/{job_id}"
             assert resp.json() == {"job_id": job_id, "status": "queued"}
-            assert int(redis_client.hget(job_key(job_id), "n")) == len(body["sites"])
+            assert redis_client.hget(job_key(job_id), "n") == str(len(body["sites"])).encode()
             broken = {"sites": [*body["sites"][:-1], bad_site]}
             err = c.post("/v1/jobs", json=broken)
             assert err.status_code == 422, err.text
-            assert err.json()["field"] == f"sites.{len(body['sites']) - 1}"
+            assert err.json()["field"] == f"sites[{len(body['sites']) - 1}]"
             raw = json.dumps(body).encode().replace(b'"seed"', b'"s\xffeed"')
             unreadable = c.post("/v1/jobs", content=raw,
                                 headers={"Content-Type": "application/json"})
