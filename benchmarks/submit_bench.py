@@ -3,7 +3,7 @@
 connections.
 
     python -m benchmarks.submit_bench [--redis redis://127.0.0.1:6379/12] [--clients 1,10,50]
-        [--seconds 10] [--api-workers N] [--code DIR] [--out result.json]
+        [--seconds 10] [--api-workers N] [--code DIR] [--floor] [--out result.json]
 
 The load comes from ``wrk`` (Debian package ``wrk``: ``apt-get install wrk``), one thread
 and ``C`` keep-alive connections, so the load generator costs a few percent of a core
@@ -153,6 +153,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                       f"{row['p99_ms']:.1f} ms  non-2xx {row['non_2xx']}  API CPU "
                       f"{row['api_cpu_ms_per_submit']:.2f} ms/submit  "
                       f"load {before} -> {row['loadavg_after']}", flush=True)
+            if args.floor:
+                # The HTTP stack's own cost a request (uvicorn, FastAPI, the middleware,
+                # the access line), with the worker still busy: GET /healthz, no Redis.
+                cpu0 = api_cpu_s(serve.pid)
+                out = subprocess.run(
+                    ["wrk", "-t1", "-c50", f"-d{args.seconds}s", "--latency", base + "/healthz"],
+                    capture_output=True, text=True, check=True).stdout
+                floor = {**parse_wrk(out), "path": "/healthz", "clients": 50}
+                floor["api_cpu_ms_per_request"] = round(
+                    1e3 * (api_cpu_s(serve.pid) - cpu0) / max(1, floor["requests"]), 3)
+                rows.append(floor)
+                print(f"GET /healthz, 50 connections: {floor['rps']:7.1f} requests/s  p99 "
+                      f"{floor['p99_ms']:.1f} ms  API CPU {floor['api_cpu_ms_per_request']:.2f} "
+                      "ms/request", flush=True)
             httpx.delete(f"{base}/v1/jobs/{busy['job_id']}")
         finally:
             serve.terminate()
@@ -175,6 +189,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=int, default=10)
     ap.add_argument("--sites", type=int, default=50)
     ap.add_argument("--api-workers", type=int, default=None)
+    ap.add_argument("--floor", action="store_true",
+                    help="also GET /healthz at 50 connections: the HTTP stack's CPU a request")
     ap.add_argument("--code", default=None, help="run the service from this checkout")
     ap.add_argument("--label", default=None, help="what --code is (default: this commit)")
     ap.add_argument("--out", default=None)
