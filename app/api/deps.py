@@ -27,11 +27,12 @@ from app.service.store import connect
 # shares the limiter of FastAPI's thread pool, so neither waits behind its 40 threads.
 BODY_READERS = 4
 PROBES = 2
-# Plan bodies up to this many bytes (about 300 sites) are parsed, validated and submitted
-# on the event loop (docs/decisions.md §26): that costs less than the wake-up of a thread
-# to do it, and holds the loop for well under a millisecond; larger ones go to the body
-# readers' threads, which keep a flood of big bodies off the loop.
-INLINE_BODY_BYTES = 16 * 1024
+# Plan bodies up to this many bytes (about 100 sites) are parsed, validated and submitted
+# on the event loop (docs/decisions.md §26): for them the wake-up of a thread and its wait
+# for the GIL cost about as much as the work. Validation grows with the sites and holds
+# the loop while it runs, so larger bodies go to the body readers' threads, which also
+# keep a flood of big bodies off the loop.
+INLINE_BODY_BYTES = 4 * 1024
 
 T = TypeVar("T")
 
