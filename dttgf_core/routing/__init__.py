@@ -44,7 +44,10 @@ class RoutingParams:
 
     k: candidate neighbours per customer for the inter-route moves.
     inter_moves: run the inter-route search at all; relocate, swap, two_opt_star: its
-    moves. max_evals: evaluated (customer, candidate) pairs per inter-route search
+    moves; intra: the same search also relocates and 2-opts inside a route when a
+    candidate pair shares one (docs/decisions.md §27); oropt: the same search also moves
+    segments of 2..oropt consecutive customers (0 or 1: none). max_evals: evaluated
+    (customer, candidate) pairs per inter-route search
     (None: 50 x m x k, normally never reached before a local optimum). inter_share: the
     share of the stage's budget (deadline or ``work_s``) for the inter-route search; the
     routes' own optimisation gets the rest. move_rate: evaluated pairs per nominal second
@@ -59,6 +62,16 @@ class RoutingParams:
     visits per nominal second in deterministic mode (an iteration visits every customer
     once); perturb_iters: an iteration cap (None: the budget decides; without a budget
     min(100, 10^6 / m)).
+    genetic: for min_total, the perturbation is a genetic search in the style of HGS
+    instead (docs/decisions.md §27): ``population`` individuals (the first ones the
+    split's plan with ``1..4 x perturb_moves`` random reversals), ``offspring`` children
+    by order crossover before each survivor selection, ``elite`` individuals ranked by
+    cost alone, diversity averaged over the ``n_close`` nearest, ``genetic_k`` candidate
+    neighbours in its local search; same budget and rates.
+    soft_range: the genetic search splits and searches its children with soft ranges (a
+    route up to ``soft_reach`` x its range, ``penalty_start`` per unit beyond at first,
+    the penalty adapted every ``penalty_every`` children towards ``feasible_target``
+    children feasible after their first search); only feasible plans are kept.
     """
 
     k: int = 8
@@ -66,6 +79,8 @@ class RoutingParams:
     relocate: bool = True
     swap: bool = True
     two_opt_star: bool = True
+    intra: bool = True
+    oropt: int = 3
     max_evals: int | None = None
     inter_share: float = 0.5
     move_rate: float = 2_000_000.0
@@ -78,16 +93,33 @@ class RoutingParams:
     perturb_rate: float = 50_000.0
     perturb_iters: int | None = None
     perturb_moves: int = 2
+    genetic: bool = True
+    genetic_k: int = 12
+    population: int = 25
+    offspring: int = 40
+    elite: int = 4
+    n_close: int = 5
+    soft_range: bool = True
+    soft_reach: float = 1.5
+    penalty_start: float = 1.0
+    penalty_every: int = 50
+    feasible_target: float = 0.4
 
     def __post_init__(self) -> None:
-        for name in ("inter_moves", "relocate", "swap", "two_opt_star", "perturb"):
+        for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
+                     "genetic", "soft_range"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
-                         ("minmax_iters", 1), ("perturb_moves", 1)):
+                         ("minmax_iters", 1), ("perturb_moves", 1), ("population", 1),
+                         ("offspring", 1), ("elite", 0), ("n_close", 1), ("genetic_k", 1),
+                         ("penalty_every", 1)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
+        if isinstance(self.oropt, bool) or not isinstance(self.oropt, int) \
+                or not 0 <= self.oropt <= 8:
+            raise ValueError(f"oropt must be an integer in [0, 8], got {self.oropt!r}")
         if self.max_evals is not None and (isinstance(self.max_evals, bool)
                                            or not isinstance(self.max_evals, int)
                                            or self.max_evals < 0):
@@ -103,6 +135,12 @@ class RoutingParams:
             raise ValueError(f"perturb_rate must be > 0, got {self.perturb_rate!r}")
         if not 0.0 <= self.inter_share <= 1.0:
             raise ValueError(f"inter_share must be in [0, 1], got {self.inter_share!r}")
+        if not self.soft_reach >= 1.0:
+            raise ValueError(f"soft_reach must be >= 1, got {self.soft_reach!r}")
+        if not self.penalty_start > 0:
+            raise ValueError(f"penalty_start must be > 0, got {self.penalty_start!r}")
+        if not 0.0 < self.feasible_target < 1.0:
+            raise ValueError(f"feasible_target must be in (0, 1), got {self.feasible_target!r}")
         if not self.move_rate > 0:
             raise ValueError(f"move_rate must be > 0, got {self.move_rate!r}")
 

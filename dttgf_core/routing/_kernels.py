@@ -39,8 +39,15 @@ def tail_cost(kind, sx, sy, ex, ey, x, y):
     return 0.0
 
 
+@nb.njit(cache=True, inline="always")
+def soft_cost(length, maxd, lam):
+    """A route's length plus lam per unit of length beyond its range."""
+    over = length - maxd
+    return length + lam * over if over > 0.0 else length
+
+
 @nb.njit(cache=True)
-def split_dp(cx, cy, P, tsx, tsy, tex, tey, tkind, tmaxd, tmaxs, tpen, tol):
+def split_dp(cx, cy, P, tsx, tsy, tex, tey, tkind, tmaxd, tmaxs, tpen, tol, lam, reach):
     """The exact split of the sequence into routes minimising the sum of route costs
     plus ``tpen[t]`` per route of type t (Prins 2004, with one label per position).
 
@@ -51,7 +58,8 @@ def split_dp(cx, cy, P, tsx, tsy, tex, tey, tkind, tmaxd, tmaxs, tpen, tol):
 
     Args: cx, cy float64 (m,); P float64 (m,); type arrays (T,): tsx, tsy, tex, tey
         float64, tkind int32, tmaxd float64 (inf: no range), tmaxs int64 (>= 1), tpen
-        float64; tol: relative slack on ranges.
+        float64; tol: relative slack on ranges; lam < 0: ranges are hard; lam >= 0: soft,
+        a route may be up to ``reach`` x its range long and costs :func:`soft_cost`.
     Returns (V float64 (m+1,), pred int32 (m+1,), ptype int32 (m+1,)): V[j] is the best
         penalised cost of the first j customers, its last route [pred[j], j) of type
         ptype[j]; V[m] = inf when no feasible split exists.
@@ -106,7 +114,7 @@ def split_dp(cx, cy, P, tsx, tsy, tex, tey, tkind, tmaxd, tmaxs, tpen, tol):
         for t in range(T):
             if not np.isfinite(tmaxd[t]):
                 continue
-            lim = tmaxd[t] * (1.0 + tol)
+            lim = tmaxd[t] * (1.0 + tol) if lam < 0.0 else tmaxd[t] * reach
             ds = hyp(tsx[t], tsy[t], cx[i], cy[i])
             if ds > lim:
                 continue
@@ -118,6 +126,8 @@ def split_dp(cx, cy, P, tsx, tsy, tex, tey, tkind, tmaxd, tmaxs, tpen, tol):
                 cost = ds + inner + tail_cost(tkind[t], tsx[t], tsy[t], tex[t], tey[t],
                                               cx[j - 1], cy[j - 1])
                 if cost <= lim:
+                    if lam >= 0.0:
+                        cost = soft_cost(cost, tmaxd[t], lam)
                     c2 = V[i] + cost + tpen[t]
                     if c2 < V[j]:
                         V[j] = c2
@@ -319,13 +329,17 @@ def refresh_top(W, top):
 
 
 @nb.njit(cache=True)
-def accept(mode, rlen, rveh, W, top, r1, r2, new1, new2, eps):
+def accept(mode, rlen, rveh, W, top, r1, r2, new1, new2, eps, lam, rmaxd):
     """Whether replacing the lengths of routes r1, r2 by new1, new2 improves the plan:
-    the total (mode 0) or (longest vehicle workload, total) lexicographically (mode 1)."""
+    the total (mode 0) or (longest vehicle workload, total) lexicographically (mode 1).
+    With a soft range (lam >= 0, mode 0 only) the total is of :func:`soft_cost`."""
     d1 = new1 - rlen[r1]
     d2 = new2 - rlen[r2]
     delta = d1 + d2
     if mode == 0:
+        if lam >= 0.0:
+            delta = soft_cost(new1, rmaxd[r1], lam) + soft_cost(new2, rmaxd[r2], lam) \
+                - soft_cost(rlen[r1], rmaxd[r1], lam) - soft_cost(rlen[r2], rmaxd[r2], lam)
         return delta < -eps
     v1 = rveh[r1]
     v2 = rveh[r2]
@@ -380,14 +394,200 @@ def relink(nxt, prv, m, r, buf, k):
 
 
 @nb.njit(cache=True)
-def fits(rmaxd, rmaxs, r, size, length, tol):
+def fits(rmaxd, rmaxs, r, size, length, tol, lam):
+    """The waypoint cap always; the range too unless it is soft (lam >= 0)."""
+    if lam >= 0.0:
+        return size <= rmaxs[r]
     return size <= rmaxs[r] and length <= rmaxd[r] * (1.0 + tol)
 
 
 @nb.njit(cache=True)
+def intra_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, m, u, v, moves_on, buf,
+               eps):
+    """The first improving move inside the route of u and v (same route): relocate u
+    right after v or right before it (moves_on[0]), then 2-opt making u and v adjacent,
+    on (u, nxt u)(v, nxt v) and on (prv u, u)(prv v, v) (moves_on[2]). Applies it and
+    rebuilds the route; returns whether a move was applied.
+
+    A move that shortens a feasible route keeps it feasible (same customers, shorter), so
+    no range or cap check is needed; in min_max mode a shorter route never raises a
+    workload either. The head and the tail never move: the 2-opt reverses customers only
+    (a free tail, an open path's end, is at distance 0, so "end the path elsewhere" is a
+    2-opt too).
+    """
+    r = rid[u]
+    h = m + 2 * r
+    t = h + 1
+    pu = prv[u]
+    qu = nxt[u]
+    kind = -1
+    a = -1
+    b = -1
+    if moves_on[0] != 0:
+        gain_out = nd(X, Y, free, pu, u) + nd(X, Y, free, u, qu) - nd(X, Y, free, pu, qu)
+        for side in range(2):
+            a = v if side == 0 else prv[v]
+            if a == u or a == pu:
+                continue
+            w = nxt[a]
+            delta = nd(X, Y, free, a, u) + nd(X, Y, free, u, w) - nd(X, Y, free, a, w) \
+                - gain_out
+            if delta < -eps:
+                kind = 0
+                break
+    if kind < 0 and moves_on[2] != 0:
+        for side in range(2):
+            aa = u if side == 0 else pu
+            bb = v if side == 0 else prv[v]
+            if pos[aa] > pos[bb]:
+                aa, bb = bb, aa
+            an = nxt[aa]
+            if aa == bb or an == bb:
+                continue
+            bn = nxt[bb]
+            delta = nd(X, Y, free, aa, bb) + nd(X, Y, free, an, bn) \
+                - nd(X, Y, free, aa, an) - nd(X, Y, free, bb, bn)
+            if delta < -eps:
+                kind = 1
+                a = aa
+                b = bb
+                break
+    if kind < 0:
+        return False
+    k = 0
+    if kind == 0:
+        if a == h:
+            buf[k] = u
+            k += 1
+        p = nxt[h]
+        while p != t:
+            if p != u:
+                buf[k] = p
+                k += 1
+                if p == a:
+                    buf[k] = u
+                    k += 1
+            p = nxt[p]
+    else:
+        k = collect(nxt, prv, nxt[h], nxt[a], True, buf, k)
+        k = collect(nxt, prv, b, a, False, buf, k)
+        k = collect(nxt, prv, nxt[b], t, True, buf, k)
+    relink(nxt, prv, m, r, buf, k)
+    rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r)
+    return True
+
+
+@nb.njit(cache=True)
+def segment_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
+                 top, m, u, v, L, mode, eps, tol, lam, buf1, buf2):
+    """Or-opt: the ``L`` consecutive customers from u (forward) moved right after v or
+    right before it, in whichever orientation is shorter there, within u's route or to
+    v's (first improvement; ranges, caps and the objective as the other moves). Applies
+    it, rebuilds the routes and updates W; returns whether a move was applied.
+    """
+    r1 = rid[u]
+    r2 = rid[v]
+    x = u
+    for _ in range(L - 1):
+        x = nxt[x]
+        if x >= m:
+            return False
+    same = r1 == r2
+    if same and pos[u] <= pos[v] <= pos[x]:
+        return False
+    pu = prv[u]
+    qx = nxt[x]
+    inner = cum[x] - cum[u]
+    rem = nd(X, Y, free, pu, qx) - nd(X, Y, free, pu, u) - nd(X, Y, free, x, qx)
+    s1 = rsize[r1]
+    s2 = rsize[r2]
+    for side in range(2):
+        a = v if side == 0 else prv[v]
+        if same and (a == pu or pos[u] <= pos[a] <= pos[x]):
+            continue
+        w = nxt[a]
+        daw = nd(X, Y, free, a, w)
+        ins_f = nd(X, Y, free, a, u) + nd(X, Y, free, x, w) - daw
+        ins_r = nd(X, Y, free, a, x) + nd(X, Y, free, u, w) - daw
+        rev = ins_r < ins_f
+        ins = ins_r if rev else ins_f
+        if same:
+            if not rem + ins < -eps:
+                continue
+        else:
+            n1 = rlen[r1] + rem - inner if s1 > L else 0.0
+            n2 = rlen[r2] + ins + inner
+            if not (fits(rmaxd, rmaxs, r1, s1 - L, n1, tol, lam)
+                    and fits(rmaxd, rmaxs, r2, s2 + L, n2, tol, lam)
+                    and accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps, lam, rmaxd)):
+                continue
+        # Apply: the segment in order (or reversed) into buf2[0:L] first.
+        k = 0
+        if rev:
+            k = collect(nxt, prv, x, pu, False, buf2, k)
+        else:
+            k = collect(nxt, prv, u, qx, True, buf2, k)
+        seg0 = 0
+        h1 = m + 2 * r1
+        h2 = m + 2 * r2
+        old1 = rlen[r1]
+        old2 = rlen[r2]
+        if same:
+            k1 = L
+            if a == h1:
+                for i in range(L):
+                    buf2[k1] = buf2[seg0 + i]
+                    k1 += 1
+            p = nxt[h1]
+            while p != h1 + 1:
+                if pos[p] < pos[u] or pos[p] > pos[x]:
+                    buf2[k1] = p
+                    k1 += 1
+                    if p == a:
+                        for i in range(L):
+                            buf2[k1] = buf2[seg0 + i]
+                            k1 += 1
+                p = nxt[p]
+            for i in range(k1 - L):
+                buf1[i] = buf2[L + i]
+            relink(nxt, prv, m, r1, buf1, k1 - L)
+            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r1)
+            W[rveh[r1]] += rlen[r1] - old1
+        else:
+            k1 = collect(nxt, prv, nxt[h1], u, True, buf1, 0)
+            k1 = collect(nxt, prv, qx, h1 + 1, True, buf1, k1)
+            k2 = L
+            if a == h2:
+                for i in range(L):
+                    buf2[k2] = buf2[seg0 + i]
+                    k2 += 1
+            p = nxt[h2]
+            while p != h2 + 1:
+                buf2[k2] = p
+                k2 += 1
+                if p == a:
+                    for i in range(L):
+                        buf2[k2] = buf2[seg0 + i]
+                        k2 += 1
+                p = nxt[p]
+            relink(nxt, prv, m, r1, buf1, k1)
+            # relink reads buf from index 0: shift route 2 past the segment copy.
+            for i in range(k2 - L):
+                buf2[i] = buf2[L + i]
+            relink(nxt, prv, m, r2, buf2, k2 - L)
+            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r1)
+            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r2)
+            W[rveh[r1]] += rlen[r1] - old1
+            W[rveh[r2]] += rlen[r2] - old2
+        refresh_top(W, top)
+        return True
+    return False
+
+
+@nb.njit(cache=True)
 def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
-                 touched, neigh, queue, inq, qs, buf1, buf2, mode, moves_on, max_evals,
-                 eps, tol):
+                 touched, neigh, queue, inq, qs, buf1, buf2, mode, moves_on, intra,
+                 oropt, max_evals, eps, tol, lam):
     """Relocate, swap and 2-opt* (both reconnections) between routes over candidate lists,
     first improvement, driven by a queue of active customers.
 
@@ -396,7 +596,13 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
         float64, rmaxs int64, touched int32); W float64 (V,) vehicle workloads; neigh int32
         (m, k); queue int32 (m,), inq int32 (m,), qs int64 (2,) [head, size] (kept between
         calls); buf1, buf2 int32 (m,) scratch; mode 0 min_total / 1 min_max; moves_on int32
-        (3,) switches (relocate, swap, 2-opt*); max_evals: (u, v) pairs to evaluate.
+        (3,) switches (relocate, swap, 2-opt*); intra: 1 to also try, when u and v share
+        a route, :func:`intra_move` (relocate and 2-opt inside the route, under the
+        relocate and 2-opt* switches); oropt: when no other move applies to (u, v), also
+        :func:`segment_move` of 2..oropt customers from u (0 or 1: none); buf1, buf2 then
+        need m + oropt entries; max_evals: (u, v) pairs to evaluate; lam < 0: the
+        range is a hard constraint, lam >= 0 (min_total only): it is soft, a route may
+        exceed it at ``lam`` per unit beyond (:func:`soft_cost`; HGS's penalised search).
     Returns (evaluations, applied moves). The queue state in ``qs`` says whether the
     search reached a local optimum (size 0).
     """
@@ -419,7 +625,43 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                 r1 = rid[u]
                 r2 = rid[v]
                 if r1 == r2:
-                    continue
+                    if intra == 0:
+                        continue
+                    evals += 1
+                    pu = prv[u]
+                    qu = nxt[u]
+                    old1 = rlen[r1]
+                    if intra_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, m, u,
+                                  v, moves_on, buf1, eps):
+                        W[rveh[r1]] += rlen[r1] - old1
+                        refresh_top(W, top)
+                    else:
+                        qx = qu
+                        done = False
+                        for L in range(2, oropt + 1):
+                            if segment_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize,
+                                            rveh, rmaxd, rmaxs, W, top, m, u, v, L, mode,
+                                            eps, tol, lam, buf1, buf2):
+                                done = True
+                                break
+                            if qx >= m:
+                                break
+                            qx = nxt[qx]
+                        if not done:
+                            continue
+                        if qx < m and inq[qx] == 0:
+                            inq[qx] = 1
+                            queue[(qs[0] + qs[1]) % m] = qx
+                            qs[1] += 1
+                    touched[r1] = 1
+                    moves += 1
+                    for x in (pu, qu, v, prv[v], nxt[v], prv[u], nxt[u]):
+                        if x < m and inq[x] == 0:
+                            inq[x] = 1
+                            queue[(qs[0] + qs[1]) % m] = x
+                            qs[1] += 1
+                    improved = True
+                    break
                 evals += 1
                 h1 = m + 2 * r1
                 t1 = h1 + 1
@@ -442,9 +684,9 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                         n1 = raw1 if s1 > 1 else 0.0
                         n2 = cum[t2] + nd(X, Y, free, a, u) + nd(X, Y, free, u, w) \
                             - nd(X, Y, free, a, w)
-                        if fits(rmaxd, rmaxs, r2, s2 + 1, n2, tol) and \
-                                fits(rmaxd, rmaxs, r1, s1 - 1, n1, tol) and \
-                                accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps):
+                        if fits(rmaxd, rmaxs, r2, s2 + 1, n2, tol, lam) and \
+                                fits(rmaxd, rmaxs, r1, s1 - 1, n1, tol, lam) and \
+                                accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps, lam, rmaxd):
                             kind = 0
                             break
                 if kind < 0 and moves_on[1] != 0:
@@ -459,9 +701,9 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                             + nd(X, Y, free, pu, x) + nd(X, Y, free, x, qu)
                         n2 = cum[t2] - nd(X, Y, free, px, x) - nd(X, Y, free, x, qx) \
                             + nd(X, Y, free, px, u) + nd(X, Y, free, u, qx)
-                        if fits(rmaxd, rmaxs, r1, s1, n1, tol) and \
-                                fits(rmaxd, rmaxs, r2, s2, n2, tol) and \
-                                accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps):
+                        if fits(rmaxd, rmaxs, r1, s1, n1, tol, lam) and \
+                                fits(rmaxd, rmaxs, r2, s2, n2, tol, lam) and \
+                                accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps, lam, rmaxd):
                             kind = 1
                             a = x
                             break
@@ -492,9 +734,9 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                         z2 = pos[bb] + (s1 - pos[aa])
                         n1 = raw1 if z1 > 0 else 0.0
                         n2 = raw2 if z2 > 0 else 0.0
-                        if fits(rmaxd, rmaxs, r1, z1, n1, tol) and \
-                                fits(rmaxd, rmaxs, r2, z2, n2, tol) and \
-                                accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps):
+                        if fits(rmaxd, rmaxs, r1, z1, n1, tol, lam) and \
+                                fits(rmaxd, rmaxs, r2, z2, n2, tol, lam) and \
+                                accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps, lam, rmaxd):
                             kind = 2
                             a = aa
                             b = bb
@@ -527,13 +769,36 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                                 raw2 = 0.0
                             n1 = raw1
                             n2 = raw2 if z2 > 0 else 0.0
-                            if fits(rmaxd, rmaxs, r1, z1, n1, tol) and \
-                                    fits(rmaxd, rmaxs, r2, z2, n2, tol) and \
-                                    accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps):
+                            if fits(rmaxd, rmaxs, r1, z1, n1, tol, lam) and \
+                                    fits(rmaxd, rmaxs, r2, z2, n2, tol, lam) and \
+                                    accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps,
+                                           lam, rmaxd):
                                 kind = 3
                                 a = aa
                                 b = bb
                                 break
+                if kind < 0 and oropt >= 2:
+                    qx = qu
+                    for L in range(2, oropt + 1):
+                        if segment_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize,
+                                        rveh, rmaxd, rmaxs, W, top, m, u, v, L, mode, eps,
+                                        tol, lam, buf1, buf2):
+                            kind = 4
+                            break
+                        if qx >= m:
+                            break
+                        qx = nxt[qx]
+                    if kind == 4:
+                        touched[r1] = 1
+                        touched[r2] = 1
+                        moves += 1
+                        for x in (pu, qu, qx, v, prv[v], nxt[v], prv[u], nxt[u]):
+                            if x < m and inq[x] == 0:
+                                inq[x] = 1
+                                queue[(qs[0] + qs[1]) % m] = x
+                                qs[1] += 1
+                        improved = True
+                        break
                 if kind < 0:
                     continue
                 # Apply: build both new customer sequences, then relink.

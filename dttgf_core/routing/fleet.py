@@ -44,6 +44,7 @@ import numpy as np
 
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.errors import InvalidInputError
+from dttgf_core.graph import knn_lists
 from dttgf_core.routing.model import (
     Fleet,
     Plan,
@@ -416,7 +417,9 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
     ext = np.ptp(coords, axis=0).max() if n > 1 else 0.0
     eps = 1e-10 * max(float(ext), 1e-12)
     if prm.perturb and prm.inter_moves and seg.n_routes > 1:
-        seg, routes, ctx_left = _perturb_search(xy, seg, routes, types, fleet, vtype, ctx,
+        search = _genetic_search if prm.genetic and fleet.objective == "min_total" \
+            else _perturb_search
+        seg, routes, ctx_left = search(xy, seg, routes, types, fleet, vtype, ctx,
                                                 prm, eps)
         rt = seg.rtype
     else:
@@ -446,7 +449,8 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
                     0.0, round_end - time.monotonic())
             res = inter_route_search(xy, rs, objective=fleet.objective, k=prm.k,
                                      switches=(prm.relocate, prm.swap, prm.two_opt_star),
-                                     max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps)
+                                     max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps,
+                                     intra=prm.intra, oropt=prm.oropt)
             rs.routes = res.routes
             changed |= res.touched
             for rr in np.flatnonzero(res.touched).tolist():
@@ -513,12 +517,15 @@ def _perturb_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     elif iters is None:
         iters = max(1, min(100, 1_000_000 // max(m, 1)))
 
+    neigh = knn_lists(xy, prm.k)
+
     def improve(sg: Segments, rr: list[np.ndarray], until: float | None
                 ) -> tuple[tuple[float, float], list[np.ndarray]]:
         res = inter_route_search(xy, _route_set(rr, sg, types, fleet),
                                  objective=fleet.objective, k=prm.k,
                                  switches=(prm.relocate, prm.swap, prm.two_opt_star),
-                                 max_evals=50 * m * prm.k, deadline=until, ctx=ctx, eps=eps)
+                                 max_evals=50 * m * prm.k, deadline=until, ctx=ctx, eps=eps,
+                                 intra=prm.intra, oropt=prm.oropt, neigh=neigh)
         lens = _local_lengths(xy, res.routes, sg, types)
         w = np.bincount(sg.vehicle, weights=lens, minlength=fleet.n_vehicles)
         tot = float(lens.sum())
@@ -533,14 +540,7 @@ def _perturb_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         if deadline is not None and time.monotonic() >= deadline:
             break
         it += 1
-        live = [r for r in range(len(cur)) if cur[r].shape[0] > 0]
-        ang = []
-        for r in live:
-            t = int(cur_seg.rtype[r])
-            c = xy[cur[r]].mean(axis=0)
-            ang.append((t, float(np.arctan2(c[1] - types.sy[t], c[0] - types.sx[t]))))
-        order = np.concatenate([cur[live[i]] for i in sorted(range(len(live)),
-                                                             key=lambda i: ang[i])])
+        order = _chromosome(xy, cur, cur_seg.rtype, types)
         for _ in range(prm.perturb_moves):
             i = int(rng.integers(0, max(m - 1, 1)))
             ln = int(rng.integers(2, 13))
@@ -561,6 +561,155 @@ def _perturb_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     out = Segments(a=cur_seg.a[keep], b=cur_seg.b[keep], rtype=cur_seg.rtype[keep],
                    vehicle=cur_seg.vehicle[keep], cost=cur_seg.cost[keep])
     return out, [cur[r] for r in keep], work_left
+
+
+def _chromosome(xy: np.ndarray, routes: list[np.ndarray], rtype: np.ndarray,
+                types: TypeArrays) -> np.ndarray:
+    """int64 (m,): the giant tour of a plan, its non-empty routes concatenated in order of
+    type, then of the angle of their centroid around their start (Prins 2004; HGS)."""
+    live = [r for r in range(len(routes)) if routes[r].shape[0] > 0]
+    ang = []
+    for r in live:
+        t = int(rtype[r])
+        c = xy[routes[r]].mean(axis=0)
+        ang.append((t, float(np.arctan2(c[1] - types.sy[t], c[0] - types.sx[t]))))
+    return np.concatenate([routes[live[i]] for i in sorted(range(len(live)),
+                                                           key=lambda i: ang[i])])
+
+
+def _reverse_some(order: np.ndarray, rng: np.random.Generator, moves: int,
+                  longest: int) -> np.ndarray:
+    """``order`` with ``moves`` random reversals of 2..``longest`` positions (in place)."""
+    m = order.shape[0]
+    for _ in range(moves):
+        i = int(rng.integers(0, max(m - 1, 1)))
+        ln = int(rng.integers(2, max(longest, 2) + 1))
+        order[i:i + ln] = order[i:i + ln][::-1].copy()
+    return order
+
+
+def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
+                    types: TypeArrays, fleet: Fleet, vtype: np.ndarray, ctx: SearchContext,
+                    prm: RoutingParams, eps: float
+                    ) -> tuple[Segments, list[np.ndarray], float | None]:
+    """min_total: a route-first genetic search in the style of HGS (docs/decisions.md
+    §27; :mod:`.population`). The first individual is the split's plan after the local
+    search; until the population holds ``population`` individuals, each new one is the
+    best's chromosome with a few random reversals, then each is the order crossover of
+    two parents chosen by binary tournament. Every child is split exactly and improved
+    by the inter-route search with intra-route moves; when the population reaches
+    ``population + offspring`` the survivors are selected (clones, then the worst biased
+    fitness; the best always stays).
+
+    With ``soft_range`` (and no route caps) a child is split and searched with soft
+    ranges at the current penalty ``lam`` (HGS's penalised search): it may cross
+    infeasible plans, with fewer and fuller routes, on its way. A child that ends
+    infeasible is searched again at 10 x and 100 x the penalty and dropped if still
+    infeasible, so the population holds feasible plans only. Every ``penalty_every``
+    children the penalty moves towards the share ``feasible_target`` of children
+    feasible after their first search (x 1.2 when fewer, x 0.85 when more).
+
+    Budget as :func:`_perturb_search` (one child per iteration). Returns the best
+    individual as (segments, routes) and the deterministic work left.
+    """
+    from dttgf_core.routing.population import Individual, Population, order_crossover
+    from dttgf_core.routing.split import split_soft
+
+    m = xy.shape[0]
+    rng = np.random.default_rng(ctx.seed)
+    iters = prm.perturb_iters
+    deadline = None
+    work_left = ctx.work_s
+    if ctx.deadline is not None:
+        deadline = time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
+    elif ctx.work_s is not None:
+        budget = int(ctx.work_s * prm.perturb_share * prm.perturb_rate / max(m, 1))
+        iters = budget if iters is None else min(iters, budget)
+        work_left = ctx.work_s * (1.0 - prm.perturb_share)
+    elif iters is None:
+        iters = max(1, min(100, 1_000_000 // max(m, 1)))
+    k = prm.genetic_k
+    neigh = knn_lists(xy, k)
+    soft = prm.soft_range and not bool((types.cap >= 0).any()) \
+        and bool(np.isfinite(types.maxd).any())
+    lam = prm.penalty_start
+
+    def search(rr: list[np.ndarray], rtype: np.ndarray, vehicle: np.ndarray,
+               lam_: float) -> tuple[Individual, bool]:
+        sg = Segments(a=np.zeros(len(rr), np.int64), b=np.zeros(len(rr), np.int64),
+                      rtype=rtype, vehicle=vehicle, cost=np.zeros(len(rr)))
+        res = inter_route_search(xy, _route_set(rr, sg, types, fleet),
+                                 objective=fleet.objective, k=k,
+                                 switches=(prm.relocate, prm.swap, prm.two_opt_star),
+                                 max_evals=50 * m * k, deadline=deadline, ctx=ctx,
+                                 eps=eps, intra=prm.intra, oropt=prm.oropt, neigh=neigh,
+                                 lam=lam_)
+        keep = [r for r in range(len(res.routes)) if res.routes[r].shape[0] > 0]
+        out = [res.routes[r] for r in keep]
+        lens = _local_lengths(xy, out, dataclasses.replace(sg, rtype=rtype[keep]), types)
+        ok = bool(np.all(lens <= types.maxd[rtype[keep]] * (1.0 + RANGE_TOL)))
+        tot = float(lens.sum())
+        return Individual(routes=out, rtype=rtype[keep], vehicle=vehicle[keep], cost=lens,
+                          key=(tot, tot),
+                          chromosome=_chromosome(xy, out, rtype[keep], types)), ok
+
+    feasible_log: list[bool] = []
+
+    def child(order: np.ndarray) -> Individual | None:
+        try:
+            if soft:
+                sg = split_soft(xy[order], types, lam, prm.soft_reach)
+            else:
+                sg = split_min_total(xy[order], types, penalty_iters=prm.penalty_iters)
+        except InvalidInputError:
+            return None
+        sg = dataclasses.replace(sg, vehicle=_assign_vehicles(sg, types, fleet))
+        rr = [order[sg.a[r]:sg.b[r]] for r in range(sg.n_routes)]
+        ind, ok = search(rr, sg.rtype, sg.vehicle, lam if soft else -1.0)
+        if not soft:
+            return ind
+        feasible_log.append(ok)
+        for boost in (10.0, 100.0):
+            if ok:
+                break
+            ind, ok = search(ind.routes, ind.rtype, ind.vehicle, lam * boost)
+        return ind if ok else None
+
+    pop = Population(n_close=prm.n_close, n_elite=prm.elite)
+    pop.add(search(routes, seg.rtype, seg.vehicle, -1.0)[0])
+    it = 0
+    while not ctx.should_stop():
+        if iters is not None and it >= iters:
+            break
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        it += 1
+        if len(pop) < prm.population:
+            order = _reverse_some(pop.best().chromosome.copy(), rng,
+                                  int(rng.integers(1, 4 * prm.perturb_moves + 1)), 12)
+        else:
+            p1 = pop.tournament(rng)
+            p2 = pop.tournament(rng)
+            i, j = sorted(int(x) for x in rng.choice(m + 1, size=2, replace=False))
+            order = order_crossover(p1.chromosome, p2.chromosome, i, j)
+        c = child(order)
+        if soft and len(feasible_log) >= prm.penalty_every:
+            share = sum(feasible_log) / len(feasible_log)
+            if share < prm.feasible_target - 0.05:
+                lam = min(lam * 1.2, 1e4)
+            elif share > prm.feasible_target + 0.05:
+                lam = max(lam * 0.85, 1e-3)
+            feasible_log.clear()
+        if c is None:
+            continue
+        pop.add(c)
+        if len(pop) >= prm.population + prm.offspring:
+            pop.select_survivors(prm.population)
+    best = pop.best()
+    sizes = np.array([q.shape[0] for q in best.routes], dtype=np.int64)
+    b = np.cumsum(sizes)
+    out = Segments(a=b - sizes, b=b, rtype=best.rtype, vehicle=best.vehicle, cost=best.cost)
+    return out, best.routes, work_left
 
 
 def _local_lengths(xy: np.ndarray, routes: list[np.ndarray], seg: Segments,

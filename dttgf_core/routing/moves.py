@@ -65,11 +65,22 @@ class SearchResult:
 def inter_route_search(xy: np.ndarray, rs: RouteSet, *, objective: str, k: int,
                        switches: tuple[bool, bool, bool], max_evals: int,
                        deadline: float | None, ctx: SearchContext,
-                       eps: float) -> SearchResult:
+                       eps: float, intra: bool = False,
+                       neigh: np.ndarray | None = None, lam: float = -1.0,
+                       oropt: int = 0) -> SearchResult:
     """Improve ``rs`` by inter-route moves until a local optimum, ``max_evals`` evaluated
     pairs, the ``deadline`` (monotonic) or a cancel.
 
-    xy: float64 (m, 2), the customers. switches: relocate, swap, 2-opt*.
+    xy: float64 (m, 2), the customers. switches: relocate, swap, 2-opt*. intra: also
+    relocate and 2-opt inside a route when a candidate pair shares one (under the
+    relocate and 2-opt* switches), so that a route freed of a customer is re-ordered
+    before the next inter-route move is judged on it. neigh: int32 (m, >= 1) candidate
+    lists to use (None: the ``k`` nearest, built here); a caller that searches the same
+    customers many times passes them once. lam: < 0, ranges are hard; >= 0 (min_total
+    only), they are soft: a move may lengthen a route past its range, the excess costing
+    ``lam`` per unit (the routes may then come back infeasible; waypoint caps stay hard).
+    oropt: also move segments of 2..oropt consecutive customers (either orientation)
+    after or before a candidate, within a route (with ``intra``) or to another (0: no).
     """
     m = xy.shape[0]
     R = len(rs.routes)
@@ -102,14 +113,17 @@ def inter_route_search(xy: np.ndarray, rs: RouteSet, *, objective: str, k: int,
     rveh = np.ascontiguousarray(rs.vehicle, dtype=np.int32)
     W = np.bincount(rveh, weights=rlen, minlength=rs.n_vehicles).astype(np.float64)
     touched = np.zeros(R, np.int32)
-    neigh = knn_lists(np.ascontiguousarray(xy, dtype=np.float64), k)
+    if neigh is None:
+        neigh = knn_lists(np.ascontiguousarray(xy, dtype=np.float64), k)
+    neigh = np.ascontiguousarray(neigh, dtype=np.int32)
     if neigh.shape[1] == 0:
         return SearchResult([r.copy() for r in rs.routes], np.zeros(R, bool), 0, 0, True)
     queue = np.arange(m, dtype=np.int32)
     inq = np.ones(m, np.int32)
     qs = np.array([0, m], np.int64)
-    buf1 = np.empty(m, np.int32)
-    buf2 = np.empty(m, np.int32)
+    # Or-opt builds a route plus a copy of its segment: m + oropt entries at most.
+    buf1 = np.empty(m + max(oropt, 0) + 1, np.int32)
+    buf2 = np.empty(m + max(oropt, 0) + 1, np.int32)
     on = np.array(switches, dtype=np.int32)
     maxd = np.ascontiguousarray(rs.maxd, dtype=np.float64)
     maxs = np.ascontiguousarray(rs.maxs, dtype=np.int64)
@@ -119,7 +133,8 @@ def inter_route_search(xy: np.ndarray, rs: RouteSet, *, objective: str, k: int,
         chunk = min(CHUNK_EVALS, max_evals - evals)
         e, mv = _k.inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, maxd,
                                 maxs, W, touched, neigh, queue, inq, qs, buf1, buf2, mode,
-                                on, chunk, eps, RANGE_TOL)
+                                on, int(intra), int(oropt), chunk, eps, RANGE_TOL,
+                                float(lam) if mode == 0 else -1.0)
         evals += int(e)
         moves += int(mv)
         if ctx.should_stop() or (deadline is not None and time.monotonic() >= deadline):

@@ -109,12 +109,13 @@ def segment_cost(xy: np.ndarray, types: TypeArrays, t: int, a: int, b: int) -> f
     return out
 
 
-def _dp(xy: np.ndarray, P: np.ndarray, types: TypeArrays,
-        pen: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+def _dp(xy: np.ndarray, P: np.ndarray, types: TypeArrays, pen: np.ndarray,
+        lam: float = -1.0, reach: float = 1.0
+        ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     V, pred, ptype = _k.split_dp(
         np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), P, types.sx,
         types.sy, types.ex, types.ey, types.kind, types.maxd, types.maxs,
-        np.ascontiguousarray(pen, dtype=np.float64), RANGE_TOL)
+        np.ascontiguousarray(pen, dtype=np.float64), RANGE_TOL, float(lam), float(reach))
     m = xy.shape[0]
     if not np.isfinite(V[m]):
         return float("inf"), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int32)
@@ -136,6 +137,30 @@ def _segments(xy: np.ndarray, types: TypeArrays, a: np.ndarray, b: np.ndarray,
                      for r in range(a.shape[0])], dtype=np.float64)
     veh = np.full(a.shape[0], -1, np.int32) if vehicle is None else vehicle.astype(np.int32)
     return Segments(a=a, b=b, rtype=t.astype(np.int32), vehicle=veh, cost=cost)
+
+
+def split_soft(xy: np.ndarray, types: TypeArrays, lam: float, reach: float) -> Segments:
+    """The exact split of the sequence with soft ranges: a route of a type with a range
+    may be up to ``reach`` x that range long and costs its length plus ``lam`` per unit
+    beyond the range (the genetic search's penalised split, docs/decisions.md §27).
+    Waypoint caps stay hard; route caps are not applied (the caller uses this only when
+    no type caps its routes). ``cost`` holds the routes' plain lengths.
+
+    xy: float64 (m, 2), the customers in sequence order; lam >= 0, reach >= 1. Raises
+    InvalidInputError ("vehicles") when no split exists even so.
+    """
+    if lam < 0 or reach < 1.0:
+        raise ValueError(f"need lam >= 0 and reach >= 1, got {lam!r}, {reach!r}")
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    m = xy.shape[0]
+    if m == 0:
+        z = np.zeros(0, np.int64)
+        return Segments(z, z, np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
+    cost, a, b, t = _dp(xy, prefix_lengths(xy), types, np.zeros(types.n_types), lam, reach)
+    if not np.isfinite(cost):
+        raise InvalidInputError("vehicles", "no vehicle type can fly the sites in this "
+                                "order, even with soft ranges")
+    return _segments(xy, types, a, b, t)
 
 
 def split_min_total(xy: np.ndarray, types: TypeArrays, *, penalty_iters: int = 40,
