@@ -241,6 +241,80 @@ def split_naive(xy, vtypes) -> float:
     return best[m]
 
 
+def soft_cost(points, vtype, lam: float) -> float:
+    """A route's length plus ``lam`` per unit beyond its range (HGS's penalised cost)."""
+    c = route_cost(points, vtype)
+    if vtype["maxd"] is None:
+        return c
+    return c + lam * max(0.0, c - vtype["maxd"])
+
+
+def split_soft_naive(xy, vtypes, lam: float, reach: float) -> float:
+    """The least total soft cost of cutting ``xy`` into consecutive routes, a route of a
+    type with a range at most ``reach`` x that range long, waypoint caps hard: every cut
+    enumerated (2^(m-1) of them), each route costed from scratch."""
+    m = len(xy)
+    pts = [tuple(p) for p in xy]
+    best = math.inf
+    for mask in range(1 << max(m - 1, 0)):
+        cuts = [0, *[k + 1 for k in range(m - 1) if mask >> k & 1], m]
+        total = 0.0
+        for a, b in itertools.pairwise(cuts):
+            seg = pts[a:b]
+            c = math.inf
+            for vt in vtypes:
+                if vt["maxs"] is not None and len(seg) > vt["maxs"]:
+                    continue
+                if vt["maxd"] is not None and \
+                        route_cost(seg, vt) > vt["maxd"] * reach * (1 + 1e-12):
+                    continue
+                c = min(c, soft_cost(seg, vt, lam))
+            total += c
+        best = min(best, total)
+    return best
+
+
+def order_crossover_naive(p1, p2, i: int, j: int) -> list[int]:
+    """OX as textbooks give it: keep p1[i:j]; walk p2 cyclically from j, writing each
+    customer not yet in the child at the next free position from j, cyclically."""
+    m = len(p1)
+    child: list[int | None] = [None] * m
+    for k in range(i, j):
+        child[k] = int(p1[k])
+    used = {int(x) for x in p1[i:j]}
+    pos = j % m if m else 0
+    for k in range(m):
+        x = int(p2[(j + k) % m])
+        if x in used:
+            continue
+        while child[pos] is not None:
+            pos = (pos + 1) % m
+        child[pos] = x
+        used.add(x)
+    return [int(c) for c in child if c is not None]
+
+
+def broken_pairs_naive(routes_a, routes_b, m: int) -> float:
+    """The share of customers whose successor in plan a (the route's end counts as -1)
+    is neither their successor nor their predecessor in plan b, or that start a route
+    in a and are inside a route in b; plans are lists of customer lists."""
+    def links(routes):
+        pred, succ = {}, {}
+        for q in routes:
+            for k, c in enumerate(q):
+                pred[int(c)] = int(q[k - 1]) if k > 0 else -1
+                succ[int(c)] = int(q[k + 1]) if k + 1 < len(q) else -1
+        return pred, succ
+
+    pa, sa = links(routes_a)
+    pb, sb = links(routes_b)
+    broken = 0
+    for c in range(m):
+        if (sa[c] != sb[c] and sa[c] != pb[c]) or (pa[c] == -1 and -1 not in (pb[c], sb[c])):
+            broken += 1
+    return broken / m if m else 0.0
+
+
 def block_cost_naive(points, vtype, cap) -> float:
     """The least cost of flying ``points`` in order as at most ``cap`` (None: any number)
     consecutive routes of ``vtype``; 0 for no points, inf when impossible."""

@@ -67,11 +67,14 @@ class RoutingParams:
     split's plan with ``1..4 x perturb_moves`` random reversals), ``offspring`` children
     by order crossover before each survivor selection, ``elite`` individuals ranked by
     cost alone, diversity averaged over the ``n_close`` nearest, ``genetic_k`` candidate
-    neighbours in its local search; same budget and rates.
+    neighbours in its local search; the budget share is ``perturb_share``.
     soft_range: the genetic search splits and searches its children with soft ranges (a
     route up to ``soft_reach`` x its range, ``penalty_start`` per unit beyond at first,
     the penalty adapted every ``penalty_every`` children towards ``feasible_target``
-    children feasible after their first search); only feasible plans are kept.
+    children feasible after their first search; an infeasible child is searched once more
+    at ``repair_boost`` x the penalty); only feasible plans are kept. genetic_rate,
+    genetic_child_s: in deterministic mode a child costs ``genetic_child_s + m /
+    genetic_rate`` nominal seconds.
     """
 
     k: int = 8
@@ -104,6 +107,9 @@ class RoutingParams:
     penalty_start: float = 1.0
     penalty_every: int = 50
     feasible_target: float = 0.4
+    repair_boost: float = 10.0
+    genetic_rate: float = 30_000.0
+    genetic_child_s: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
@@ -135,6 +141,11 @@ class RoutingParams:
             raise ValueError(f"perturb_rate must be > 0, got {self.perturb_rate!r}")
         if not 0.0 <= self.inter_share <= 1.0:
             raise ValueError(f"inter_share must be in [0, 1], got {self.inter_share!r}")
+        for name in ("repair_boost", "genetic_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.genetic_child_s >= 0:
+            raise ValueError(f"genetic_child_s must be >= 0, got {self.genetic_child_s!r}")
         if not self.soft_reach >= 1.0:
             raise ValueError(f"soft_reach must be >= 1, got {self.soft_reach!r}")
         if not self.penalty_start > 0:

@@ -609,8 +609,10 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     children the penalty moves towards the share ``feasible_target`` of children
     feasible after their first search (x 1.2 when fewer, x 0.85 when more).
 
-    Budget as :func:`_perturb_search` (one child per iteration). Returns the best
-    individual as (segments, routes) and the deterministic work left.
+    Budget: ``perturb_share`` of the stage's, as :func:`_perturb_search`; in
+    deterministic mode a child costs ``genetic_child_s + m / genetic_rate`` nominal
+    seconds. Returns the best individual as (segments, routes) and the deterministic
+    work left.
     """
     from dttgf_core.routing.population import Individual, Population, order_crossover
     from dttgf_core.routing.split import split_soft
@@ -623,7 +625,9 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     if ctx.deadline is not None:
         deadline = time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
     elif ctx.work_s is not None:
-        budget = int(ctx.work_s * prm.perturb_share * prm.perturb_rate / max(m, 1))
+        # A child costs a fixed part (the Python around the kernels) and a part in m.
+        budget = int(ctx.work_s * prm.perturb_share
+                     / (prm.genetic_child_s + m / prm.genetic_rate))
         iters = budget if iters is None else min(iters, budget)
         work_left = ctx.work_s * (1.0 - prm.perturb_share)
     elif iters is None:
@@ -669,10 +673,8 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         if not soft:
             return ind
         feasible_log.append(ok)
-        for boost in (10.0, 100.0):
-            if ok:
-                break
-            ind, ok = search(ind.routes, ind.rtype, ind.vehicle, lam * boost)
+        if not ok:
+            ind, ok = search(ind.routes, ind.rtype, ind.vehicle, lam * prm.repair_boost)
         return ind if ok else None
 
     pop = Population(n_close=prm.n_close, n_elite=prm.elite)

@@ -3,7 +3,9 @@ its objective."""
 
 from __future__ import annotations
 
+import itertools
 import math
+from typing import Any
 
 import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
@@ -66,14 +68,17 @@ def route_sets(draw):
 
 @SETTINGS
 @given(route_sets(), st.sampled_from(["min_total", "min_max"]),
-       st.tuples(st.booleans(), st.booleans(), st.booleans()))
-def test_inter_route_search_keeps_routes_valid_and_improves(inst, objective, switches):
+       st.tuples(st.booleans(), st.booleans(), st.booleans()), st.booleans(),
+       st.sampled_from([0, 2, 3]))
+def test_inter_route_search_keeps_routes_valid_and_improves(inst, objective, switches,
+                                                            intra, oropt):
     xy, rs = inst
-    assume(any(switches))
+    assume(any(switches) or oropt)
     m = xy.shape[0]
     before = _lengths(xy, rs, rs.routes)
     res = inter_route_search(xy, rs, objective=objective, k=5, switches=switches,
-                             max_evals=10**7, deadline=None, ctx=SearchContext(), eps=1e-9)
+                             max_evals=10**7, deadline=None, ctx=SearchContext(), eps=1e-9,
+                             intra=intra, oropt=oropt)
     assert res.local_optimum
     assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
     after = _lengths(xy, rs, res.routes)
@@ -108,3 +113,76 @@ def test_relocate_moves_a_customer_to_the_route_it_belongs_to():
     assert sorted(res.routes[0].tolist()) == [0, 1]
     assert sorted(res.routes[1].tolist()) == [2, 3]
     assert math.isclose(_lengths(xy, rs, res.routes).sum(), 22.0 + 22.0)
+
+
+def _soft_total(xy, rs, routes, lam):
+    lens = _lengths(xy, rs, routes)
+    over = np.maximum(lens - rs.maxd, 0.0)
+    return float((lens + lam * np.where(np.isfinite(over), over, 0.0)).sum()), lens
+
+
+@SETTINGS
+@given(route_sets(), st.floats(0.0, 5.0), st.booleans(), st.sampled_from([0, 3]))
+def test_soft_ranges_never_raise_the_penalised_total(inst, lam, intra, oropt):
+    xy, rs = inst
+    m = xy.shape[0]
+    # Tighten every range below its route's length, so the start is infeasible too.
+    start = _lengths(xy, rs, rs.routes)
+    rs.maxd = np.where(np.isfinite(rs.maxd), np.maximum(start * 0.7, 1e-3), np.inf)
+    before, _ = _soft_total(xy, rs, rs.routes, lam)
+    res = inter_route_search(xy, rs, objective="min_total", k=5,
+                             switches=(True, True, True), max_evals=10**7, deadline=None,
+                             ctx=SearchContext(), eps=1e-9, intra=intra, oropt=oropt,
+                             lam=lam)
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
+    after, _ = _soft_total(xy, rs, res.routes, lam)
+    assert after <= before + 1e-9
+    if res.moves:
+        assert after < before
+    for r, seq in enumerate(res.routes):
+        assert len(seq) <= rs.maxs[r]
+
+
+def test_intra_route_moves_untangle_a_route():
+    # One closed route flown in a crossing order; a second one far away, from its own
+    # start next to its customer. Without intra moves nothing changes (no inter-route
+    # move helps); with them the route ends as short as its best order.
+    xy = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.0, 2.0], [100.0, 100.0]])
+    far = np.array([[0.0, 0.0], [100.0, 99.0]])
+    rs = RouteSet(routes=[np.array([0, 1, 2, 3]), np.array([4])],
+                  start_xy=far, end_xy=far,
+                  kind=np.array([CLOSED, CLOSED], np.int32), maxd=np.full(2, np.inf),
+                  maxs=np.full(2, 10, np.int64), vehicle=np.array([0, 1], np.int32),
+                  n_vehicles=2)
+    kw: dict[str, Any] = dict(objective="min_total", k=4, switches=(True, True, True),
+                              max_evals=10**6, deadline=None, ctx=SearchContext(), eps=1e-9)
+    plain = inter_route_search(xy, rs, **kw)
+    assert plain.moves == 0
+    best = min(naive.route_cost([tuple(xy[i]) for i in p], _vtype(rs, 0))
+               for p in itertools.permutations(range(4)))
+    for oropt in (0, 3):
+        res = inter_route_search(xy, rs, intra=True, oropt=oropt, **kw)
+        assert res.moves > 0
+        assert math.isclose(_lengths(xy, rs, res.routes)[0], best)
+
+
+def test_or_opt_moves_a_pair_between_routes():
+    # Two closed routes from their own starts; customers 2 and 3, a close pair, fly in
+    # route 0 but sit next to route 1's start. Relocating either alone lengthens the
+    # plan, moving the pair together shortens it.
+    xy = np.array([[10.0, 0.0], [11.0, 0.0], [0.0, 10.0], [0.0, 10.5], [0.0, 11.0]])
+    starts = np.array([[10.0, -1.0], [0.0, 12.0]])
+    rs = RouteSet(routes=[np.array([0, 1, 2, 3]), np.array([4])],
+                  start_xy=starts, end_xy=starts,
+                  kind=np.array([CLOSED, CLOSED], np.int32), maxd=np.full(2, np.inf),
+                  maxs=np.full(2, 10, np.int64), vehicle=np.array([0, 1], np.int32),
+                  n_vehicles=2)
+    # Route 0 is full: nothing can join it (route 1 cannot be merged into it).
+    rs.maxd[0] = _lengths(xy, rs, rs.routes)[0] * (1 + 1e-6)
+    kw: dict[str, Any] = dict(objective="min_total", k=4, switches=(True, False, False),
+                              max_evals=10**6, deadline=None, ctx=SearchContext(), eps=1e-9)
+    assert inter_route_search(xy, rs, **kw).moves == 0
+    res = inter_route_search(xy, rs, oropt=2, **kw)
+    assert sorted(res.routes[0].tolist()) == [0, 1]
+    assert sorted(res.routes[1].tolist()) == [2, 3, 4]
+    assert math.isclose(_lengths(xy, rs, res.routes).sum(), 2.0 + math.sqrt(2.0) + 4.0)

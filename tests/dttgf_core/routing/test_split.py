@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from dttgf_core.errors import InvalidInputError
 from dttgf_core.routing import Fleet, Vehicle
-from dttgf_core.routing.split import segment_cost, split_min_max, split_min_total
+from dttgf_core.routing.split import segment_cost, split_min_max, split_min_total, split_soft
 from tests import naive
 from tests.dttgf_core.routing.checks import types_from, vtype_dict
 
@@ -147,3 +147,37 @@ def test_unlimited_type_split_is_linear_in_routes():
     fleet = Fleet((Vehicle(start=20_000, sorties=3),))
     seg = split_min_total(xy, types_from(coords, fleet, 20_000))
     assert seg.n_routes == 1
+
+
+@SETTINGS
+@given(instances(max_m=9), st.floats(0.0, 4.0), st.sampled_from([1.0, 1.3, 2.0]),
+       st.floats(0.3, 1.0))
+def test_soft_split_equals_naive(inst, lam, reach, tighten):
+    coords, fleet, m = inst
+    types = dataclasses.replace(types_from(coords, fleet, m),
+                                cap=np.full(len(fleet.vehicles), -1, np.int64))
+    # Ranges below what single customers need, so soft routes are needed.
+    types = dataclasses.replace(types, maxd=types.maxd * tighten)
+    vts = []
+    for t, v in enumerate(fleet.vehicles):
+        vt = vtype_dict(coords, v)
+        if np.isfinite(types.maxd[t]):
+            vt["maxd"] = float(types.maxd[t])
+        vts.append(vt)
+    want = naive.split_soft_naive(coords[:m], vts, lam, reach)
+    try:
+        seg = split_soft(coords[:m], types, lam, reach)
+    except InvalidInputError:
+        assert want == math.inf
+        return
+    got = sum(naive.soft_cost([tuple(p) for p in coords[seg.a[r]:seg.b[r]]],
+                              vts[int(seg.rtype[r])], lam) for r in range(seg.n_routes))
+    assert math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-9)
+    assert seg.a[0] == 0 and seg.b[-1] == m
+    assert np.array_equal(seg.a[1:], seg.b[:-1])
+    for r in range(seg.n_routes):
+        pts = [tuple(p) for p in coords[seg.a[r]:seg.b[r]]]
+        vt = vts[int(seg.rtype[r])]
+        assert math.isclose(seg.cost[r], naive.route_cost(pts, vt), rel_tol=1e-9)
+        if vt["maxd"] is not None:
+            assert naive.route_cost(pts, vt) <= vt["maxd"] * reach * (1 + 1e-9)
