@@ -1,4 +1,5 @@
-"""Inter-route local search: relocate, swap and 2-opt* between routes.
+"""Inter-route local search: relocate, swap and 2-opt* between routes; relocate and 2-opt
+inside a route, and or-opt of 2..3 customers (docs/decisions.md §27).
 
 Moves are evaluated over k-nearest candidate lists of the customers (``knn_lists``, never
 n x n), first improvement, from a queue of active customers: a customer's scan is O(k),
