@@ -68,7 +68,8 @@ class RoutingParams:
     by order crossover before each survivor selection, ``elite`` individuals ranked by
     cost alone, diversity averaged over the ``n_close`` nearest, ``genetic_k`` candidate
     neighbours in its local search; the budget share is ``perturb_share``.
-    soft_range: the genetic search splits and searches its children with soft ranges (a
+    soft_range: (off by default: BENCHMARKS.md, issue 15, "after the genetic search")
+    the genetic search splits and searches its children with soft ranges (a
     route up to ``soft_reach`` x its range, ``penalty_start`` per unit beyond at first,
     the penalty adapted every ``penalty_every`` children towards ``feasible_target``
     children feasible after their first search; an infeasible child is searched once more
@@ -102,7 +103,7 @@ class RoutingParams:
     offspring: int = 40
     elite: int = 4
     n_close: int = 5
-    soft_range: bool = True
+    soft_range: bool = False
     soft_reach: float = 1.5
     penalty_start: float = 1.0
     penalty_every: int = 50
