@@ -68,8 +68,10 @@ class RoutingParams:
     by order crossover before each survivor selection, ``elite`` individuals ranked by
     cost alone, diversity averaged over the ``n_close`` nearest, ``genetic_k`` candidate
     neighbours in its local search; the budget share is ``perturb_share``.
-    soft_range: (off by default: BENCHMARKS.md, issue 15, "after the genetic search")
-    the genetic search splits and searches its children with soft ranges (a
+    soft_range: from ``soft_min_customers`` customers up (BENCHMARKS.md, issue 15, "after
+    the genetic search": below, the time the repairs take costs more children than the
+    soft ranges gain) the genetic search splits and searches its children with soft
+    ranges (a
     route up to ``soft_reach`` x its range, ``penalty_start`` per unit beyond at first,
     the penalty adapted every ``penalty_every`` children towards ``feasible_target``
     children feasible after their first search; an infeasible child is searched once more
@@ -103,7 +105,8 @@ class RoutingParams:
     offspring: int = 40
     elite: int = 4
     n_close: int = 5
-    soft_range: bool = False
+    soft_range: bool = True
+    soft_min_customers: int = 500
     soft_reach: float = 1.5
     penalty_start: float = 1.0
     penalty_every: int = 50
@@ -120,6 +123,7 @@ class RoutingParams:
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
                          ("minmax_iters", 1), ("perturb_moves", 1), ("population", 1),
                          ("offspring", 1), ("elite", 0), ("n_close", 1), ("genetic_k", 1),
+                         ("soft_min_customers", 0),
                          ("penalty_every", 1)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < lo:

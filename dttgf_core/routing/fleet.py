@@ -603,13 +603,14 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     ``population + offspring`` the survivors are selected (clones, then the worst biased
     fitness; the best always stays).
 
-    With ``soft_range`` (and no route caps) a child is split and searched with soft
-    ranges at the current penalty ``lam`` (HGS's penalised search): it may cross
-    infeasible plans, with fewer and fuller routes, on its way. A child that ends
-    infeasible is searched again at 10 x and 100 x the penalty and dropped if still
-    infeasible, so the population holds feasible plans only. Every ``penalty_every``
-    children the penalty moves towards the share ``feasible_target`` of children
-    feasible after their first search (x 1.2 when fewer, x 0.85 when more).
+    With ``soft_range``, at least ``soft_min_customers`` customers and no route caps, a
+    child is split and searched with soft ranges at the current penalty ``lam`` (HGS's
+    penalised search): it may cross infeasible plans, with fewer and fuller routes, on
+    its way. A child that ends infeasible is searched once more at ``repair_boost`` x the
+    penalty and dropped if still infeasible, so the population holds feasible plans
+    only. Every ``penalty_every`` children the penalty moves towards the share
+    ``feasible_target`` of children feasible after their first search (x 1.2 when fewer,
+    x 0.85 when more).
 
     Budget: ``perturb_share`` of the stage's, as :func:`_perturb_search`; in
     deterministic mode a child costs ``genetic_child_s + m / genetic_rate`` nominal
@@ -636,8 +637,8 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         iters = max(1, min(100, 1_000_000 // max(m, 1)))
     k = prm.genetic_k
     neigh = knn_lists(xy, k)
-    soft = prm.soft_range and not bool((types.cap >= 0).any()) \
-        and bool(np.isfinite(types.maxd).any())
+    soft = prm.soft_range and m >= prm.soft_min_customers \
+        and not bool((types.cap >= 0).any()) and bool(np.isfinite(types.maxd).any())
     lam = prm.penalty_start
 
     def search(rr: list[np.ndarray], rtype: np.ndarray, vehicle: np.ndarray,

@@ -236,3 +236,24 @@ def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
     with pytest.raises(ValueError):
         plan_fleet(coords, np.array([0, 1, 1, 2], np.int32),
                    Fleet((Vehicle(count=2),)).resolved(4, 0), SearchContext())
+
+
+@pytest.mark.parametrize("soft", [False, True])
+def test_genetic_search_gives_valid_reproducible_plans(soft):
+    # A tight range (many routes) so the genetic search and, with soft ranges, its repair
+    # run; soft_min_customers 0 turns soft ranges on at this size.
+    rng = np.random.default_rng(5)
+    coords = rng.random((300, 2)) * 1000
+    reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
+    fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
+    tour = rng.permutation(300).astype(np.int32)
+    kw = dict(soft_range=soft, soft_min_customers=0)
+    plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3), **kw)
+             for _ in range(2)]
+    assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])
+    assert len(plans[0].routes) > 3
+    assert [r.sites.tolist() for r in plans[0].routes] == \
+        [r.sites.tolist() for r in plans[1].routes]
+    base = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
+                 inter_moves=False)
+    assert plan_key(plans[0])[0] <= plan_key(base)[0] * (1 + 1e-9)
