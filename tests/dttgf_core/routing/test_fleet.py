@@ -115,8 +115,10 @@ def test_min_max_balances_better_than_min_total():
     rng = np.random.default_rng(5)
     coords = rng.random((300, 2)) * 1000
     tour = rng.permutation(300).astype(np.int32)
-    plans = {obj: _plan(coords, Fleet((Vehicle(count=4, max_distance=4000.0),),
-                                      objective=obj), tour)
+    # No range: min_total may leave vehicles idle and fly one tour, min_max must share the
+    # sites out. (With a range of 4000, min_total's genetic search now finds four routes
+    # as balanced as min_max's, so that fleet no longer tells the two apart.)
+    plans = {obj: _plan(coords, Fleet((Vehicle(count=4),), objective=obj), tour)
              for obj in ("min_total", "min_max")}
     # Only the objective each one minimises is compared: both searches are heuristics,
     # so min_total's total need not be below min_max's once routes are optimised.
