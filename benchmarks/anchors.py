@@ -20,6 +20,7 @@ import argparse
 import datetime
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -57,6 +58,17 @@ def run_fast_tsp(coords: np.ndarray, budget: float) -> np.ndarray:
     return np.asarray(fast_tsp.find_tour(d, duration_seconds=budget), dtype=np.int64)
 
 
+def _commit() -> str:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                             text=True, check=True, cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return out.stdout.strip()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--set", required=True)
@@ -65,7 +77,9 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=16)
     ap.add_argument("--decoder", default="ls")
     ap.add_argument("--solver", default="softdist")
-    ap.add_argument("--decoder-params", default=None)
+    ap.add_argument("--decoder-params", action="append", default=None,
+                    help="JSON; repeat it for several rows of ours, run one after the other "
+                         "on each instance")
     ap.add_argument("--no-elkai", action="store_true")
     ap.add_argument("--no-fast-tsp", action="store_true")
     ap.add_argument("--no-ours", action="store_true", help="only the anchors")
@@ -76,7 +90,7 @@ def main() -> None:
         ap.error(str(exc))
     insts = load_set(data, args.set, args.count)
     ref = load_reference(data, args.set)
-    dparams = json.loads(args.decoder_params) if args.decoder_params else None
+    configs = [json.loads(d) for d in args.decoder_params] if args.decoder_params else [None]
     rows: dict[str, list[tuple[float, float]]] = {}
 
     def record(name: str, i: int, tour: np.ndarray, secs: float, coords: np.ndarray) -> None:
@@ -85,11 +99,14 @@ def main() -> None:
         rows.setdefault(name, []).append((gap, secs))
         print(f"  [{i}] {name:<28} gap={100 * gap:7.3f}%  {secs:6.2f}s", flush=True)
 
-    # Load compiled kernels outside the timed calls.
-    solve(insts[0][:200], solver=args.solver, decoder=args.decoder, time_limit=0.5)
-    ours = f"dttgf {args.solver}+{args.decoder}"
+    # Load compiled kernels outside the timed calls, those of every configuration.
+    for dparams in configs:
+        solve(insts[0][:200], solver=args.solver, decoder=args.decoder, time_limit=0.5,
+              decoder_params=dparams)
     for i, c in enumerate(insts):
-        if not args.no_ours:
+        for dparams in configs if not args.no_ours else []:
+            ours = f"dttgf {args.solver}+{args.decoder}" + (
+                f" {json.dumps(dparams)}" if dparams else "")
             t = time.perf_counter()
             res = solve(c, solver=args.solver, decoder=args.decoder, time_limit=args.budget,
                         seed=i, decoder_params=dparams)
@@ -103,7 +120,7 @@ def main() -> None:
             tour = run_fast_tsp(c, args.budget)
             record("fast-tsp", i, tour, time.perf_counter() - t, c)
     print(f"\n{datetime.date.today()} set={args.set} count={len(insts)} budget={args.budget}s "
-          f"decoder_params={args.decoder_params}")
+          f"decoder_params={args.decoder_params} commit={_commit()}")
     print("| method | mean gap vs LKH-3 ref | mean s/inst |")
     print("|---|---|---|")
     for name, vals in rows.items():

@@ -70,16 +70,21 @@ def main() -> None:
     np.savetxt(csv, c, delimiter=",", header="x,y", comments="", fmt="%.12f")
     print(f"# n={args.n} csv={csv} commit={os.popen('git rev-parse --short HEAD').read().strip()}"
           f" date={time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}", flush=True)
+    failed = False
     if not args.skip_ours:
         out = work / "tour.json"
-        cmd = ["/usr/bin/time", "-v", "dttgf", "solve", str(csv), "--time-limit",
-               str(args.time_limit), "--out", str(out), "-q"]
+        # The console script of this interpreter's environment, as a user's shell finds it
+        # once the venv is active; PATH when the interpreter has none beside it.
+        exe = Path(sys.executable).parent / "dttgf"
+        cmd = ["/usr/bin/time", "-v", str(exe) if exe.exists() else "dttgf", "solve", str(csv),
+               "--time-limit", str(args.time_limit), "--out", str(out), "-q"]
         if args.decoder_params:
             cmd += ["--decoder-params", args.decoder_params]
         load0 = os.getloadavg()[0]
         run = subprocess.run(cmd, capture_output=True, text=True)
         if run.returncode != 0:
             print(f"dttgf: failed rc={run.returncode}: {run.stderr[-2000:]}")
+            failed = True
         else:
             wall, rss = time_v(run.stderr)
             res = json.loads(out.read_text())
@@ -110,6 +115,8 @@ def main() -> None:
         except subprocess.TimeoutExpired:
             print(json.dumps({"which": "LKH-3", "time_limit": args.lkh_limit,
                               "status": f"no tour: killed after {args.lkh_kill:.0f} s"}))
+    if failed:
+        sys.exit(1)
 
 
 if __name__ == "__main__":

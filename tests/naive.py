@@ -427,3 +427,82 @@ def cell_subproblem_naive(tour, cell, fixed=None) -> tuple[list[int], set[frozen
             pairs.add(frozenset((a, b)))
             exits.add(a)
     return kept, pairs, exits
+
+
+def partition_crossover_naive(coords, a, b) -> tuple[float, int, int, set[frozenset[int]]]:
+    """Partition crossover of tours a and b by edge sets (docs/decisions.md §31).
+
+    Components: the connected parts of the edges in exactly one tour; a path of shared edges
+    whose two ends attach to the same component joins it. A component is taken from b when
+    both tours visit it as one run of consecutive nodes and b's edges inside it are shorter.
+    Returns (gain over a, components, taken, the child's edge set).
+    """
+    n = len(a)
+    ea, eb = tour_edges(a), tour_edges(b)
+    shared = ea & eb
+    comp: dict[int, int] = {}
+    adj: dict[int, list[int]] = {}
+    for e in ea ^ eb:
+        x, y = tuple(e)
+        adj.setdefault(x, []).append(y)
+        adj.setdefault(y, []).append(x)
+    m = 0
+    for start in sorted(adj):
+        if start in comp:
+            continue
+        stack = [start]
+        comp[start] = m
+        while stack:
+            x = stack.pop()
+            for y in adj[x]:
+                if y not in comp:
+                    comp[y] = m
+                    stack.append(y)
+        m += 1
+    # Maximal paths of nodes whose every edge is shared, with the labelled nodes they reach.
+    sadj: dict[int, list[int]] = {}
+    for e in shared:
+        x, y = tuple(e)
+        sadj.setdefault(x, []).append(y)
+        sadj.setdefault(y, []).append(x)
+    seen: set[int] = set()
+    for start in range(n):
+        if start in comp or start in seen or m == 0:
+            continue
+        path, ends, stack = [], [], [start]
+        seen.add(start)
+        while stack:
+            x = stack.pop()
+            path.append(x)
+            for y in sadj[x]:
+                if y in comp:
+                    ends.append(comp[y])
+                elif y not in seen:
+                    seen.add(y)
+                    stack.append(y)
+        if len(ends) == 2 and ends[0] == ends[1]:
+            for x in path:
+                comp[x] = ends[0]
+
+    def runs(t, c):
+        t = [int(v) for v in t]
+        return sum(1 for k in range(n) if comp.get(t[k]) == c and comp.get(t[k - 1]) != c)
+
+    def inner(edges, c):
+        return [e for e in edges if all(comp.get(x) == c for x in e)]
+
+    def length(edges):
+        return sum(_dist(coords, *tuple(e)) for e in edges)
+
+    child = set(ea)
+    gain, taken = 0.0, 0
+    for c in range(m):
+        members = sum(1 for v in comp.values() if v == c)
+        if runs(a, c) != 1 or runs(b, c) != 1 or members == n:
+            continue
+        ia, ib = inner(ea, c), inner(eb, c)
+        if length(ib) < length(ia) - _EPS:
+            gain += length(ia) - length(ib)
+            taken += 1
+            child = (child - set(ia)) | set(ib)
+    return gain, m, taken, child

@@ -26,8 +26,11 @@ k nearest (``"heatmap"``), or the k nearest (``"knn"``). The tour is an array
 with a position index; a 2-opt move reverses the shorter side, a k-opt move
 rewrites every segment but the longest, and kicks cost O(window), not O(n).
 
-Threads: with ``threads=2`` two independent walks run in parallel (numba
-releases the GIL) and the worse adopts the better's tour after every chunk.
+Threads: with ``threads=2`` two walks run in parallel (numba releases the GIL); after
+every chunk their best tours are merged by partition crossover (:func:`crossover`,
+docs/decisions.md §31), so that the improvements each made in its own places all reach
+the next chunk, and both go on from the child (or, when it gains nothing, the worse adopts
+the better's tour).
 Under a deadline a chunk's size follows the measured kick rate, so which walk
 wins a chunk depends on the machine's load, and the deadline ends the run
 wherever the clock says: not reproducible. Without one (no time limit, or
@@ -58,6 +61,7 @@ from dttgf_core.graph import EdgeSet, Heatmap, knn_lists
 from dttgf_core.params import bounded, build_params, host_only
 
 _cand = lazy_module("dttgf_core.decoders._kernels.candidates")
+_cross = lazy_module("dttgf_core.decoders._kernels.crossover")
 _partition = lazy_module("dttgf_core.decoders.partition")
 _construct = lazy_module("dttgf_core.decoders._kernels.construct")
 _search = lazy_module("dttgf_core.decoders._kernels.search")
@@ -281,6 +285,36 @@ def held_karp_pi(pool: EdgeSet, iters: int, step: float,
     return best, float(track[1])
 
 
+def crossover(coords: Coords, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Partition crossover of two tours (docs/decisions.md §31): ``a`` with every part in
+    which ``b`` is shorter, and can be swapped in on its own, taken from ``b``.
+
+    Args:
+        coords: as :func:`improve_tour` (points, or a path problem's ``(xy, mark)``).
+        a, b: int32 (n,) tours over the same n nodes; ``a`` is the base.
+    Returns (child int32 (n,), gain float = length(a) - length(child) >= 0).
+    """
+    a = np.ascontiguousarray(a, dtype=np.int32)
+    b = np.ascontiguousarray(b, dtype=np.int32)
+    if a.ndim != 1 or a.shape != b.shape:
+        raise ValueError(f"tours must be two (n,) arrays, got {a.shape} and {b.shape}")
+    n = a.shape[0]
+    rows = (coords[0] if isinstance(coords, tuple) else coords).shape[0]
+    if rows != n:
+        raise ValueError(f"tours have {n} nodes, coords {rows} rows")
+    for name, t in (("a", a), ("b", b)):
+        ok = n == 0 or (int(t.min()) >= 0 and int(t.max()) < n
+                        and bool((np.bincount(t, minlength=n) == 1).all()))
+        if not ok:
+            raise ValueError(f"tour {name} is not a permutation of 0..{n - 1}")
+    out = np.empty(n, dtype=np.int32)
+    if n < 4:
+        out[:] = a
+        return out, 0.0
+    gain, _, _ = _cross.partition_crossover(coords, a, b, out)
+    return out, float(gain)
+
+
 class _Walk:
     """The state of one ILS walk: current tour, best tour, RNG state, journal."""
 
@@ -302,9 +336,12 @@ class _Walk:
         return int(better)
 
     def adopt(self, other: _Walk) -> None:
-        self.tour[:] = other.best
-        self.best[:] = other.best
-        self.best_len = other.best_len
+        self.take(other.best, other.best_len)
+
+    def take(self, tour: np.ndarray, length: float) -> None:
+        self.tour[:] = tour
+        self.best[:] = tour
+        self.best_len = length
 
 
 class LS:
@@ -372,6 +409,7 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     accept = p.accept * (length + offset) / n
     walks = [_Walk(tour, length, ctx.seed, w) for w in range(p.threads)]
     pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
+    child = np.empty(n, dtype=np.int32) if pool is not None else None
     kicks = chunk_kicks(n)
     per_kick: float | None = None
     done = 0
@@ -404,6 +442,15 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
             done += kicks
             per_kick = max((time.monotonic() - t_chunk) / kicks, 1e-7)
             lead = min(walks, key=lambda w: w.best_len)
+            if child is not None:
+                # Each walk improved its own places since the last merge: the child of
+                # the two bests keeps both where they do not overlap (§31).
+                other = walks[1] if lead is walks[0] else walks[0]
+                gain, _, _ = _cross.partition_crossover(coords, lead.best, other.best, child)
+                if gain > GAIN_EPS:
+                    merged = float(_tour.tour_length(coords, child))
+                    for w in walks:
+                        w.take(child, merged)
             for w in walks:
                 if w is not lead and w.best_len > lead.best_len + GAIN_EPS:
                     w.adopt(lead)

@@ -9,6 +9,7 @@ from dttgf_core.delaunay import delaunay_graph
 from dttgf_core.graph import EdgeSet, knn_lists
 from dttgf_core.instance import make_instance
 from tests.naive import tour_edges
+from tests.naive import tour_length as naive_length
 
 
 def _pool(c):
@@ -88,3 +89,37 @@ def test_ascent_without_time_still_runs_one_round():
     _, want = _one_shot(pool, 1, step)
     assert np.array_equal(pi, np.zeros(80)) and bound == want
     assert bound < held_karp_pi(pool, 60, step)[1]
+
+
+def test_two_walks_merge_their_bests_and_the_child_is_what_they_go_on_from(monkeypatch):
+    # docs/decisions.md §31: after a chunk the two bests are crossed; a child shorter than
+    # both must become the run's best (reported through the context), and the tour the
+    # decoder returns is never longer than the best it reported.
+    from dttgf_core.callbacks import NullCallbacks, SearchContext
+    from dttgf_core.decoders._kernels import crossover as cross_mod
+    from dttgf_core.decoders.ls import descend, improve_tour
+
+    real = cross_mod.partition_crossover
+    gains: list[float] = []
+
+    def counted(coords, a, b, out):
+        res = real(coords, a, b, out)
+        gains.append(float(res[0]))
+        return res
+
+    monkeypatch.setattr(cross_mod, "partition_crossover", counted)
+    c = make_instance(np.random.default_rng(5).random((1500, 2))).unit
+    neigh = knn_lists(c, 6)
+    start = descend(c, np.random.default_rng(0).permutation(1500).astype(np.int32), neigh,
+                    None, 5)
+    reported: list[float] = []
+
+    class Record(NullCallbacks):
+        def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
+            reported.append(length)
+
+    ctx = SearchContext(seed=1, work_s=1.0, callbacks=Record())
+    tour = improve_tour(c, start, neigh, ctx, LSParams(threads=2))
+    assert sorted(tour.tolist()) == list(range(1500))
+    assert any(g > 0 for g in gains), "the two walks never had anything to merge"
+    assert naive_length(c, tour) == pytest.approx(min(reported), abs=1e-9)
