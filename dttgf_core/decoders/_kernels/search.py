@@ -89,21 +89,7 @@ def two_opt(coords, tour, neigh, max_moves, or_opt, kopt):
     Returns the number of improving moves made. A node's scan is O(k), so a
     pass over the active nodes is O(n k) plus the reversals.
     """
-    n = tour.shape[0]
-    if n < 4:
-        return 0
-    pos = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        pos[tour[i]] = i
-    queue = np.empty(n, dtype=np.int64)
-    inq = np.ones(n, dtype=np.bool_)
-    for i in range(n):
-        queue[i] = tour[i]
-    none = no_journal()
-    ubuf = np.zeros(n + 1 if kopt >= 3 else 1, dtype=np.int32)
-    moves, _, _, _, _ = local_search(coords, tour, pos, neigh, queue, inq, 0, n, or_opt,
-                                      max_moves, True, none, 0, ubuf, 0, 0, kopt)
-    return moves
+    return _descend(coords, tour, neigh, tour.astype(np.int64), max_moves, or_opt, kopt, True)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -113,6 +99,13 @@ def two_opt_from(coords, tour, neigh, start, max_moves, or_opt, kopt):
     none of those improves (or after ``max_moves`` moves, -1: no cap). On a tour that is
     locally optimal but for a few places, this costs the moves at those places instead of
     a scan of every node. Returns the number of improving moves made."""
+    return _descend(coords, tour, neigh, start, max_moves, or_opt, kopt, False)
+
+
+@nb.njit(cache=True)
+def _descend(coords, tour, neigh, start, max_moves, or_opt, kopt, sweep):
+    """The local search of :func:`two_opt` (``sweep``: every node in turn, ``start`` being
+    the whole tour) and :func:`two_opt_from` from ``start``'s nodes."""
     n = tour.shape[0]
     if n < 4:
         return 0
@@ -127,7 +120,7 @@ def two_opt_from(coords, tour, neigh, start, max_moves, or_opt, kopt):
     none = no_journal()
     ubuf = np.zeros(n + 1 if kopt >= 3 else 1, dtype=np.int32)
     moves, _, _, _, _ = local_search(coords, tour, pos, neigh, queue, inq, 0, size, or_opt,
-                                      max_moves, False, none, 0, ubuf, 0, 0, kopt)
+                                      max_moves, sweep, none, 0, ubuf, 0, 0, kopt)
     return moves
 
 
