@@ -429,12 +429,15 @@ def cell_subproblem_naive(tour, cell, fixed=None) -> tuple[list[int], set[frozen
     return kept, pairs, exits
 
 
-def partition_crossover_naive(coords, a, b) -> tuple[float, int, int, set[frozenset[int]]]:
+def partition_crossover_naive(coords, a, b, max_tests: int = 64
+                              ) -> tuple[float, int, int, set[frozenset[int]]]:
     """Partition crossover of tours a and b by edge sets (docs/decisions.md §31).
 
     Components: the connected parts of the edges in exactly one tour; a path of shared edges
-    whose two ends attach to the same component joins it. A component is taken from b when
-    both tours visit it as one run of consecutive nodes and b's edges inside it are shorter.
+    whose two ends attach to the same component joins it. The components in which b's edges
+    are shorter are taken from b, best gain first (ties by number), when both tours visit
+    the component as one run of consecutive nodes, or else (at most ``max_tests`` of them)
+    when the child with it is still one cycle.
     Returns (gain over a, components, taken, the child's edge set).
     """
     n = len(a)
@@ -495,14 +498,22 @@ def partition_crossover_naive(coords, a, b) -> tuple[float, int, int, set[frozen
         return sum(_dist(coords, *tuple(e)) for e in edges)
 
     child = set(ea)
-    gain, taken = 0.0, 0
+    gain, taken, tested = 0.0, 0, 0
+    cands = []
     for c in range(m):
         members = sum(1 for v in comp.values() if v == c)
-        if runs(a, c) != 1 or runs(b, c) != 1 or members == n:
-            continue
         ia, ib = inner(ea, c), inner(eb, c)
-        if length(ib) < length(ia) - _EPS:
-            gain += length(ia) - length(ib)
-            taken += 1
-            child = (child - set(ia)) | set(ib)
+        if members < n and length(ib) < length(ia) - _EPS:
+            cands.append((-(length(ia) - length(ib)), c, ia, ib))
+    for neg, c, ia, ib in sorted(cands, key=lambda x: (x[0], x[1])):
+        trial = (child - set(ia)) | set(ib)
+        if runs(a, c) != 1 or runs(b, c) != 1:
+            if tested >= max_tests:
+                continue
+            tested += 1
+            if not edge_set_is_one_tour(n, [tuple(e) for e in trial]):
+                continue
+        child = trial
+        gain -= neg
+        taken += 1
     return gain, m, taken, child

@@ -78,6 +78,8 @@ _PROBE_KICKS = 10
 _CHUNK_S = 0.02
 # Share of the time left that the Held-Karp ascent may take under a deadline.
 _ASCENT_SHARE = 0.3
+# Components of the two walks' merge that are tried on the child (an O(n) walk each).
+_MERGE_TESTS = 64
 # Moves per descent kernel call between cancel checks (as tours.two_opt).
 _DESCENT_MOVES = 20_000
 
@@ -285,13 +287,16 @@ def held_karp_pi(pool: EdgeSet, iters: int, step: float,
     return best, float(track[1])
 
 
-def crossover(coords: Coords, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+def crossover(coords: Coords, a: np.ndarray, b: np.ndarray,
+              max_tests: int = 64) -> tuple[np.ndarray, float]:
     """Partition crossover of two tours (docs/decisions.md §31): ``a`` with every part in
     which ``b`` is shorter, and can be swapped in on its own, taken from ``b``.
 
     Args:
         coords: as :func:`improve_tour` (points, or a path problem's ``(xy, mark)``).
         a, b: int32 (n,) tours over the same n nodes; ``a`` is the base.
+        max_tests: components that a parent visits in several runs tried at most (each
+            costs a walk of the child).
     Returns (child int32 (n,), gain float = length(a) - length(child) >= 0).
     """
     a = np.ascontiguousarray(a, dtype=np.int32)
@@ -311,7 +316,7 @@ def crossover(coords: Coords, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray,
     if n < 4:
         out[:] = a
         return out, 0.0
-    gain, _, _ = _cross.partition_crossover(coords, a, b, out)
+    gain, _, _ = _cross.partition_crossover(coords, a, b, out, max_tests)
     return out, float(gain)
 
 
@@ -446,7 +451,8 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
                 # Each walk improved its own places since the last merge: the child of
                 # the two bests keeps both where they do not overlap (§31).
                 other = walks[1] if lead is walks[0] else walks[0]
-                gain, _, _ = _cross.partition_crossover(coords, lead.best, other.best, child)
+                gain, _, _ = _cross.partition_crossover(coords, lead.best, other.best, child,
+                                                        _MERGE_TESTS)
                 if gain > GAIN_EPS:
                     merged = float(_tour.tour_length(coords, child))
                     for w in walks:

@@ -1,16 +1,19 @@
-"""Partition crossover of two tours (GPX, Whitley, Hains and Howe 2009), the merge of
-``ls``'s two walks (docs/decisions.md §31).
+"""Partition crossover of two tours (after GPX, Whitley, Hains and Howe 2009), the merge
+of ``ls``'s two walks (docs/decisions.md §31).
 
 The union of two tours A and B over the same nodes, less the edges they share, falls
 apart into components (connected by the edges only one tour has). A path of shared edges
-between two nodes of the same component belongs to it; every other shared path is outside
-every component. A component that A enters exactly once and B enters exactly once is one
-run of consecutive positions in each tour; both runs start and end at the same two nodes
-(the edges leaving the component are shared), so either run can replace the other, in the
-child, independently of every other such component. The child is A with each of those
-runs replaced by B's where B's is shorter: never longer than A, and shorter than both
-parents whenever each improved a different part of a common ancestor, which is what two
-walks of local search do between two merges.
+between two nodes of the same component belongs to it. Every edge that leaves a component
+is shared, so in the child a component's nodes can take their neighbours from either
+parent: each keeps its degree two, and the child is a set of cycles. A component that
+each parent visits as one run of consecutive nodes is GPX's feasible partition: swapping
+it always leaves one cycle. Many components of two walks of local search are not (a 2-opt
+move whose reversed stretch holds the other walk's changes touches the tour at two places),
+yet swapping them leaves one cycle too: those are tried on the child, and kept when it
+still is one (a walk over the child, O(n) a try, at most ``max_tests`` tries a merge).
+The child is A with every component swapped in where B is shorter, best gain first: never
+longer than A, and shorter than both parents whenever each improved parts of a common
+ancestor that the other did not touch, which is what two walks do between two merges.
 """
 
 from __future__ import annotations
@@ -76,7 +79,7 @@ def _runs_and_lengths(coords, t, lab, entries, inner):
 
 
 @nb.njit(cache=True, nogil=True)
-def partition_crossover(coords, a, b, out):
+def partition_crossover(coords, a, b, out, max_tests):
     """Merge tour ``b`` into tour ``a`` by partition crossover.
 
     Args:
@@ -85,6 +88,8 @@ def partition_crossover(coords, a, b, out):
             measures them.
         a, b: int32 (n,) tours over the same nodes (a is the base, usually the shorter).
         out: int32 (n,) written with the child.
+        max_tests: at most this many components that a parent visits in several runs are
+            tried (each try walks the child: O(n)).
     Returns (gain, components, recombined): gain float64 = length(a) - length(child) >= 0,
     the number of components the two tours' differences form, and how many of them were
     taken from ``b``. With no component taken, ``out`` is a copy of ``a``.
@@ -146,42 +151,78 @@ def partition_crossover(coords, a, b, out):
     inner_b = np.zeros(m)
     _runs_and_lengths(coords, a, lab, entries_a, inner_a)
     _runs_and_lengths(coords, b, lab, entries_b, inner_b)
-    take = np.zeros(m, dtype=np.bool_)
+    # Candidates: the components in which b is shorter, best gain first (ties by number).
+    # A component visited as one run by both tours can always be swapped; any other is
+    # tried on the child so far and kept when the child is still one cycle.
+    delta = inner_a - inner_b
+    order = np.argsort(-delta, kind="mergesort")
+    members = np.empty(n, dtype=np.int64)
+    first = np.zeros(m + 1, dtype=np.int64)
+    for c in range(m):
+        first[c + 1] = first[c] + size[c]
+    fill = first[:m].copy()
+    for u in range(n):
+        c = lab[u]
+        if c >= 0:
+            members[fill[c]] = u
+            fill[c] += 1
+    nbr = np.empty((n, 2), dtype=np.int64)
+    for i in range(n):
+        nbr[a[i], 0] = a[i - 1] if i > 0 else a[n - 1]
+        nbr[a[i], 1] = a[i + 1] if i + 1 < n else a[0]
+    saved = np.empty((n, 2), dtype=np.int64)
     gain = 0.0
     taken = 0
-    for c in range(m):
-        if (entries_a[c] == 1 and entries_b[c] == 1 and size[c] < n
-                and inner_b[c] < inner_a[c] - GAIN_EPS):
-            take[c] = True
-            gain += inner_a[c] - inner_b[c]
+    tested = 0
+    for t in range(m):
+        c = order[t]
+        if not delta[c] > GAIN_EPS:
+            break
+        if size[c] >= n:
+            continue
+        simple = entries_a[c] == 1 and entries_b[c] == 1
+        if not simple:
+            if tested >= max_tests:
+                continue
+            tested += 1
+        for q in range(first[c], first[c + 1]):
+            u = members[q]
+            saved[u, 0] = nbr[u, 0]
+            saved[u, 1] = nbr[u, 1]
+            # u's edges that leave the component are shared, so its neighbours in the
+            # child are its neighbours in b.
+            p = pos_b[u]
+            nbr[u, 0] = b[p - 1] if p > 0 else b[n - 1]
+            nbr[u, 1] = b[p + 1] if p + 1 < n else b[0]
+        if simple or _one_cycle(nbr, n):
+            gain += delta[c]
             taken += 1
+        else:
+            for q in range(first[c], first[c + 1]):
+                u = members[q]
+                nbr[u, 0] = saved[u, 0]
+                nbr[u, 1] = saved[u, 1]
     if taken == 0:
         return 0.0, m, 0
-
-    # Start at a run boundary of a, so that every component's run is met at its first node.
-    s0 = 0
-    while lab[a[s0]] == lab[a[s0 - 1 if s0 > 0 else n - 1]]:
-        s0 += 1
-    w = 0
-    i = s0
-    while w < n:
-        u = a[i]
-        c = lab[u]
-        if c >= 0 and take[c]:
-            # u's edge into the run is shared, so u ends b's run too: walk b inward.
-            p = pos_b[u]
-            step = 1 if lab[b[p + 1 if p + 1 < n else 0]] == c else n - 1
-            for _ in range(size[c]):
-                out[w] = b[p]
-                w += 1
-                p += step
-                if p >= n:
-                    p -= n
-            i += size[c]
-        else:
-            out[w] = u
-            w += 1
-            i += 1
-        if i >= n:
-            i -= n
+    prev = a[n - 1]
+    u = a[0]
+    for w in range(n):
+        out[w] = u
+        nxt = nbr[u, 0] if nbr[u, 0] != prev else nbr[u, 1]
+        prev = u
+        u = nxt
     return gain, m, taken
+
+
+@nb.njit(cache=True)
+def _one_cycle(nbr, n):
+    """Whether the 2-regular graph ``nbr`` (int64 (n, 2), symmetric) is one cycle."""
+    prev = -1
+    u = 0
+    for k in range(n):
+        nxt = nbr[u, 0] if nbr[u, 0] != prev else nbr[u, 1]
+        prev = u
+        u = nxt
+        if u == 0:
+            return k == n - 1
+    return False

@@ -102,8 +102,8 @@ def test_two_walks_merge_their_bests_and_the_child_is_what_they_go_on_from(monke
     real = cross_mod.partition_crossover
     gains: list[float] = []
 
-    def counted(coords, a, b, out):
-        res = real(coords, a, b, out)
+    def counted(coords, a, b, out, max_tests):
+        res = real(coords, a, b, out, max_tests)
         gains.append(float(res[0]))
         return res
 

@@ -29,17 +29,19 @@ def _changed(rng, tour, moves, span):
 
 
 @given(n=st.integers(4, 80), seed=st.integers(0, 2**31), moves_a=st.integers(0, 6),
-       moves_b=st.integers(0, 6), span=st.integers(1, 30), unrelated=st.booleans())
+       moves_b=st.integers(0, 6), span=st.integers(1, 30), unrelated=st.booleans(),
+       max_tests=st.sampled_from([0, 1, 64]))
 @settings(max_examples=300, deadline=None)
-def test_crossover_matches_the_edge_set_reference(n, seed, moves_a, moves_b, span, unrelated):
+def test_crossover_matches_the_edge_set_reference(n, seed, moves_a, moves_b, span, unrelated,
+                                                  max_tests):
     rng = np.random.default_rng(seed)
     pts = rng.random((n, 2))
     root = rng.permutation(n).astype(np.int32)
     a = _changed(rng, root, moves_a, span)
     b = rng.permutation(n).astype(np.int32) if unrelated else _changed(rng, root, moves_b, span)
     out = np.empty(n, dtype=np.int32)
-    gain, m, taken = partition_crossover(pts, a, b, out)
-    ref_gain, ref_m, ref_taken, ref_child = partition_crossover_naive(pts, a, b)
+    gain, m, taken = partition_crossover(pts, a, b, out, max_tests)
+    ref_gain, ref_m, ref_taken, ref_child = partition_crossover_naive(pts, a, b, max_tests)
     assert is_permutation(out, n)
     assert (m, taken) == (ref_m, ref_taken)
     assert tour_edges(out) == ref_child
@@ -67,6 +69,34 @@ def test_improvements_in_separate_places_both_reach_the_child(n, seed):
     expected = l0 + min(0.0, la - l0) + min(0.0, lb - l0)
     assert naive_length(pts, child) == pytest.approx(expected, abs=1e-9)
     assert naive_length(pts, child) <= min(la, lb) + 1e-9
+
+
+@given(n=st.integers(40, 200), seed=st.integers(0, 2**31), max_tests=st.sampled_from([0, 64]))
+@settings(max_examples=100, deadline=None)
+def test_a_long_reversal_around_the_other_parents_changes_is_tried_on_the_child(n, seed,
+                                                                               max_tests):
+    # b reverses half the tour (a 2-opt move); a changes a few nodes in each half, so b's
+    # move is no run of consecutive nodes on either side and GPX alone cannot swap it in.
+    # The child with it is still one cycle: with tries it gains all three changes.
+    rng = np.random.default_rng(seed)
+    pts = rng.random((n, 2))
+    root = rng.permutation(n).astype(np.int32)
+    i = int(rng.integers(n))
+    h = n // 2
+    b = np.array(reverse_naive(root, (i + 1) % n, (i + h) % n), dtype=np.int32)
+    a1 = reverse_naive(root, (i + 5) % n, (i + 10) % n)
+    a = np.array(reverse_naive(a1, (i + h + 5) % n, (i + h + 10) % n), dtype=np.int32)
+    l0 = naive_length(pts, root)
+    d_b = naive_length(pts, b) - l0
+    d_a1 = naive_length(pts, a1) - l0
+    d_a2 = naive_length(pts, reverse_naive(root, (i + h + 5) % n, (i + h + 10) % n)) - l0
+    assume(d_b < -1e-9)
+    child, _ = crossover(pts, a, b, max_tests=max_tests)
+    # The three changes touch disjoint edges, so the child's length is the sum of the
+    # changes it keeps; each of a's is kept only where it is shorter than root's.
+    from_a = l0 + min(0.0, d_a1) + min(0.0, d_a2)
+    expected = from_a + d_b if max_tests else from_a
+    assert naive_length(pts, child) == pytest.approx(expected, abs=1e-9)
 
 
 def test_identical_and_reversed_tours_give_the_base_back():
