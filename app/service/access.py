@@ -325,9 +325,14 @@ class Access:
         token = bearer_token(authorization)
         wait = self.settings.redis_socket_timeout_s
         try:
-            p = aio.r.pipeline(transaction=False)
-            _key_lookup(p, token)
-            found = await within(wait, p.execute())
+            if token is None:
+                # Only whether any key exists: one command costs the asyncio client less
+                # than a pipeline of one (docs/decisions.md §29).
+                found = [await within(wait, aio.r.exists(API_KEY_NAMES))]
+            else:
+                p = aio.r.pipeline(transaction=False)
+                _key_lookup(p, token)
+                found = await within(wait, p.execute())
             caller = self._caller_of(found, token)
             if caller is None:
                 return None, None

@@ -33,6 +33,7 @@ Idempotency-Key record, so the claim and the admission are one atomic step.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import threading
 import time
@@ -42,6 +43,7 @@ from typing import Any, cast
 import redis
 import redis.asyncio as aioredis
 from redis.commands.core import AsyncScript
+from redis.typing import EncodableT, KeyT
 
 from app.core.config import Settings
 from app.service.access import Caller
@@ -54,6 +56,8 @@ from app.service.store import (
     queue_workers_alive,
     queued_keys,
     release_active,
+    release_active_async,
+    script_writes,
     within,
     workers_alive,
 )
@@ -69,6 +73,7 @@ from app.service.store import (
 # work, sum_n, sum_tl, key jobs, key queued count, key work, key sum_n, key sum_tl, record}.
 # The service's totals are kept (O(1), QUEUED_TOTALS_LUA); a key's are summed from its
 # own members, which its max_jobs bounds.
+_ADMITTED = "return out(1, 'ok')\n"
 _ADMIT = QUEUED_TOTALS_LUA + """
 if ARGV[13] ~= '' then
   local old = redis.call('GET', KEYS[6])
@@ -144,8 +149,22 @@ if owned then
   if queued then redis.call('HSET', KEYS[5], ARGV[2], size) end
 end
 if ARGV[13] ~= '' then redis.call('SET', KEYS[6], ARGV[13], 'EX', ARGV[14]) end
-return out(1, 'ok')
-"""
+""" + _ADMITTED
+
+# The admission and a new job's writes in one script (docs/decisions.md §29): _ADMIT, and
+# once admitted the commands of the job's transaction (app/service/store.py:
+# script_writes), each on a key of its own declared in KEYS[7..]. ARGV[15]: how many
+# commands; then for each: its name, the number of its arguments after the key, those.
+_ADMIT_WRITE = _ADMIT.removesuffix(_ADMITTED) + """
+local a = 16
+for c = 1, tonumber(ARGV[15]) do
+  local m = tonumber(ARGV[a + 1])
+  local cmd = {ARGV[a], KEYS[6 + c]}
+  for j = 1, m do cmd[j + 2] = ARGV[a + 1 + j] end
+  redis.call(unpack(cmd))
+  a = a + 2 + m
+end
+""" + _ADMITTED
 
 # How long the live-worker count used by Retry-After estimates is reused (a Redis call
 # per refused submit would add to a flood of refusals).
@@ -185,12 +204,13 @@ class Admission:
         self.r = r
         self.settings = settings
         self._admit = r.register_script(_ADMIT)
+        self._admit_write = r.register_script(_ADMIT_WRITE)
         self._workers: tuple[float, int] = (-math.inf, 0)
 
     def admit(self, job_id: str, n_sites: int, time_limit_s: float, *,
               force: bool = False, queued: bool = True, caller: Caller | None = None,
-              owner: str | None = None, idempotency: tuple[str, str] | None = None
-              ) -> str | None:
+              owner: str | None = None, idempotency: tuple[str, str] | None = None,
+              writes: redis.client.Pipeline | None = None) -> str | None:
         """Count ``job_id``, or raise (nothing written): QuotaExceededError (429) when its
         key (``caller``) holds ``max_jobs`` queued or running jobs or ``max_work`` of
         queued work, QueueFullError (503) when the service's queue is full. ``queued``:
@@ -198,31 +218,64 @@ class Admission:
         key only). ``force``: count it without the checks (a retried job, of ``owner``).
         ``idempotency``: (the record's Redis key, its value), written with the job's
         admission; when the record exists already nothing is done and its value is
-        returned (else None)."""
+        returned (else None).
+
+        ``writes``: the new job's transaction (a pipeline in MULTI, not executed). When its
+        commands allow it (:func:`~app.service.store.script_writes`) they run in the same
+        script once the job is admitted, one round trip for both, and ``writes`` is
+        emptied; else it is left for the caller to execute (docs/decisions.md §29). A
+        failure of that script releases the job (:meth:`release`) before the 503."""
         s = self.settings
         keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=force, queued=queued,
                                  caller=caller, owner=owner, idempotency=idempotency)
+        script, tail = self._admit, script_writes(writes) if writes is not None else None
+        call_keys: list[KeyT] = [*keys]
+        call_args: list[EncodableT] = [*args]
+        if tail is not None and writes is not None:
+            script = self._admit_write
+            call_keys += tail[0]
+            call_args += tail[1]
+            writes.reset()
         try:
-            res = self._admit(keys=keys, args=args)
+            res = script(keys=call_keys, args=call_args)
         except redis.RedisError as exc:
+            if tail is not None:
+                self.release(job_id, caller.name if caller is not None else owner,
+                             idempotency[0] if idempotency else None)
             raise store_error(exc, s.retry_after_s) from None
         return self._answer(res, n_sites, time_limit_s, caller)
 
-    async def admit_async(self, script: AsyncScript, job_id: str, n_sites: int,
+    async def admit_async(self, scripts: AsyncScripts, job_id: str, n_sites: int,
                           time_limit_s: float, *, caller: Caller | None = None,
-                          idempotency: tuple[str, str] | None = None) -> str | None:
-        """:meth:`admit` of a new async job on an event loop: the same script, called
-        through ``script`` (:data:`_ADMIT` registered on the loop's asyncio client), the
-        same answers (docs/decisions.md §26)."""
+                          idempotency: tuple[str, str] | None = None,
+                          writes: redis.client.Pipeline | None = None) -> str | None:
+        """:meth:`admit` of a new async job on an event loop: the same scripts, called
+        through ``scripts`` (registered on the loop's asyncio client), the same answers
+        (docs/decisions.md §26), and ``writes`` sent with the admission as :meth:`admit`
+        sends them (§29)."""
         s = self.settings
         keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=False, queued=True,
                                  caller=caller, owner=None, idempotency=idempotency)
+        script, tail = scripts.admit, script_writes(writes) if writes is not None else None
+        call_keys: list[KeyT] = [*keys]
+        call_args: list[EncodableT] = [*args]
+        if tail is not None and writes is not None:
+            script = scripts.admit_write
+            call_keys += tail[0]
+            call_args += tail[1]
+            writes.reset()
+        ar = cast(aioredis.Redis, script.registered_client)
         try:
-            res = await within(s.redis_socket_timeout_s, script(keys=keys, args=args))
+            res = await within(s.redis_socket_timeout_s,
+                               script(keys=call_keys, args=call_args))
             if int(res[0]) == 0:
                 # A refusal's Retry-After counts the live workers: fresh, without blocking.
-                await self.live_workers_async(cast(aioredis.Redis, script.registered_client))
+                await self.live_workers_async(ar)
         except redis.RedisError as exc:
+            if tail is not None:
+                await release_async(ar, job_id, caller.name if caller is not None else None,
+                                    idempotency[0] if idempotency else None,
+                                    s.redis_socket_timeout_s)
             raise store_error(exc, s.retry_after_s) from None
         return self._answer(res, n_sites, time_limit_s, caller)
 
@@ -342,6 +395,31 @@ class Admission:
         if workers == 0 or count == 0 or sum_n <= 0:
             return s.retry_after_max_s
         return min(s.retry_after_max_s, max(1.0, excess / (workers * (sum_n / count))))
+
+
+@dataclasses.dataclass(frozen=True)
+class AsyncScripts:
+    """The admission scripts registered on one asyncio client: :data:`_ADMIT`, and
+    :data:`_ADMIT_WRITE` (admission and a new job's writes, docs/decisions.md §29)."""
+
+    admit: AsyncScript
+    admit_write: AsyncScript
+
+    @classmethod
+    def on(cls, ar: aioredis.Redis) -> AsyncScripts:
+        return cls(admit=ar.register_script(_ADMIT),
+                   admit_write=ar.register_script(_ADMIT_WRITE))
+
+
+async def release_async(ar: aioredis.Redis, job_id: str, owner: str | None,
+                        idempotency_key: str | None, timeout_s: float) -> None:
+    """:meth:`Admission.release` through the asyncio client ``ar``."""
+    with contextlib.suppress(redis.RedisError):
+        p = ar.pipeline()
+        await release_active_async(p, job_id, owner)
+        if idempotency_key:
+            p.delete(idempotency_key)
+        await within(timeout_s, p.execute())
 
 
 class SyncSlots:

@@ -25,14 +25,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import redis
 import redis.asyncio as aioredis
-from redis.commands.core import AsyncScript
 from redis.typing import EncodableT, FieldT
 from rq import Queue
 
 from app.core.config import Settings
 from app.service import codec
 from app.service.access import Access, AsyncAccess, Caller, RateStatus
-from app.service.admission import _ADMIT, Admission, SyncSlots
+from app.service.admission import Admission, AsyncScripts, SyncSlots, release_async
 from app.service.body import parse_plan
 from app.service.errors import (
     BestTourNotReadyError,
@@ -85,7 +84,6 @@ from app.service.store import (
     jobs_key,
     mark_waiting,
     queue_workers_alive,
-    release_active,
     sites_key,
     within,
 )
@@ -121,17 +119,22 @@ def run_allowance(params: dict[str, Any]) -> float:
 
 def enqueue(r: redis.Redis, settings: Settings, job_id: str, queue_name: str,
             params: dict[str, Any], *, rq_id: str | None = None, at_front: bool = False,
-            pipeline: redis.client.Pipeline | None = None) -> None:
+            pipeline: redis.client.Pipeline | None = None, queue: Queue | None = None
+            ) -> None:
     """Queue ``workers.jobs.plan(job_id)`` on ``queue_name`` as RQ job ``rq_id`` (default:
     the first attempt's), inside ``pipeline`` when given: the caller's transaction then
-    writes the job and its queue entry together.
+    writes the job and its queue entry together. ``queue``: the RQ queue of that name on
+    ``r``, when the caller keeps one (a submit: RQ's queue object costs a serializer check
+    to make).
 
     RQ kills the run after :func:`run_allowance` plus ``job_timeout_margin_s``
     and drops it if it waited ``pending_ttl_s`` in the queue (the job's keys
     expire then too). A retry goes to the front (``at_front``): its job has waited already.
     """
     timeout = math.ceil(run_allowance(params) + settings.job_timeout_margin_s)
-    Queue(queue_name, connection=r).enqueue_call(
+    if queue is None or queue.name != queue_name:
+        queue = Queue(queue_name, connection=r)
+    queue.enqueue_call(
         PLAN_FUNC, args=(job_id,), job_id=rq_id or rq_job_id(job_id, 0), timeout=timeout,
         result_ttl=0, failure_ttl=settings.result_ttl_s, ttl=settings.pending_ttl_s,
         at_front=at_front, pipeline=pipeline)
@@ -206,12 +209,12 @@ class PlannerService:
 
     def aio(self) -> AioClients:
         """The asyncio clients of the running event loop (made on first use): its Redis
-        client, the admission script registered on it, its rate limiter."""
+        client, the admission scripts registered on it, its rate limiter."""
         loop = asyncio.get_running_loop()
         found = self._aio.get(loop)
         if found is None:
             ar = connect_async(self.settings)
-            found = self._aio[loop] = AioClients(r=ar, admit=ar.register_script(_ADMIT),
+            found = self._aio[loop] = AioClients(r=ar, scripts=AsyncScripts.on(ar),
                                                  access=AsyncAccess.on(ar))
         return found
 
@@ -342,19 +345,21 @@ class PlannerService:
             params, idem_rec = self._prepare(req, caller, idempotency_key)
             job_id = uuid.uuid4().hex
             idem = (idem_rec[0], f"{idem_rec[1]} {job_id}") if idem_rec else None
+            # The writes are queued first and sent with the admission, in one script
+            # (docs/decisions.md §29). (RQ asks the sync client for the server's version
+            # once a process.)
+            p, created_at = self._writes_of(req, job_id, params, sync=False, owner=owner)
             found = await self.admission.admit_async(
-                aio.admit, job_id, len(req.sites), float(params["time_limit_s"]),
-                caller=caller, idempotency=idem)
-            if found is None:
+                aio.scripts, job_id, len(req.sites), float(params["time_limit_s"]),
+                caller=caller, idempotency=idem, writes=p)
+            if found is None and p.command_stack:
+                # Not sendable in the script (store.script_writes): its own transaction.
                 try:
-                    # (RQ asks the sync client for the server's version once a process.)
-                    p, created_at = self._job_writes(req, job_id, params, sync=False,
-                                                     owner=owner)
                     await within(self.settings.redis_socket_timeout_s,
                                  execute_async(aio.r, p))
                 except redis.RedisError as exc:
-                    await _release_async(aio.r, job_id, owner, idem[0] if idem else None,
-                                         self.settings.redis_socket_timeout_s)
+                    await release_async(aio.r, job_id, owner, idem[0] if idem else None,
+                                        self.settings.redis_socket_timeout_s)
                     raise self._store_error(exc) from None
         if found is None:
             return Submitted(_queued_view(job_id, req, created_at), replayed=False)
@@ -400,21 +405,34 @@ class PlannerService:
         job_id = uuid.uuid4().hex
         owner = caller.name if caller else None
         idem = (idempotency[0], f"{idempotency[1]} {job_id}") if idempotency else None
+        p, now = self._writes_of(req, job_id, params, sync=sync, owner=owner)
         if not sync or caller is not None:
             # The queue cap and the key's quotas (app/service/admission.py): 503 or 429
-            # with Retry-After; a synchronous job counts for its key only.
+            # with Retry-After; a synchronous job counts for its key only. The writes go
+            # in the admission's script when they can (docs/decisions.md §29).
             found = self.admission.admit(job_id, len(req.sites), float(params["time_limit_s"]),
-                                         queued=not sync, caller=caller, idempotency=idem)
+                                         queued=not sync, caller=caller, idempotency=idem,
+                                         writes=p)
             if found is not None:
                 return job_id, found, 0.0
+        if not p.command_stack:
+            return job_id, None, now
         try:
-            p, now = self._job_writes(req, job_id, params, sync=sync, owner=owner)
             p.execute()
         except redis.RedisError as exc:
             if not sync or caller is not None:
                 self.admission.release(job_id, owner, idem[0] if idem else None)
             raise self._store_error(exc) from None
         return job_id, None, now
+
+    def _writes_of(self, req: PlanRequest, job_id: str, params: dict[str, Any], *,
+                   sync: bool, owner: str | None) -> tuple[redis.client.Pipeline, float]:
+        """:meth:`_job_writes`, a 503 when Redis fails meanwhile (RQ asks the server's
+        version once a process): nothing was admitted or written yet."""
+        try:
+            return self._job_writes(req, job_id, params, sync=sync, owner=owner)
+        except redis.RedisError as exc:
+            raise self._store_error(exc) from None
 
     def _job_writes(self, req: PlanRequest, job_id: str, params: dict[str, Any], *,
                     sync: bool, owner: str | None) -> tuple[redis.client.Pipeline, float]:
@@ -453,7 +471,7 @@ class PlannerService:
         mark_waiting(p, job_id, now)
         # In the same MULTI: a submit that fails leaves no job without its queue entry
         # (found by the soak: Redis stopping between the two left one queued forever).
-        enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p)
+        enqueue(self.r, self.settings, job_id, queue.name, params, pipeline=p, queue=queue)
         return p, now
 
     def max_job_age_s(self) -> float:
@@ -634,7 +652,7 @@ class AioClients:
     """The asyncio side of a :class:`PlannerService` on one event loop."""
 
     r: aioredis.Redis
-    admit: AsyncScript  # the admission script (app/service/admission.py) on ``r``
+    scripts: AsyncScripts  # the admission scripts (app/service/admission.py) on ``r``
     access: AsyncAccess
 
 
@@ -665,17 +683,6 @@ def _in_progress() -> IdempotencyInProgressError:
     return IdempotencyInProgressError(
         "the first request with this Idempotency-Key is still being submitted; "
         "retry in a second to get its job")
-
-
-async def _release_async(ar: aioredis.Redis, job_id: str, owner: str | None,
-                         idempotency_key: str | None, timeout_s: float) -> None:
-    """:meth:`Admission.release` through the asyncio client."""
-    with contextlib.suppress(redis.RedisError):
-        p = ar.pipeline()
-        release_active(p, job_id, owner)
-        if idempotency_key:
-            p.delete(idempotency_key)
-        await within(timeout_s, p.execute())
 
 
 # How the service names the idempotency key in errors (REST header, gRPC field).

@@ -12,6 +12,8 @@ module enforces them for every client, REST and gRPC alike:
 
 from __future__ import annotations
 
+import functools
+from types import MappingProxyType
 from typing import Any
 
 from dttgf_core.errors import InvalidInputError
@@ -23,14 +25,24 @@ def host_only_params(cls: type | None) -> frozenset[str]:
     """The fields of ``cls`` that only the host chooses (hidden from the catalog too)."""
     if cls is None:
         return frozenset()
-    return frozenset(k for k, v in client_limits(cls).items() if v.host_only)
+    return _limits(cls)[0]
 
 
 def client_maxima(cls: type | None) -> dict[str, int | float]:
     """name -> the largest value a client may send, for the fields of ``cls`` with one."""
     if cls is None:
         return {}
-    return {k: v.maximum for k, v in client_limits(cls).items() if v.maximum is not None}
+    return dict(_limits(cls)[1])
+
+
+@functools.cache
+def _limits(cls: type) -> tuple[frozenset[str], MappingProxyType[str, int | float]]:
+    # Once per params class: a class's fields and their metadata do not change, and every
+    # submit checks its solver's and decoder's (docs/decisions.md §29).
+    limits = client_limits(cls)
+    return (frozenset(k for k, v in limits.items() if v.host_only),
+            MappingProxyType({k: v.maximum for k, v in limits.items()
+                              if v.maximum is not None}))
 
 
 def check_client_params(field: str, registry: Registry[Any], name: str,
@@ -43,11 +55,11 @@ def check_client_params(field: str, registry: Registry[Any], name: str,
         return
     values = params or {}
     where = f"{field}_params"
-    for key in sorted(set(values) & host_only_params(cls)):
+    hidden, maxima = _limits(cls)
+    for key in sorted(set(values) & hidden):
         raise InvalidInputError(f"{where}.{key}",
                                 "chosen by the server's settings, not by clients")
     build_params(cls, where, values)
-    maxima = client_maxima(cls)
     for key in sorted(values):
         value = values[key]
         top = maxima.get(key)

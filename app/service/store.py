@@ -45,7 +45,7 @@ import redis
 import redis.asyncio as aioredis
 from redis.asyncio.sentinel import Sentinel as AsyncSentinel
 from redis.sentinel import Sentinel
-from redis.typing import EncodableT, FieldT
+from redis.typing import EncodableT, FieldT, KeyT
 
 from app.core.config import Settings
 from app.service.errors import (
@@ -342,6 +342,34 @@ async def execute_async(ar: aioredis.Redis, p: redis.client.Pipeline) -> list[An
     return replies
 
 
+# Commands whose only key is their first argument: a job's transaction made of these
+# alone can be run inside the admission script, its keys declared (script_writes).
+_FIRST_KEY_ONLY = frozenset({"SET", "HSET", "EXPIRE", "ZADD", "ZREMRANGEBYSCORE", "SADD",
+                             "RPUSH", "LPUSH"})
+
+
+def script_writes(p: redis.client.Pipeline) -> tuple[list[KeyT], list[EncodableT]] | None:
+    """The commands queued in ``p`` (a sync pipeline, never executed) as the KEYS and the
+    ARGV tail that the admission script runs once it admits the job
+    (:data:`app.service.admission._ADMIT_WRITE`): their keys, one a command, in order;
+    then the number of commands and, for each, its name, the number of its arguments after
+    the key, and those, as the client would send them. None when a command is not one of
+    :data:`_FIRST_KEY_ONLY` (or ``p`` holds a script): a script may touch only the keys
+    it is given, so such a transaction is sent as it is (:func:`execute_async`, or
+    ``p.execute()``). docs/decisions.md §29."""
+    if p.scripts:
+        return None
+    keys: list[KeyT] = []
+    args: list[EncodableT] = [len(p.command_stack)]
+    for cmd, _options in p.command_stack:
+        name = str(cmd[0]).upper()
+        if name not in _FIRST_KEY_ONLY or len(cmd) < 2:
+            return None
+        keys.append(cmd[1])
+        args += [name, len(cmd) - 2, *cmd[2:]]
+    return keys, args
+
+
 def as_bytes(value: bytes | str) -> bytes:
     """A Redis reply as bytes. Our clients never set ``decode_responses`` (RQ needs
     bytes), so replies are bytes; redis-py types them as ``bytes | str``."""
@@ -485,23 +513,37 @@ return evicted
 """
 
 
-def release_queued(p: redis.client.Pipeline | aioredis.client.Pipeline, job_id: str,
-                   owner: str | None) -> None:
+def release_queued(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
     """Take ``job_id`` out of the queued jobs (in pipeline ``p``): the admission control's,
     with their totals, its key's (``owner``) and the reapers' (:data:`WAITING`), when it
     starts, ends, or is cancelled. Idempotent."""
-    # (A pipeline is a client of its own kind, sync or asyncio; mypy sees the union.)
-    p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id],
-                                          client=p)  # type: ignore[arg-type]
+    p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id], client=p)
+    _release_rest(p, job_id, owner)
+
+
+def _release_rest(p: redis.client.Pipeline | aioredis.client.Pipeline, job_id: str,
+                  owner: str | None) -> None:
     if owner is not None:
         p.hdel(owner_keys(owner)[1], job_id)
     p.zrem(WAITING, job_id)
 
 
-def release_active(p: redis.client.Pipeline | aioredis.client.Pipeline, job_id: str,
-                   owner: str | None) -> None:
+def release_active(p: redis.client.Pipeline, job_id: str, owner: str | None) -> None:
     """Take ``job_id`` out of its key's queued or running jobs (when it ends)."""
     release_queued(p, job_id, owner)
+    if owner is not None:
+        p.zrem(owner_keys(owner)[0], job_id)
+
+
+async def release_active_async(p: aioredis.client.Pipeline, job_id: str,
+                               owner: str | None) -> None:
+    """:func:`release_active` into a pipeline of the asyncio client. Its script call must
+    be awaited to be queued at all (redis.asyncio's ``AsyncScript``): the release of a
+    failed event-loop submit left the service's totals counting the job before
+    (docs/decisions.md §29)."""
+    await p.register_script(RELEASE_QUEUED_LUA)(keys=list(queued_keys()), args=[job_id],
+                                                client=p)
+    _release_rest(p, job_id, owner)
     if owner is not None:
         p.zrem(owner_keys(owner)[0], job_id)
 

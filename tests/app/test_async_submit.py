@@ -24,9 +24,14 @@ from app.api.main import create_app
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import build_server
+from app.service import admission
 from app.service.access import Caller, KeyLimits, KeyRegistry
 from app.service.body import count_sites, fits_uncounted
-from app.service.errors import IdempotencyInProgressError, QuotaExceededError
+from app.service.errors import (
+    IdempotencyInProgressError,
+    QuotaExceededError,
+    ServiceUnavailableError,
+)
 from app.service.jobs import PlannerService, Submitted
 from app.service.schemas import PlanRequest
 from app.service.store import (
@@ -38,6 +43,8 @@ from app.service.store import (
     execute_async,
     job_key,
     jobs_key,
+    owner_keys,
+    script_writes,
     sites_key,
 )
 from dttgf_core.errors import TooLargeError
@@ -150,6 +157,93 @@ def test_an_idempotency_key_replays_across_the_two_paths(parked: PlannerService)
         assert len(ids) == 1, out
         assert all(not isinstance(x, BaseException) or isinstance(x, IdempotencyInProgressError)
                    for x in out), out
+
+
+def test_a_jobs_writes_go_in_the_admission_script(parked: PlannerService) -> None:
+    # docs/decisions.md §29: every command of a new job's transaction (ours and RQ's) has
+    # its key first, so the transaction runs inside the admission script, keys declared.
+    # An RQ that wrote otherwise would fall back to the separate MULTI (slower, as right).
+    req = PlanRequest.model_validate(plan(15))
+    params = parked.validate(req)
+    for owner in (None, "someone"):
+        p, _ = parked._job_writes(req, "0" * 32, params, sync=False, owner=owner)
+        tail = script_writes(p)
+        assert tail is not None
+        keys, args = tail
+        assert len(keys) == len(p.command_stack) == args[0]
+        assert len(keys) > 5
+        p.reset()
+
+
+def test_script_writes_refuses_commands_of_other_keys(redis_client: redis.Redis) -> None:
+    p = redis_client.pipeline()
+    p.multi()
+    p.set("dttgf-test:a", b"1")
+    p.hset("dttgf-test:h", mapping={"f": "v"})
+    assert script_writes(p) == (["dttgf-test:a", "dttgf-test:h"],
+                                [2, "SET", 1, b"1", "HSET", 2, "f", "v"])
+    p.rename("dttgf-test:a", "dttgf-test:b")  # a second key: not the script's to touch
+    assert script_writes(p) is None
+    q = redis_client.pipeline()
+    q.multi()
+    q.register_script("return 1")(keys=["dttgf-test:a"], client=q)
+    assert script_writes(q) is None
+
+
+def test_the_scripted_writes_are_the_transactions_writes(
+        parked: PlannerService, redis_client: redis.Redis,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # One job through the admission script, one through the separate transaction (what a
+    # transaction the script cannot run takes): the same keys, fields and queue entries.
+    r = redis_client
+    who = Caller(name=unique("sw"), rate=parse("100/second"), max_jobs=3, max_sites=1000,
+                 max_work=1e9)
+    req = PlanRequest.model_validate(plan(25))
+    scripted = [parked.submit_job(req, caller=who).view,
+                asyncio.run(parked.submit_job_async(req, caller=who)).view]
+    monkeypatch.setattr(admission, "script_writes", lambda p: None)
+    apart = asyncio.run(parked.submit_job_async(req, caller=who)).view
+    for job in scripted:
+        assert _job_fields(r, job.job_id) == _job_fields(r, apart.job_id) != {}
+        assert _rq_fields(r, job.job_id) == _rq_fields(r, apart.job_id) != {}
+        assert r.get(sites_key(job.job_id)) == r.get(sites_key(apart.job_id))
+        assert r.zscore(jobs_key(who.name), job.job_id) is not None
+    monkeypatch.undo()
+    # Refused by the key's max_jobs: nothing of the job is written.
+    queue = Queue(PARKED["queue_name"], connection=r)
+    before, jobs = queue.count, r.zcard(jobs_key(who.name))
+    with pytest.raises(QuotaExceededError):
+        asyncio.run(parked.submit_job_async(req, caller=who))
+    with pytest.raises(QuotaExceededError):
+        parked.submit_job(req, caller=who)
+    assert queue.count == before and r.zcard(jobs_key(who.name)) == jobs
+
+
+def test_a_failed_scripted_submit_releases_its_admission(redis_client: redis.Redis) -> None:
+    # The queue's key of the wrong type: RPUSH fails inside the script, after the
+    # admission. The submit is a 503 and leaves no count and no idempotency record.
+    r = redis_client
+    names = {"queue_name": unique("dttgf-test-bad"), "sync_queue_name": unique("dttgf-test-s")}
+    svc = PlannerService(r, make_settings(**names))
+    who = Caller(name=unique("bad"), rate=parse("100/second"), max_jobs=5, max_sites=1000,
+                 max_work=1e9)
+    req = PlanRequest.model_validate(plan(10))
+    bad = f"rq:queue:{names['queue_name']}"
+    r.set(bad, b"not a list", ex=60)
+    try:
+        count = int(r.hget(QUEUED_TOTALS, "count") or 0)
+        with pytest.raises(ServiceUnavailableError):
+            svc.submit_job(req, caller=who, idempotency_key="k")
+        with pytest.raises(ServiceUnavailableError):
+            asyncio.run(svc.submit_job_async(req, caller=who, idempotency_key="k"))
+        assert int(r.hget(QUEUED_TOTALS, "count") or 0) == count
+        assert r.zcard(owner_keys(who.name)[0]) == 0
+        r.delete(bad)
+        done = asyncio.run(svc.submit_job_async(req, caller=who, idempotency_key="k"))
+        assert not done.replayed and r.exists(job_key(done.view.job_id))
+    finally:
+        r.delete(bad)
+        Queue(names["queue_name"], connection=r).empty()
 
 
 def test_small_and_large_bodies_answer_alike(redis_client: redis.Redis) -> None:

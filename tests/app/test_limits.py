@@ -581,3 +581,17 @@ def test_finished_results_never_fill_redis_so_submits_keep_being_stored(
     finally:
         proc.terminate()
         proc.wait()
+
+
+def test_the_cached_client_limits_are_not_shared_out() -> None:
+    # Read once a params class (docs/decisions.md §29): a caller changing its copy of the
+    # maxima changes neither the next caller's nor what submits are checked against.
+    from dttgf_core.decoders import DECODERS
+
+    cls = next(c for c in map(DECODERS.params_class, DECODERS.names())
+               if c is not None and client_maxima(c))
+    first = client_maxima(cls)
+    key = next(iter(first))
+    first[key] = -1
+    assert client_maxima(cls)[key] != -1
+    assert isinstance(host_only_params(cls), frozenset)
