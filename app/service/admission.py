@@ -197,6 +197,18 @@ def _admit_call(s: Settings, job_id: str, n_sites: int, time_limit_s: float, *,
     return keys, args
 
 
+def _with_writes(keys: list[str], args: list[str], writes: redis.client.Pipeline | None
+                 ) -> tuple[list[KeyT], list[EncodableT], bool]:
+    """The KEYS and ARGV of an admission call with the commands of ``writes`` appended for
+    :data:`_ADMIT_WRITE`, and whether they were (``writes`` is then emptied: the script
+    sends them); else :data:`_ADMIT`'s own."""
+    tail = script_writes(writes) if writes is not None else None
+    if tail is None or writes is None:
+        return list(keys), list(args), False
+    writes.reset()
+    return [*keys, *tail[0]], [*args, *tail[1]], True
+
+
 class Admission:
     """The queue cap of one service process (see the module doc)."""
 
@@ -228,18 +240,12 @@ class Admission:
         s = self.settings
         keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=force, queued=queued,
                                  caller=caller, owner=owner, idempotency=idempotency)
-        script, tail = self._admit, script_writes(writes) if writes is not None else None
-        call_keys: list[KeyT] = [*keys]
-        call_args: list[EncodableT] = [*args]
-        if tail is not None and writes is not None:
-            script = self._admit_write
-            call_keys += tail[0]
-            call_args += tail[1]
-            writes.reset()
+        call_keys, call_args, sent = _with_writes(keys, args, writes)
+        script = self._admit_write if sent else self._admit
         try:
             res = script(keys=call_keys, args=call_args)
         except redis.RedisError as exc:
-            if tail is not None:
+            if sent:
                 self.release(job_id, caller.name if caller is not None else owner,
                              idempotency[0] if idempotency else None)
             raise store_error(exc, s.retry_after_s) from None
@@ -256,14 +262,8 @@ class Admission:
         s = self.settings
         keys, args = _admit_call(s, job_id, n_sites, time_limit_s, force=False, queued=True,
                                  caller=caller, owner=None, idempotency=idempotency)
-        script, tail = scripts.admit, script_writes(writes) if writes is not None else None
-        call_keys: list[KeyT] = [*keys]
-        call_args: list[EncodableT] = [*args]
-        if tail is not None and writes is not None:
-            script = scripts.admit_write
-            call_keys += tail[0]
-            call_args += tail[1]
-            writes.reset()
+        call_keys, call_args, sent = _with_writes(keys, args, writes)
+        script = scripts.admit_write if sent else scripts.admit
         ar = cast(aioredis.Redis, script.registered_client)
         try:
             res = await within(s.redis_socket_timeout_s,
@@ -272,7 +272,7 @@ class Admission:
                 # A refusal's Retry-After counts the live workers: fresh, without blocking.
                 await self.live_workers_async(ar)
         except redis.RedisError as exc:
-            if tail is not None:
+            if sent:
                 await release_async(ar, job_id, caller.name if caller is not None else None,
                                     idempotency[0] if idempotency else None,
                                     s.redis_socket_timeout_s)

@@ -336,8 +336,9 @@ class PlannerService:
     async def submit_job_async(self, req: PlanRequest, *, caller: Caller | None = None,
                                idempotency_key: str | None = None) -> Submitted:
         """:meth:`submit_job` on the event loop, for REST: the same validation, admission
-        script and transaction (queued by :meth:`_job_writes`, sent by the loop's asyncio
-        client), the same answers and errors; no thread is woken (docs/decisions.md §26).
+        script and writes (queued by :meth:`_job_writes`, sent with the admission by the
+        loop's asyncio client, §29), the same answers and errors; no thread is woken
+        (docs/decisions.md §26).
         Validation runs on the loop, so callers pass small requests only."""
         owner = caller.name if caller else None
         aio = self.aio()
@@ -439,8 +440,10 @@ class PlannerService:
         """A pipeline of the sync client, in MULTI and not executed, holding every write of
         a new admitted job (its sites, its hash, the jobs indexes, the reapers' mark, its
         RQ job and queue entry), and its created_at. One transaction: a submit that fails
-        leaves no job without its queue entry. :meth:`_submit` executes it; the event
-        loop's submit sends it through its asyncio client (:func:`execute_async`)."""
+        leaves no job without its queue entry. Both submits hand it to the admission,
+        which runs its commands in the admission script once the job is admitted
+        (docs/decisions.md §29); one the script cannot run is executed after it
+        (:meth:`_submit`; the event loop's submit: :func:`execute_async`)."""
         coords = stored_coords(req)
         extras = site_arrays([s.alt_m for s in req.sites], [s.hold_s for s in req.sites])
         ids = req.site_ids()
