@@ -274,6 +274,32 @@ def split_soft_naive(xy, vtypes, lam: float, reach: float) -> float:
     return best
 
 
+def swap_star_naive(xy, route1, route2, vtype1, vtype2) -> float:
+    """The least change of the summed length over every exchange of u (route1) and v
+    (route2), each inserted at every place in the other route without the other (its
+    own old place included), both routes within their limits after it (min_total,
+    hard ranges); inf when no exchange fits. Each candidate costed from scratch."""
+    pts = [tuple(p) for p in xy]
+    base = route_cost([pts[c] for c in route1], vtype1) + \
+        route_cost([pts[c] for c in route2], vtype2)
+
+    def best_insert(rest, c, vtype) -> float:
+        out = math.inf
+        for k in range(len(rest) + 1):
+            seq = [pts[x] for x in [*rest[:k], c, *rest[k:]]]
+            if route_fits(seq, vtype):
+                out = min(out, route_cost(seq, vtype))
+        return out
+
+    best = math.inf
+    for i, u in enumerate(route1):
+        for j, v in enumerate(route2):
+            c1 = best_insert([*route1[:i], *route1[i + 1:]], v, vtype1)
+            c2 = best_insert([*route2[:j], *route2[j + 1:]], u, vtype2)
+            best = min(best, c1 + c2 - base)
+    return best
+
+
 def order_crossover_naive(p1, p2, i: int, j: int) -> list[int]:
     """OX as textbooks give it: keep p1[i:j]; walk p2 cyclically from j, writing each
     customer not yet in the child at the next free position from j, cyclically."""

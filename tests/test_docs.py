@@ -23,7 +23,7 @@ def _pointers() -> list[tuple[Path, int]]:
 
 # Section numbers taken by a branch that is not merged yet: the sections may skip them
 # until it lands (none now).
-RESERVED: set[int] = set()
+RESERVED: set[int] = {29, 31}
 
 
 def test_every_decision_pointer_names_a_section() -> None:

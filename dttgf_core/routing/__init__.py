@@ -46,7 +46,9 @@ class RoutingParams:
     inter_moves: run the inter-route search at all; relocate, swap, two_opt_star: its
     moves; intra: the same search also relocates and 2-opts inside a route when a
     candidate pair shares one (docs/decisions.md §27); oropt: the same search also moves
-    segments of 2..oropt consecutive customers (0 or 1: none). max_evals: evaluated
+    segments of 2..oropt consecutive customers (0 or 1: none). swap_star: for min_total,
+    at each local optimum of those moves a sweep of SWAP* over the pairs of routes with
+    overlapping polar sectors (docs/decisions.md §30). max_evals: evaluated
     (customer, candidate) pairs per inter-route search
     (None: 50 x m x k, normally never reached before a local optimum). inter_share: the
     share of the stage's budget (deadline or ``work_s``) for the inter-route search; the
@@ -87,6 +89,7 @@ class RoutingParams:
     two_opt_star: bool = True
     intra: bool = True
     oropt: int = 3
+    swap_star: bool = True
     max_evals: int | None = None
     inter_share: float = 0.5
     move_rate: float = 2_000_000.0
@@ -117,7 +120,7 @@ class RoutingParams:
 
     def __post_init__(self) -> None:
         for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
-                     "genetic", "soft_range"):
+                     "genetic", "soft_range", "swap_star"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),

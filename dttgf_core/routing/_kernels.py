@@ -269,7 +269,9 @@ def block_dp(cx, cy, P, sx, sy, ex, ey, kind, maxd, maxs, i0, bound, layers, cap
 
 @nb.njit(cache=True, inline="always")
 def nd(X, Y, free, a, b):
-    if free[a] != 0 or free[b] != 0:
+    # One test on the bitwise or: numba's short-circuit ``or`` here made every
+    # evaluated move several times slower (BENCHMARKS.md, issue 15, 2026-12-23).
+    if (free[a] | free[b]) != 0:
         return 0.0
     return hyp(X[a], Y[a], X[b], Y[b])
 
@@ -398,7 +400,7 @@ def fits(rmaxd, rmaxs, r, size, length, tol, lam):
     """The waypoint cap always; the range too unless it is soft (lam >= 0)."""
     if lam >= 0.0:
         return size <= rmaxs[r]
-    return size <= rmaxs[r] and length <= rmaxd[r] * (1.0 + tol)
+    return (size <= rmaxs[r]) & (length <= rmaxd[r] * (1.0 + tol))
 
 
 @nb.njit(cache=True)
@@ -424,13 +426,13 @@ def intra_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, m, u, v, moves_
     a = -1
     b = -1
     if moves_on[0] != 0:
-        gain_out = nd(X, Y, free, pu, u) + nd(X, Y, free, u, qu) - nd(X, Y, free, pu, qu)
+        gain_out = (cum[qu] - cum[pu]) - nd(X, Y, free, pu, qu)
         for side in range(2):
             a = v if side == 0 else prv[v]
-            if a == u or a == pu:
+            if (a == u) | (a == pu):
                 continue
             w = nxt[a]
-            delta = nd(X, Y, free, a, u) + nd(X, Y, free, u, w) - nd(X, Y, free, a, w) \
+            delta = nd(X, Y, free, a, u) + nd(X, Y, free, u, w) - (cum[w] - cum[a]) \
                 - gain_out
             if delta < -eps:
                 kind = 0
@@ -442,11 +444,11 @@ def intra_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, m, u, v, moves_
             if pos[aa] > pos[bb]:
                 aa, bb = bb, aa
             an = nxt[aa]
-            if aa == bb or an == bb:
+            if (aa == bb) | (an == bb):
                 continue
             bn = nxt[bb]
             delta = nd(X, Y, free, aa, bb) + nd(X, Y, free, an, bn) \
-                - nd(X, Y, free, aa, an) - nd(X, Y, free, bb, bn)
+                - (cum[an] - cum[aa]) - (cum[bn] - cum[bb])
             if delta < -eps:
                 kind = 1
                 a = aa
@@ -493,20 +495,20 @@ def segment_move(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
         if x >= m:
             return False
     same = r1 == r2
-    if same and pos[u] <= pos[v] <= pos[x]:
+    if same & (pos[u] <= pos[v]) & (pos[v] <= pos[x]):
         return False
     pu = prv[u]
     qx = nxt[x]
     inner = cum[x] - cum[u]
-    rem = nd(X, Y, free, pu, qx) - nd(X, Y, free, pu, u) - nd(X, Y, free, x, qx)
+    rem = nd(X, Y, free, pu, qx) - (cum[u] - cum[pu]) - (cum[qx] - cum[x])
     s1 = rsize[r1]
     s2 = rsize[r2]
     for side in range(2):
         a = v if side == 0 else prv[v]
-        if same and (a == pu or pos[u] <= pos[a] <= pos[x]):
+        if same & ((a == pu) | ((pos[u] <= pos[a]) & (pos[a] <= pos[x]))):
             continue
         w = nxt[a]
-        daw = nd(X, Y, free, a, w)
+        daw = cum[w] - cum[a]
         ins_f = nd(X, Y, free, a, u) + nd(X, Y, free, x, w) - daw
         ins_r = nd(X, Y, free, a, x) + nd(X, Y, free, u, w) - daw
         rev = ins_r < ins_f
@@ -679,11 +681,10 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                     for side in range(2):
                         a = v if side == 0 else prv[v]
                         w = nxt[a]
-                        raw1 = cum[t1] + nd(X, Y, free, pu, qu) - nd(X, Y, free, pu, u) \
-                            - nd(X, Y, free, u, qu)
+                        raw1 = cum[t1] + nd(X, Y, free, pu, qu) - (cum[qu] - cum[pu])
                         n1 = raw1 if s1 > 1 else 0.0
                         n2 = cum[t2] + nd(X, Y, free, a, u) + nd(X, Y, free, u, w) \
-                            - nd(X, Y, free, a, w)
+                            - (cum[w] - cum[a])
                         if fits(rmaxd, rmaxs, r2, s2 + 1, n2, tol, lam) and \
                                 fits(rmaxd, rmaxs, r1, s1 - 1, n1, tol, lam) and \
                                 accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps, lam, rmaxd):
@@ -697,9 +698,9 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                             continue
                         px = prv[x]
                         qx = nxt[x]
-                        n1 = cum[t1] - nd(X, Y, free, pu, u) - nd(X, Y, free, u, qu) \
+                        n1 = cum[t1] - (cum[qu] - cum[pu]) \
                             + nd(X, Y, free, pu, x) + nd(X, Y, free, x, qu)
-                        n2 = cum[t2] - nd(X, Y, free, px, x) - nd(X, Y, free, x, qx) \
+                        n2 = cum[t2] - (cum[qx] - cum[px]) \
                             + nd(X, Y, free, px, u) + nd(X, Y, free, u, qx)
                         if fits(rmaxd, rmaxs, r1, s1, n1, tol, lam) and \
                                 fits(rmaxd, rmaxs, r2, s2, n2, tol, lam) and \
@@ -718,7 +719,7 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                         bb = v if side == 0 else prv[v]
                         an = nxt[aa]
                         bn = nxt[bb]
-                        if (an == t1 and bn == t2) or (aa == h1 and bb == h2):
+                        if ((an == t1) & (bn == t2)) | ((aa == h1) & (bb == h2)):
                             continue
                         if bn != t2:
                             raw1 = cum[aa] + nd(X, Y, free, aa, bn) + (cum[l2] - cum[bn]) \
@@ -859,3 +860,255 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                 improved = True
                 break
     return evals, moves
+
+
+# -- SWAP* (Vidal 2022) ------------------------------------------------------------------
+#
+# Exchange u (route r1) and v (route r2), each inserted at its best place in the other
+# route rather than in the other's position. Per pair of routes: the three cheapest
+# insertions of every customer of one route into the other (O(|r1| x |r2|)), then every
+# (u, v) in O(1): removing u invalidates at most the two insertion places next to it, so
+# one of the three, or u's own place, is the best place for v in r1 without u.
+
+SECTOR = 65536
+
+
+@nb.njit(cache=True, inline="always")
+def _pmod(a):
+    return ((a % SECTOR) + SECTOR) % SECTOR
+
+
+@nb.njit(cache=True)
+def route_sectors(X, Y, nxt, m, R, sec):
+    """sec int64 (R, 2): (start, extent) of the smallest arc (in 1/65536 of a turn,
+    around the route's head) that the customers of route r span, grown customer by
+    customer as HGS does; extent -1 for an empty route."""
+    for r in range(R):
+        h = m + 2 * r
+        p = nxt[h]
+        sec[r, 0] = 0
+        sec[r, 1] = -1
+        while p != h + 1:
+            ang = np.arctan2(Y[p] - Y[h], X[p] - X[h])
+            a = int(SECTOR * (ang + np.pi) / (2.0 * np.pi)) % SECTOR
+            if sec[r, 1] < 0:
+                sec[r, 0] = a
+                sec[r, 1] = 0
+            else:
+                s = sec[r, 0]
+                e = s + sec[r, 1]
+                if _pmod(a - s) > sec[r, 1]:
+                    grow_end = _pmod(a - e)
+                    grow_start = _pmod(s - a)
+                    if grow_end <= grow_start:
+                        sec[r, 1] += grow_end
+                    else:
+                        sec[r, 0] = a
+                        sec[r, 1] += grow_start
+            p = nxt[p]
+
+
+@nb.njit(cache=True, inline="always")
+def sectors_overlap(sec, r1, r2):
+    if sec[r1, 1] < 0 or sec[r2, 1] < 0:
+        return False
+    return (_pmod(sec[r2, 0] - sec[r1, 0]) <= sec[r1, 1]) \
+        | (_pmod(sec[r1, 0] - sec[r2, 0]) <= sec[r2, 1])
+
+
+@nb.njit(cache=True)
+def top_insertions(X, Y, free, nxt, cum, m, c, dst, bc, bp):
+    """The three cheapest places to insert customer c in route ``dst``: bc[c] float64
+    (3,) the added lengths (ascending; inf when unused), bp[c] int32 (3,) the node it
+    goes after."""
+    hd = m + 2 * dst
+    for s in range(3):
+        bc[c, s] = np.inf
+        bp[c, s] = -1
+    a = hd
+    while a != hd + 1:
+        w = nxt[a]
+        d = nd(X, Y, free, a, c) + nd(X, Y, free, c, w) - (cum[w] - cum[a])
+        if d < bc[c, 2]:
+            if d < bc[c, 1]:
+                bc[c, 2] = bc[c, 1]
+                bp[c, 2] = bp[c, 1]
+                if d < bc[c, 0]:
+                    bc[c, 1] = bc[c, 0]
+                    bp[c, 1] = bp[c, 0]
+                    bc[c, 0] = d
+                    bp[c, 0] = a
+                else:
+                    bc[c, 1] = d
+                    bp[c, 1] = a
+            else:
+                bc[c, 2] = d
+                bp[c, 2] = a
+        a = w
+
+
+@nb.njit(cache=True, inline="always")
+def _best_without(X, Y, free, nxt, prv, cum, bc, bp, c, u):
+    """The cheapest place for c in u's route once u is removed: (added length, node to
+    insert after); u's own place included."""
+    pu = prv[u]
+    qu = nxt[u]
+    best = nd(X, Y, free, pu, c) + nd(X, Y, free, c, qu) - nd(X, Y, free, pu, qu)
+    at = pu
+    for s in range(3):
+        a = bp[c, s]
+        if a < 0:
+            break
+        if (a == u) | (a == pu):
+            continue
+        if bc[c, s] < best:
+            best = bc[c, s]
+            at = a
+        break
+    return best, at
+
+
+@nb.njit(cache=True)
+def swap_star_pair(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
+                   top, m, r1, r2, mode, eps, tol, lam, bc, bp, stamp, tag, neigh, out):
+    """The best SWAP* between routes r1 and r2 that :func:`accept` takes, over the pairs
+    (u, v) of which one is a candidate neighbour of the other (granular, as the other
+    moves): out int64 (4,) = (u, v, node after which v goes in r1, node after which u
+    goes in r2); returns its change of the summed length (inf when none). A customer's
+    top-3 insertions into the other route are computed when first needed: stamp int64
+    (>= m,) holds the ``tag`` of the pair they were computed for (a tag used once).
+
+    An insertion never shortens a route (triangle inequality; a free tail is at distance
+    0 from everything, which keeps it true), so an exchange changes the total by at
+    least its two removals: pairs whose removals gain less than the best so far are
+    skipped before any insertion is looked at.
+    """
+    s1 = rsize[r1]
+    s2 = rsize[r2]
+    best = np.inf
+    k = neigh.shape[1]
+    for side in range(2):
+        ra = r1 if side == 0 else r2
+        rb = r2 if side == 0 else r1
+        ha = m + 2 * ra
+        c = nxt[ha]
+        while c != ha + 1:
+            rem_c = nd(X, Y, free, prv[c], nxt[c]) - (cum[nxt[c]] - cum[prv[c]])
+            for kk in range(k):
+                d = neigh[c, kk]
+                if rid[d] != rb:
+                    continue
+                u = c if side == 0 else d
+                v = d if side == 0 else c
+                rem_d = nd(X, Y, free, prv[d], nxt[d]) - (cum[nxt[d]] - cum[prv[d]])
+                if not rem_c + rem_d < min(best, -eps):
+                    continue
+                for x, dst in ((u, r2), (v, r1)):
+                    if stamp[x] != tag:
+                        top_insertions(X, Y, free, nxt, cum, m, x, dst, bc, bp)
+                        stamp[x] = tag
+                rem_u = rem_c if side == 0 else rem_d
+                rem_v = rem_d if side == 0 else rem_c
+                ins_v, at_v = _best_without(X, Y, free, nxt, prv, cum, bc, bp, v, u)
+                ins_u, at_u = _best_without(X, Y, free, nxt, prv, cum, bc, bp, u, v)
+                d1 = rem_u + ins_v
+                d2 = rem_v + ins_u
+                if d1 + d2 < best:
+                    n1 = rlen[r1] + d1
+                    n2 = rlen[r2] + d2
+                    ok = fits(rmaxd, rmaxs, r1, s1, n1, tol, lam) \
+                        & fits(rmaxd, rmaxs, r2, s2, n2, tol, lam)
+                    if ok and accept(mode, rlen, rveh, W, top, r1, r2, n1, n2, eps, lam,
+                                     rmaxd):
+                        best = d1 + d2
+                        out[0] = u
+                        out[1] = v
+                        out[2] = at_v
+                        out[3] = at_u
+            c = nxt[c]
+    return best
+
+
+@nb.njit(cache=True)
+def _rebuilt(nxt, m, r, drop, add, after, buf):
+    """Route r's customers with ``drop`` removed and ``add`` inserted after node
+    ``after`` (its head: first), into buf; returns the count."""
+    h = m + 2 * r
+    k = 0
+    if after == h:
+        buf[k] = add
+        k += 1
+    p = nxt[h]
+    while p != h + 1:
+        if p != drop:
+            buf[k] = p
+            k += 1
+        if p == after:
+            buf[k] = add
+            k += 1
+        p = nxt[p]
+    return k
+
+
+@nb.njit(cache=True)
+def swap_star(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
+              touched, dirty, queue, inq, qs, neigh, same_head, mode, eps, tol, lam, bc, bp,
+              buf1, buf2, sec, stamp):
+    """One sweep of SWAP* over the pairs of routes with the same head whose polar sectors
+    overlap and of which one is ``dirty`` (int32 (R,)); the best accepted exchange of a
+    pair is applied at once (its routes then dirty, u, v and their candidates queued).
+    same_head int32 (R,): a label per distinct head position; stamp int64 (m + 1,)
+    scratch whose last entry counts the pairs tested so far (kept between calls).
+    Clears ``dirty`` of the routes it tested; returns the number of exchanges applied."""
+    m = neigh.shape[0]
+    R = rlen.shape[0]
+    top = np.empty(3, dtype=np.int64)
+    refresh_top(W, top)
+    route_sectors(X, Y, nxt, m, R, sec)
+    out = np.empty(4, dtype=np.int64)
+    moves = 0
+    was = dirty.copy()
+    for r in range(R):
+        dirty[r] = 0
+    for r1 in range(R):
+        for r2 in range(r1 + 1, R):
+            if (was[r1] | was[r2] | dirty[r1] | dirty[r2]) == 0:
+                continue
+            if same_head[r1] != same_head[r2] or rsize[r1] == 0 or rsize[r2] == 0:
+                continue
+            if not sectors_overlap(sec, r1, r2):
+                continue
+            d = swap_star_pair(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh,
+                               rmaxd, rmaxs, W, top, m, r1, r2, mode, eps, tol, lam, bc, bp,
+                               stamp, stamp[m] + 1, neigh, out)
+            stamp[m] += 1
+            if not d < -eps:
+                continue
+            u = out[0]
+            v = out[1]
+            k1 = _rebuilt(nxt, m, r1, u, v, out[2], buf1)
+            k2 = _rebuilt(nxt, m, r2, v, u, out[3], buf2)
+            relink(nxt, prv, m, r1, buf1, k1)
+            relink(nxt, prv, m, r2, buf2, k2)
+            old1 = rlen[r1]
+            old2 = rlen[r2]
+            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r1)
+            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r2)
+            W[rveh[r1]] += rlen[r1] - old1
+            W[rveh[r2]] += rlen[r2] - old2
+            refresh_top(W, top)
+            touched[r1] = 1
+            touched[r2] = 1
+            dirty[r1] = 1
+            dirty[r2] = 1
+            moves += 1
+            for c in (u, v):
+                for kk in range(-1, neigh.shape[1]):
+                    x = c if kk < 0 else neigh[c, kk]
+                    if inq[x] == 0:
+                        inq[x] = 1
+                        queue[(qs[0] + qs[1]) % m] = x
+                        qs[1] += 1
+            # The sectors of r1 and r2 moved: recompute them for the later pairs.
+            route_sectors(X, Y, nxt, m, R, sec)
+    return moves

@@ -452,7 +452,8 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
             res = inter_route_search(xy, rs, objective=fleet.objective, k=prm.k,
                                      switches=(prm.relocate, prm.swap, prm.two_opt_star),
                                      max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps,
-                                     intra=prm.intra, oropt=prm.oropt)
+                                     intra=prm.intra, oropt=prm.oropt,
+                                     swap_star=prm.swap_star and fleet.objective == "min_total")
             rs.routes = res.routes
             changed |= res.touched
             for rr in np.flatnonzero(res.touched).tolist():
@@ -650,7 +651,7 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                                  switches=(prm.relocate, prm.swap, prm.two_opt_star),
                                  max_evals=50 * m * k, deadline=deadline, ctx=ctx,
                                  eps=eps, intra=prm.intra, oropt=prm.oropt, neigh=neigh,
-                                 lam=lam_)
+                                 lam=lam_, swap_star=prm.swap_star)
         keep = [r for r in range(len(res.routes)) if res.routes[r].shape[0] > 0]
         out = [res.routes[r] for r in keep]
         lens = _local_lengths(xy, out, dataclasses.replace(sg, rtype=rtype[keep]), types)

@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from dttgf_core.callbacks import SearchContext
-from dttgf_core.routing.moves import RouteSet, inter_route_search
+from dttgf_core.graph import knn_lists
+from dttgf_core.routing.moves import RouteSet, inter_route_search, swap_star_best
 from dttgf_core.routing.split import CLOSED, FIXED, OPEN
 from tests import naive
 
@@ -69,16 +70,16 @@ def route_sets(draw):
 @SETTINGS
 @given(route_sets(), st.sampled_from(["min_total", "min_max"]),
        st.tuples(st.booleans(), st.booleans(), st.booleans()), st.booleans(),
-       st.sampled_from([0, 2, 3]))
+       st.sampled_from([0, 2, 3]), st.booleans())
 def test_inter_route_search_keeps_routes_valid_and_improves(inst, objective, switches,
-                                                            intra, oropt):
+                                                            intra, oropt, star):
     xy, rs = inst
-    assume(any(switches) or oropt)
+    assume(any(switches) or oropt or star)
     m = xy.shape[0]
     before = _lengths(xy, rs, rs.routes)
     res = inter_route_search(xy, rs, objective=objective, k=5, switches=switches,
                              max_evals=10**7, deadline=None, ctx=SearchContext(), eps=1e-9,
-                             intra=intra, oropt=oropt)
+                             intra=intra, oropt=oropt, swap_star=star)
     assert res.local_optimum
     assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
     after = _lengths(xy, rs, res.routes)
@@ -122,8 +123,9 @@ def _soft_total(xy, rs, routes, lam):
 
 
 @SETTINGS
-@given(route_sets(), st.floats(0.0, 5.0), st.booleans(), st.sampled_from([0, 3]))
-def test_soft_ranges_never_raise_the_penalised_total(inst, lam, intra, oropt):
+@given(route_sets(), st.floats(0.0, 5.0), st.booleans(), st.sampled_from([0, 3]),
+       st.booleans())
+def test_soft_ranges_never_raise_the_penalised_total(inst, lam, intra, oropt, star):
     xy, rs = inst
     m = xy.shape[0]
     # Tighten every range below its route's length, so the start is infeasible too.
@@ -133,7 +135,7 @@ def test_soft_ranges_never_raise_the_penalised_total(inst, lam, intra, oropt):
     res = inter_route_search(xy, rs, objective="min_total", k=5,
                              switches=(True, True, True), max_evals=10**7, deadline=None,
                              ctx=SearchContext(), eps=1e-9, intra=intra, oropt=oropt,
-                             lam=lam)
+                             lam=lam, swap_star=star)
     assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
     after, _ = _soft_total(xy, rs, res.routes, lam)
     assert after <= before + 1e-9
@@ -186,3 +188,49 @@ def test_or_opt_moves_a_pair_between_routes():
     assert sorted(res.routes[0].tolist()) == [0, 1]
     assert sorted(res.routes[1].tolist()) == [2, 3, 4]
     assert math.isclose(_lengths(xy, rs, res.routes).sum(), 2.0 + math.sqrt(2.0) + 4.0)
+
+
+@SETTINGS
+@given(route_sets(), st.booleans(), st.data())
+def test_swap_star_finds_the_best_exchange(inst, limits, data):
+    xy, rs = inst
+    live = [r for r, q in enumerate(rs.routes) if len(q) > 0]
+    assume(len(live) >= 2)
+    r1, r2 = data.draw(st.sampled_from(list(itertools.permutations(live, 2))))
+    if not limits:
+        rs.maxd = np.full(len(rs.routes), np.inf)
+    rs.maxs = np.full(len(rs.routes), xy.shape[0] + 1, np.int64)
+    # Every other customer a candidate: the granular kernel then sees every pair.
+    got, u, v = swap_star_best(xy, rs, r1, r2, knn_lists(xy, xy.shape[0]))
+    want = naive.swap_star_naive(xy, rs.routes[r1].tolist(), rs.routes[r2].tolist(),
+                                 _vtype(rs, r1), _vtype(rs, r2))
+    if math.isfinite(got):
+        assert u in rs.routes[r1] and v in rs.routes[r2]
+        assert got < 0
+        # The kernel takes each side's best place, then checks the ranges; the reference
+        # also tries the places that fit, so it can only be as good or better.
+        assert want <= got + 1e-9
+    if not limits:
+        if want < -1e-9:
+            assert math.isclose(got, want, abs_tol=1e-9)
+        else:
+            assert not math.isfinite(got) or got >= want - 1e-9
+
+
+def test_swap_star_exchanges_customers_between_crossing_routes():
+    # Each route holds one customer of the other side; only exchanges are on, and
+    # neither fits in the other's old place.
+    xy = np.array([[10, 0], [10, 2], [-10, 1], [-10, 0], [-10, 2], [10, 1]], dtype=float)
+    rs = RouteSet(routes=[np.array([0, 1, 2]), np.array([3, 4, 5])],
+                  start_xy=np.zeros((2, 2)), end_xy=np.zeros((2, 2)),
+                  kind=np.array([CLOSED, CLOSED], np.int32), maxd=np.full(2, np.inf),
+                  maxs=np.full(2, 7, np.int64), vehicle=np.array([0, 1], np.int32),
+                  n_vehicles=2)
+    before = _lengths(xy, rs, rs.routes).sum()
+    res = inter_route_search(xy, rs, objective="min_total", k=5,
+                             switches=(False, False, False), max_evals=10**6, deadline=None,
+                             ctx=SearchContext(), eps=1e-9, swap_star=True)
+    assert res.moves >= 1
+    assert _lengths(xy, rs, res.routes).sum() < before - 1.0
+    sides = [set(np.sign(xy[q, 0]).tolist()) for q in res.routes]
+    assert sides == [{1.0}, {-1.0}] or sides == [{-1.0}, {1.0}]
