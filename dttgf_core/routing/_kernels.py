@@ -862,7 +862,7 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
     return evals, moves
 
 
-# -- SWAP* (Vidal 2022) ------------------------------------------------------------------
+# -- SWAP* (Vidal 2022; docs/decisions.md §30) -----------------------------------------
 #
 # Exchange u (route r1) and v (route r2), each inserted at its best place in the other
 # route rather than in the other's position. Per pair of routes: the three cheapest
