@@ -46,9 +46,11 @@ class RoutingParams:
     inter_moves: run the inter-route search at all; relocate, swap, two_opt_star: its
     moves; intra: the same search also relocates and 2-opts inside a route when a
     candidate pair shares one (docs/decisions.md §27); oropt: the same search also moves
-    segments of 2..oropt consecutive customers (0 or 1: none). swap_star: for min_total,
-    at each local optimum of those moves a sweep of SWAP* over the pairs of routes with
-    overlapping polar sectors (docs/decisions.md §30). max_evals: evaluated
+    segments of 2..oropt consecutive customers (0 or 1: none). swap_star: for min_total
+    from ``swap_star_min_customers`` customers up, at each local optimum of those moves a
+    sweep of SWAP* over the pairs of routes with overlapping polar sectors
+    (docs/decisions.md §30; below, its time cost more children than it gained,
+    BENCHMARKS.md, issue 15, 2026-12-23). max_evals: evaluated
     (customer, candidate) pairs per inter-route search
     (None: 50 x m x k, normally never reached before a local optimum). inter_share: the
     share of the stage's budget (deadline or ``work_s``) for the inter-route search; the
@@ -90,6 +92,7 @@ class RoutingParams:
     intra: bool = True
     oropt: int = 3
     swap_star: bool = True
+    swap_star_min_customers: int = 500
     max_evals: int | None = None
     inter_share: float = 0.5
     move_rate: float = 2_000_000.0
@@ -126,7 +129,7 @@ class RoutingParams:
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
                          ("minmax_iters", 1), ("perturb_moves", 1), ("population", 1),
                          ("offspring", 1), ("elite", 0), ("n_close", 1), ("genetic_k", 1),
-                         ("soft_min_customers", 0),
+                         ("soft_min_customers", 0), ("swap_star_min_customers", 0),
                          ("penalty_every", 1)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < lo:

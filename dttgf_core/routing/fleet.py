@@ -453,7 +453,8 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
                                      switches=(prm.relocate, prm.swap, prm.two_opt_star),
                                      max_evals=max_evals, deadline=deadline, ctx=ctx, eps=eps,
                                      intra=prm.intra, oropt=prm.oropt,
-                                     swap_star=prm.swap_star and fleet.objective == "min_total")
+                                     swap_star=prm.swap_star and fleet.objective == "min_total"
+                                     and m >= prm.swap_star_min_customers)
             rs.routes = res.routes
             changed |= res.touched
             for rr in np.flatnonzero(res.touched).tolist():
@@ -641,6 +642,7 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     soft = prm.soft_range and m >= prm.soft_min_customers \
         and not bool((types.cap >= 0).any()) and bool(np.isfinite(types.maxd).any())
     lam = prm.penalty_start
+    star = prm.swap_star and m >= prm.swap_star_min_customers
 
     def search(rr: list[np.ndarray], rtype: np.ndarray, vehicle: np.ndarray,
                lam_: float) -> tuple[Individual, bool]:
@@ -651,7 +653,7 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                                  switches=(prm.relocate, prm.swap, prm.two_opt_star),
                                  max_evals=50 * m * k, deadline=deadline, ctx=ctx,
                                  eps=eps, intra=prm.intra, oropt=prm.oropt, neigh=neigh,
-                                 lam=lam_, swap_star=prm.swap_star)
+                                 lam=lam_, swap_star=star)
         keep = [r for r in range(len(res.routes)) if res.routes[r].shape[0] > 0]
         out = [res.routes[r] for r in keep]
         lens = _local_lengths(xy, out, dataclasses.replace(sg, rtype=rtype[keep]), types)
