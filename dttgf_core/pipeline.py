@@ -390,12 +390,6 @@ def load_kernels(*, n: int = 64, solver: str = defaults.SOLVER,
         solve(pts, solver=solver, decoder=decoder, warmup=warmup, time_limit=LOAD_WORK_S,
               deterministic=True, solver_params=solver_params,
               decoder_params=decoder_params, fleet=fleet)
-    if decoder == "ls":
-        # The merge of two threads' walks (docs/decisions.md §31), which a request may ask
-        # for when the configured params do not.
-        from dttgf_core.decoders.ls import crossover
-
-        crossover(pts, np.arange(n, dtype=np.int32), np.arange(n, dtype=np.int32)[::-1])
     if partition and decoder == "ls":
         # Two cells of the smallest size the params allow.
         cells = {"partition_n": 0, "cell_size": 100}

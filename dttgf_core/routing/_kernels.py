@@ -396,6 +396,22 @@ def relink(nxt, prv, m, r, buf, k):
 
 
 @nb.njit(cache=True)
+def relink_pair(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, W, top, m, r1, r2,
+                buf1, k1, buf2, k2):
+    """Give routes r1 and r2 the node orders buf1[:k1] and buf2[:k2] (:func:`relink`), then
+    their positions, lengths and sizes, their vehicles' workloads and the longest."""
+    relink(nxt, prv, m, r1, buf1, k1)
+    relink(nxt, prv, m, r2, buf2, k2)
+    old1 = rlen[r1]
+    old2 = rlen[r2]
+    rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r1)
+    rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r2)
+    W[rveh[r1]] += rlen[r1] - old1
+    W[rveh[r2]] += rlen[r2] - old2
+    refresh_top(W, top)
+
+
+@nb.njit(cache=True)
 def fits(rmaxd, rmaxs, r, size, length, tol, lam):
     """The waypoint cap always; the range too unless it is soft (lam >= 0)."""
     if lam >= 0.0:
@@ -840,15 +856,8 @@ def inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, 
                     k1 = collect(nxt, prv, b, h2, False, buf1, k1)
                     k2 = collect(nxt, prv, prv[t1], a, False, buf2, k2)
                     k2 = collect(nxt, prv, nxt[b], t2, True, buf2, k2)
-                relink(nxt, prv, m, r1, buf1, k1)
-                relink(nxt, prv, m, r2, buf2, k2)
-                old1 = rlen[r1]
-                old2 = rlen[r2]
-                rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r1)
-                rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r2)
-                W[rveh[r1]] += rlen[r1] - old1
-                W[rveh[r2]] += rlen[r2] - old2
-                refresh_top(W, top)
+                relink_pair(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, W, top, m,
+                            r1, r2, buf1, k1, buf2, k2)
                 touched[r1] = 1
                 touched[r2] = 1
                 moves += 1
@@ -1088,15 +1097,8 @@ def swap_star(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rma
             v = out[1]
             k1 = _rebuilt(nxt, m, r1, u, v, out[2], buf1)
             k2 = _rebuilt(nxt, m, r2, v, u, out[3], buf2)
-            relink(nxt, prv, m, r1, buf1, k1)
-            relink(nxt, prv, m, r2, buf2, k2)
-            old1 = rlen[r1]
-            old2 = rlen[r2]
-            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r1)
-            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r2)
-            W[rveh[r1]] += rlen[r1] - old1
-            W[rveh[r2]] += rlen[r2] - old2
-            refresh_top(W, top)
+            relink_pair(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, W, top, m, r1, r2,
+                        buf1, k1, buf2, k2)
             touched[r1] = 1
             touched[r2] = 1
             dirty[r1] = 1
