@@ -2,7 +2,9 @@
 call (docs/decisions.md §23), as app/api/observe.py does for HTTP.
 
 The request id is the ``x-request-id`` metadata when it is tame, else a new one; it is
-sent back as initial metadata and is on every log record of the call. The status code
+sent back as initial metadata and is on every log record of the call. The access line
+names the job as REST's does: the request's ``job_id``, else the answer's (a submit's new
+job). The status code
 is the one the call ended with (``context.code()``, set by ``abort``), OK when the
 handler returned, UNKNOWN when it raised anything else. Durations are observed for unary
 calls only: a stream lasts as long as its client watches.
@@ -20,8 +22,19 @@ import grpc
 
 from app.core.logging import new_request_id, request_id
 from app.service.metrics import GRPC_REQUESTS, GRPC_SECONDS
+from app.service.store import JOB_ID
 
 access = logging.getLogger("dttgf.access")
+
+
+def job_of(*msgs: Any) -> str | None:
+    """The first well-formed ``job_id`` field among ``msgs`` (a JobRef, a submit's Job),
+    for the access line; None when none has one."""
+    for msg in msgs:
+        job = getattr(msg, "job_id", None)
+        if isinstance(job, str) and JOB_ID.fullmatch(job):
+            return job
+    return None
 
 
 def _code(context: grpc.ServicerContext, failed: bool) -> str:
@@ -66,7 +79,7 @@ class Observe(grpc.ServerInterceptor):
         return rid
 
     def _end(self, method: str, context: grpc.ServicerContext, failed: bool, t0: float,
-             unary: bool) -> None:
+             unary: bool, job: str | None) -> None:
         seconds = time.perf_counter() - t0
         code = _code(context, failed)
         GRPC_REQUESTS.labels(method=method, code=code).inc()
@@ -75,7 +88,7 @@ class Observe(grpc.ServerInterceptor):
         if self.access_log:
             access.info("gRPC %s %s %.1f ms", method, code, seconds * 1e3, extra={
                 "method": "gRPC", "route": method, "status": code,
-                "duration_ms": round(seconds * 1e3, 3)})
+                "duration_ms": round(seconds * 1e3, 3), "job_id": job})
 
     def _unary(self, inner: Callable[[Any, grpc.ServicerContext], Any], method: str,
                client_id: str | None) -> Callable[[Any, grpc.ServicerContext], Any]:
@@ -83,12 +96,14 @@ class Observe(grpc.ServerInterceptor):
             token = request_id.set(self._start(context, client_id))
             t0 = time.perf_counter()
             failed = True
+            out = None
             try:
                 out = inner(request, context)
                 failed = False
                 return out
             finally:
-                self._end(method, context, failed, t0, unary=True)
+                self._end(method, context, failed, t0, unary=True,
+                          job=job_of(request, out) if self.access_log else None)
                 request_id.reset(token)
 
         return behavior
@@ -104,7 +119,8 @@ class Observe(grpc.ServerInterceptor):
                 yield from inner(request, context)
                 failed = False
             finally:
-                self._end(method, context, failed, t0, unary=False)
+                self._end(method, context, failed, t0, unary=False,
+                          job=job_of(request) if self.access_log else None)
                 # grpcio runs a stream in one thread, but a generator closed elsewhere
                 # (at server shutdown) may end in another context.
                 with contextlib.suppress(ValueError):

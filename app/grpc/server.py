@@ -28,6 +28,7 @@ from pydantic import ValidationError
 
 from app.core.config import Settings, get_settings
 from app.core.logging import configure_logging
+from app.grpc.compress import compress_interceptors, compress_options
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.guard import Guard
@@ -405,9 +406,11 @@ def build_server(settings: Settings | None = None, port: int | None = None,
                                    thread_name_prefix="grpc"),
         # Observe first: the calls Guard refuses are counted and logged too.
         interceptors=[Observe(settings.access_log),
-                      Guard(settings.grpc_stream_limit(), settings.grpc_max_streams_per_peer)],
+                      Guard(settings.grpc_stream_limit(), settings.grpc_max_streams_per_peer),
+                      *compress_interceptors(settings.gzip_min_bytes)],
         options=[("grpc.max_receive_message_length", settings.grpc_receive_limit()),
-                 ("grpc.max_send_message_length", settings.grpc_max_send_message_bytes)],
+                 ("grpc.max_send_message_length", settings.grpc_max_send_message_bytes),
+                 *compress_options(settings.gzip_min_bytes)],
         maximum_concurrent_rpcs=settings.grpc_concurrent_rpc_limit())
     pb_grpc.add_RoutePlannerServicer_to_server(RoutePlannerServicer(svc), server)
     hs = health.HealthServicer()

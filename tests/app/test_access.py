@@ -16,6 +16,8 @@ import pytest
 import redis
 from fastapi.testclient import TestClient
 from google.rpc import error_details_pb2, status_pb2
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -418,18 +420,27 @@ def test_a_failed_submit_forgets_its_idempotency_key(redis_client: redis.Redis) 
 
 # ------------------------------------------------------------------ gRPC
 @pytest.fixture()
-def grpc_stub(redis_client: redis.Redis) -> Iterator[pb_grpc.RoutePlannerStub]:
+def grpc_channel(redis_client: redis.Redis) -> Iterator[grpc.Channel]:
     server, port, reporter = build_server(make_settings(**PARKED), port=0, host="127.0.0.1")
     ch = grpc.insecure_channel(f"127.0.0.1:{port}")
-    yield pb_grpc.RoutePlannerStub(ch)
+    yield ch
     ch.close()
     reporter.stop_event.set()
     server.stop(grace=None)
 
 
-def grpc_request(seed: int = 0, request_id: str = "") -> pb.PlanRequest:
-    return pb.PlanRequest(sites=[pb.Site(x=s["x"], y=s["y"]) for s in SITES], seed=seed,
-                          request_id=request_id)
+@pytest.fixture()
+def grpc_stub(grpc_channel: grpc.Channel) -> pb_grpc.RoutePlannerStub:
+    return pb_grpc.RoutePlannerStub(grpc_channel)
+
+
+def grpc_request(seed: int = 0, request_id: str = "", n: int = len(SITES),
+                 time_limit_s: float | None = None) -> pb.PlanRequest:
+    sites = [pb.Site(x=s["x"], y=s["y"]) for s in body(seed, n)["sites"]]
+    msg = pb.PlanRequest(sites=sites, seed=seed, request_id=request_id)
+    if time_limit_s is not None:
+        msg.time_limit_s = time_limit_s
+    return msg
 
 
 def meta(key: str) -> tuple[tuple[str, str]]:
@@ -535,3 +546,42 @@ def test_an_idempotency_record_never_outlives_its_job(redis_client: redis.Redis)
     svc.submit_job(req, caller=who, idempotency_key="ttl-1")
     record, _ = idempotency_record(who.name, "ttl-1", req)
     assert 3590 <= redis_client.ttl(record) <= 3600
+
+
+def test_grpc_per_key_sites_and_work_a_revoked_key_and_open_health(
+        keys: KeyRegistry, grpc_channel: grpc.Channel) -> None:
+    stub = pb_grpc.RoutePlannerStub(grpc_channel)
+    name = unique("gq")
+    key = keys.add(name, KeyLimits(max_jobs=5, max_sites=12, max_work=30.0))
+    # Keys exist: health and reflection still answer a caller without one.
+    health = health_pb2_grpc.HealthStub(grpc_channel)
+    assert health.Check(health_pb2.HealthCheckRequest(service="")).status in (
+        health_pb2.HealthCheckResponse.SERVING, health_pb2.HealthCheckResponse.NOT_SERVING)
+    refl = reflection_pb2_grpc.ServerReflectionStub(grpc_channel)
+    names = {s.name for resp in refl.ServerReflectionInfo(iter([
+        reflection_pb2.ServerReflectionRequest(list_services="")]))
+        for s in resp.list_services_response.service}
+    assert "dttgf.v1.RoutePlanner" in names
+    # Work: 12 sites x 2 s queued; 12 x 1 more passes max_work 30, with RetryInfo.
+    first = stub.SubmitJob(grpc_request(time_limit_s=2), metadata=meta(key))
+    with pytest.raises(grpc.RpcError) as err:
+        stub.SubmitJob(grpc_request(seed=1, time_limit_s=1), metadata=meta(key))
+    assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    assert "max_work" in (err.value.details() or "")
+    assert retry_info(err.value).retry_delay.seconds >= 1
+    # Sites: past the key's max_sites, RESOURCE_EXHAUSTED naming sites, and no retry
+    # advice (as REST's 413: no wait makes the job fit).
+    with pytest.raises(grpc.RpcError) as err:
+        stub.SubmitJob(grpc_request(seed=2, n=13, time_limit_s=0.1), metadata=meta(key))
+    assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    assert (err.value.details() or "").startswith("sites")
+    trailing = dict(err.value.trailing_metadata() or ())
+    assert "retry-after" not in trailing and "grpc-status-details-bin" not in trailing
+    assert trailing["ratelimit-limit"] == "100"
+    # Revoked: every call of the key is UNAUTHENTICATED, its own job's too.
+    keys.revoke(name)
+    for rpc in (stub.GetJob, stub.CancelJob):
+        with pytest.raises(grpc.RpcError) as err:
+            rpc(pb.JobRef(job_id=first.job_id), metadata=meta(key))
+        assert err.value.code() == grpc.StatusCode.UNAUTHENTICATED
+        assert key not in (err.value.details() or "")

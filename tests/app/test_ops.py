@@ -4,23 +4,33 @@ processes are in test_serve.py)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import re
 import signal
+import socket
+import sys
+import threading
 import time
+from pathlib import Path
 
 import grpc
 import pytest
 import redis
+import yaml
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from prometheus_client import REGISTRY
+from prometheus_client.metrics import MetricWrapperBase
 
 from app.api.main import create_app
+from app.core.logging import configure_logging
 from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import build_server
+from app.service import metrics
 from app.service.access import KeyRegistry
 from app.service.admission import Admission
 from app.service.store import (
@@ -296,3 +306,238 @@ def test_the_queued_totals_match_the_members(redis_client: redis.Redis,
         assert got["tl"] == pytest.approx(want_tl)
         assert got["work"] == pytest.approx(want_work)
     redis_client.delete(*queued_keys())
+
+
+# ------------------------------------------------------------------ gRPC: logs and gzip
+def test_grpc_access_lines_carry_the_ids_and_no_coordinates_or_keys(
+        redis_client: redis.Redis, capfd: pytest.CaptureFixture[str]) -> None:
+    configure_logging("json", "INFO")
+    key = KeyRegistry(redis_client).add("ops-grpc-logs")
+    server, port, reporter = build_server(make_settings(queue_name="dttgf-test-ops-glogs"),
+                                          port=0, host="127.0.0.1")
+    sites = [pb.Site(x=123456.789, y=4321.5), pb.Site(x=1.25, y=98765.4321),
+             pb.Site(x=5.5, y=6.5)]
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+            stub = pb_grpc.RoutePlannerStub(ch)
+            auth = ("authorization", f"Bearer {key}")
+            capfd.readouterr()
+            job = stub.SubmitJob(pb.PlanRequest(sites=sites), metadata=(
+                auth, ("x-request-id", "greq-logs-1")))
+            stub.GetJob(pb.JobRef(job_id=job.job_id), metadata=(
+                auth, ("x-request-id", "greq-logs-2")))
+            with pytest.raises(grpc.RpcError):
+                stub.SubmitJob(pb.PlanRequest(sites=[*sites, pb.Site(x=1e300, y=2)]),
+                               metadata=(auth, ("x-request-id", "greq-logs-3")))
+            err = capfd.readouterr().err
+    finally:
+        reporter.stop_event.set()
+        server.stop(grace=None)
+        redis_client.delete(API_KEYS, API_KEY_NAMES)
+        # The handler writes to the capture's stream, which closes with this test.
+        for h in logging.getLogger().handlers:
+            if getattr(h, "_dttgf", False) and isinstance(h, logging.StreamHandler):
+                h.setStream(sys.__stderr__)
+    lines = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
+    access = {x["request_id"]: x for x in lines if x["logger"] == "dttgf.access"}
+    assert access["greq-logs-1"]["job_id"] == job.job_id
+    assert access["greq-logs-1"]["route"] == "/dttgf.v1.RoutePlanner/SubmitJob"
+    assert access["greq-logs-1"]["status"] == "OK"
+    assert access["greq-logs-2"]["job_id"] == job.job_id
+    assert access["greq-logs-3"]["status"] == "INVALID_ARGUMENT"
+    assert access["greq-logs-3"]["job_id"] is None
+    for text in ("123456.789", "98765.4321", "4321.5", key, "Bearer", "1e+300"):
+        assert text not in err
+
+
+class ByteCounter:
+    """A TCP relay to ``port`` on loopback that counts the bytes the server sends back:
+    what gRPC put on the wire, framing included (the client decompresses what it gets)."""
+
+    def __init__(self, port: int) -> None:
+        self.upstream = port
+        self.down = 0
+        self.lock = threading.Lock()
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self.sock.accept()
+            except OSError:
+                return
+            server = socket.create_connection(("127.0.0.1", self.upstream))
+            threading.Thread(target=self._pump, args=(client, server, False),
+                             daemon=True).start()
+            threading.Thread(target=self._pump, args=(server, client, True),
+                             daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, count: bool) -> None:
+        try:
+            while data := src.recv(65536):
+                if count:
+                    with self.lock:
+                        self.down += len(data)
+                dst.sendall(data)
+        except OSError:
+            pass
+        finally:
+            for s in (src, dst):
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def grpc_bytes_down(min_bytes: int, options: tuple = ()) -> tuple[int, int]:
+    """(bytes the server sent for one ListSolvers call on a fresh channel, the answer's
+    serialized size), with ``gzip_min_bytes`` = ``min_bytes``."""
+    server, port, reporter = build_server(
+        make_settings(queue_name="dttgf-test-ops-ggzip", gzip_min_bytes=min_bytes),
+        port=0, host="127.0.0.1")
+    relay = ByteCounter(port)
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{relay.port}", options=options) as ch:
+            answer = pb_grpc.RoutePlannerStub(ch).ListSolvers(pb.ListSolversRequest(),
+                                                              timeout=10)
+            assert answer.solvers and answer.decoders  # decompressed by the client
+    finally:
+        reporter.stop_event.set()
+        server.stop(grace=None)
+        relay.close()
+    with relay.lock:
+        return relay.down, answer.ByteSize()
+
+
+def test_large_grpc_answers_are_gzipped_small_ones_are_not() -> None:
+    plain, size = grpc_bytes_down(0)  # off: the answer goes whole
+    assert size >= 1024 and plain > size
+    framing = plain - size  # HTTP/2 settings, headers, trailers
+    sent, _ = grpc_bytes_down(1024)
+    assert sent - framing < 0.6 * size
+    # From the threshold on only: one byte short of it, the answer goes whole.
+    sent, _ = grpc_bytes_down(size + 1)
+    assert sent > size
+    # A client that accepts no compression (bit 0 alone: identity) gets it whole, and
+    # no error.
+    sent, _ = grpc_bytes_down(1024, (("grpc.compression_enabled_algorithms_bitset", 1),))
+    assert sent > size
+
+
+# ------------------------------------------------------------------ dashboard
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def exported_series(r: redis.Redis) -> dict[str, set[str]]:
+    """Label names by series name, of what ``/metrics`` serves in one process: the
+    metrics :func:`app.service.metrics.registry` forwards (a counter as ``_total``, a
+    histogram as ``_bucket`` with ``le``, ``_count`` and ``_sum``) and the gauges the Redis
+    collector reads at scrape time."""
+    out: dict[str, set[str]] = {}
+    for c in metrics.registry(r, make_settings())._collector_to_names:
+        m = getattr(c, "metric", None)
+        if isinstance(m, MetricWrapperBase):
+            names = set(m._labelnames)
+            if m._type == "counter":
+                out[f"{m._name}_total"] = names
+            elif m._type == "histogram":
+                out[f"{m._name}_bucket"] = names | {"le"}
+                out[f"{m._name}_count"] = out[f"{m._name}_sum"] = names
+            else:
+                out[m._name] = names
+        else:
+            for fam in c.collect():
+                out[fam.name] = {k for smp in fam.samples for k in smp.labels}
+    return out
+
+
+_GROUPING = re.compile(r"\b(?:by|without|on|ignoring|group_left|group_right)\s*\(([^)]*)\)")
+_MATCHER = re.compile(r"(\w+)\s*(?:=~|!~|!=|=)\s*\"")
+_SELECTOR = re.compile(r"\b(dttgf_\w+)\s*(\{[^}]*\})?")
+
+
+def dashboard_problems(dash: dict, series: dict[str, set[str]]) -> list[str]:
+    """What in the Grafana dashboard ``dash`` queries nothing the service exports: a
+    ``dttgf_`` series it does not serve, a label matcher, grouping or legend label that
+    series lacks (a query that would draw an empty or unlabelled panel)."""
+    problems = []
+    targets = [(p.get("title"), t) for p in dash.get("panels", ())
+               for t in p.get("targets", ())]
+    if not targets:
+        problems.append("no panel has a query")
+    for title, t in targets:
+        expr = t.get("expr", "")
+        found = _SELECTOR.findall(expr)
+        if not found:
+            problems.append(f"{title}: {expr!r} queries no dttgf_ series")
+        known: set[str] = set()
+        for name, braces in found:
+            if name not in series:
+                problems.append(f"{title}: {name} is no series of the service")
+                continue
+            known |= series[name]
+            for label in _MATCHER.findall(braces or ""):
+                if label not in series[name]:
+                    problems.append(f"{title}: {name} has no label {label!r}")
+        groups = [x.strip() for g in _GROUPING.findall(expr) for x in g.split(",")]
+        for label in groups:
+            if label and label not in known:
+                problems.append(f"{title}: {expr!r} groups by {label!r}, which no series "
+                                "in it has")
+        # A legend can name only what the outermost aggregation kept.
+        shown = {x for x in groups if x and x != "le"} if groups else known
+        for label in re.findall(r"\{\{\s*(\w+)\s*\}\}", t.get("legendFormat", "")):
+            if label not in shown:
+                problems.append(f"{title}: legend {label!r} is not a label of {expr!r}")
+    return problems
+
+
+def test_the_dashboard_queries_series_and_labels_the_service_exports(
+        redis_client: redis.Redis) -> None:
+    series = exported_series(redis_client)
+    assert {"dttgf_redis_up", "dttgf_workers", "dttgf_jobs",
+            "dttgf_http_requests_total"} <= series.keys()
+    dash = json.loads((ROOT / "docker" / "grafana" / "dttgf.json").read_text())
+    assert len([t for p in dash["panels"] for t in p.get("targets", ())]) >= 10
+    assert dashboard_problems(dash, series) == []
+
+
+@pytest.mark.parametrize(("old", "new"), [
+    ("dttgf_http_requests_total", "dttgf_http_request_total"),        # a misspelt name
+    ("dttgf_jobs_ended_total", "dttgf_jobs_ended_bucket"),            # no such suffix
+    ('{outcome="ok"}', '{result!="ok"}'),                              # matcher label
+    ("sum by (method, code)", "sum by (method, status)"),              # grouping label
+    ("sum by (cache)", "sum by (cache, le)"),                          # le of a counter
+])
+def test_the_dashboard_check_finds_a_broken_query(redis_client: redis.Redis, old: str,
+                                                  new: str) -> None:
+    series = exported_series(redis_client)
+    dash = json.loads((ROOT / "docker" / "grafana" / "dttgf.json").read_text())
+    target = next(t for p in dash["panels"] for t in p.get("targets", ())
+                  if old in t["expr"])
+    target["expr"] = target["expr"].replace(old, new)
+    assert dashboard_problems(dash, series)
+
+
+def test_the_dashboard_check_finds_a_legend_label_the_query_dropped(
+        redis_client: redis.Redis) -> None:
+    series = exported_series(redis_client)
+    dash = json.loads((ROOT / "docker" / "grafana" / "dttgf.json").read_text())
+    target = next(t for p in dash["panels"] for t in p.get("targets", ())
+                  if t["expr"].startswith("sum by (outcome)"))
+    target["legendFormat"] = "{{outcome}} {{le}}"
+    assert dashboard_problems(dash, series)
+
+
+def test_prometheus_scrapes_the_compose_api_service() -> None:
+    prom = yaml.safe_load((ROOT / "docker" / "prometheus.yml").read_text())
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    job = next(j for j in prom["scrape_configs"] if j["job_name"] == "dttgf")
+    assert job["metrics_path"] == "/metrics"
+    (target,) = [t for sc in job["static_configs"] for t in sc["targets"]]
+    host, port = target.split(":")
+    command = compose["services"][host]["command"]
+    assert command[command.index("--port") + 1] == port
