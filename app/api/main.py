@@ -106,14 +106,47 @@ class _TooLargeError(Exception):
     pass
 
 
+def leaf_routes(routes: list[BaseRoute]) -> list[BaseRoute]:
+    """``routes`` with each included router replaced by its own routes, recursively (this
+    FastAPI keeps an ``include_router`` as one route that matches for any of its routes,
+    ``original_router``; the included router here has no prefix of its own)."""
+    out: list[BaseRoute] = []
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        out.extend(leaf_routes(inner.routes) if inner is not None else [route])
+    return out
+
+
+def label_route(scope: Scope, routes: list[BaseRoute]) -> None:
+    """Put in ``scope`` the route of ``routes`` (leaf routes: :func:`leaf_routes`) that
+    the router would pick for it (a full match, else the first partial one) and its path
+    parameters, for a request answered before routing: its metrics and access line then
+    name ``/v1/jobs``, not ``unmatched``, and a job route's line its job id."""
+    partial = None
+    for route in routes:
+        match, child = route.matches(scope)
+        if match is Match.FULL:
+            scope["route"] = route
+            scope.update(child)
+            return
+        if match is Match.PARTIAL and partial is None:
+            partial = (route, child)
+    if partial is not None:
+        scope["route"] = partial[0]
+        scope.update(partial[1])
+
+
 class RefuseFullKeys:
     """ASGI middleware: a /v1 request of a key this process knows to be over its rate
     (:meth:`PlannerService.refused`, no Redis) is answered 429 here, before routing,
     dependencies and the body: a flooding key's requests then cost as little as an API
-    process can answer them for, which leaves the CPU to the other keys."""
+    process can answer them for, which leaves the CPU to the other keys. The refused
+    request is labelled with its route all the same (:func:`label_route`: a few regex
+    matches, on this path only)."""
 
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, routes: list[BaseRoute]) -> None:
         self.app = app
+        self.routes = leaf_routes(routes)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "http" and scope["path"].startswith("/v1/"):
@@ -125,6 +158,7 @@ class RefuseFullKeys:
             if header is not None:
                 over = service_of(Request(scope)).refused(header)
                 if over is not None:
+                    label_route(scope, self.routes)
                     resp = problem(429, str(over))
                     resp.headers["Retry-After"] = str(retry_after(over))
                     for k, v in over.rate_headers.items():
@@ -214,7 +248,7 @@ class Options:
 
     def __init__(self, app: ASGIApp, routes: list[BaseRoute]) -> None:
         self.app = app
-        self.routes = routes
+        self.routes = leaf_routes(routes)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "http" and scope["method"] == "OPTIONS":
@@ -241,7 +275,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodyLimit, limit=settings.body_limit())
     app.add_middleware(DocsPolicy, paths=("/docs", "/redoc"))
     app.add_middleware(RateLimitHeaders)
-    app.add_middleware(RefuseFullKeys)
+    app.add_middleware(RefuseFullKeys, routes=app.router.routes)
     if settings.gzip_min_bytes:
         # Results and files run to megabytes of JSON and text; level 5 compresses them
         # about as well as 9 in a fraction of the CPU. Starlette leaves event streams

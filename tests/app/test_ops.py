@@ -31,7 +31,7 @@ from app.grpc.gen.dttgf.v1 import route_planner_pb2 as pb
 from app.grpc.gen.dttgf.v1 import route_planner_pb2_grpc as pb_grpc
 from app.grpc.server import build_server
 from app.service import metrics
-from app.service.access import KeyRegistry
+from app.service.access import KeyLimits, KeyRegistry
 from app.service.admission import Admission
 from app.service.store import (
     API_KEY_NAMES,
@@ -306,6 +306,58 @@ def test_the_queued_totals_match_the_members(redis_client: redis.Redis,
         assert got["tl"] == pytest.approx(want_tl)
         assert got["work"] == pytest.approx(want_work)
     redis_client.delete(*queued_keys())
+
+
+def test_a_key_refused_before_routing_is_counted_under_its_route(
+        redis_client: redis.Redis, capfd: pytest.CaptureFixture[str]) -> None:
+    s = make_settings(queue_name="dttgf-test-ops-refused", log_format="json")
+    keys = KeyRegistry(redis_client)
+    name = f"ops-refused-{time.time_ns()}"
+    key = keys.add(name, KeyLimits(rate="2/minute"))
+    h = {"Authorization": f"Bearer {key}"}
+    try:
+        with TestClient(create_app(s)) as c:
+            before = c.get("/metrics").text
+            job = c.post("/v1/jobs", json={"sites": SITES}, headers=h).json()["job_id"]
+            assert c.get(f"/v1/jobs/{job}", headers=h).status_code == 200
+            # The window is full: refused by the rate in Redis, which this process then
+            # remembers. Revoked, the key would get a 401 from anything but the
+            # middleware that refuses it before routing: the 429s are that middleware's.
+            assert c.post("/v1/jobs", json={"sites": SITES}, headers=h).status_code == 429
+            keys.revoke(name)
+            capfd.readouterr()
+            assert c.post("/v1/jobs", json={"sites": SITES}, headers=h).status_code == 429
+            assert c.get(f"/v1/jobs/{job}", headers={**h, "X-Request-ID": "refused-get"}
+                         ).status_code == 429
+            err = capfd.readouterr().err
+            after = c.get("/metrics").text
+    finally:
+        redis_client.delete(API_KEYS, API_KEY_NAMES)
+        for h_ in logging.getLogger().handlers:
+            if getattr(h_, "_dttgf", False) and isinstance(h_, logging.StreamHandler):
+                h_.setStream(sys.__stderr__)
+
+    def delta(name: str, **labels: str) -> float:
+        try:
+            old = scraped(before, name, **labels)
+        except AssertionError:
+            old = 0.0
+        try:
+            return scraped(after, name, **labels) - old
+        except AssertionError:
+            return 0.0
+
+    assert delta("dttgf_http_requests_total", method="POST", route="/v1/jobs",
+                 status="429") == 2
+    assert delta("dttgf_http_requests_total", method="GET", route="/v1/jobs/{job_id}",
+                 status="429") == 1
+    assert delta("dttgf_http_requests_total", method="POST", route="unmatched",
+                 status="429") == 0
+    lines = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
+    (line,) = [x for x in lines if x.get("request_id") == "refused-get"
+               and x["logger"] == "dttgf.access"]
+    assert line["route"] == "/v1/jobs/{job_id}" and line["job_id"] == job
+    assert line["status"] == 429
 
 
 # ------------------------------------------------------------------ gRPC: logs and gzip
