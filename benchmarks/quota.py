@@ -16,7 +16,11 @@ ports), adds two keys with ``dttgf keys add`` (the flooder with ``--flood-rate``
   ``max_jobs``; past it and past its rate, every answer is a 429).
 
 Reported per phase: the normal key's submit latency (p50, p90, p99, max) and status codes,
-the flooder's status codes and answers per second. Writes JSON (``--out``), stops serve
+the flooder's status codes and answers per second, and the CPU each process used (ms per
+second of the phase: the API, the worker, Redis, and this process with its clients).
+``--worker-nice N`` runs the worker at nice N (every thread of it, numba's pool included:
+it exists by the time serve is ready) once serve is ready, to see how much of the normal
+key's latency is the worker's CPU rather than the API's. Writes JSON (``--out``), stops serve
 and removes the temp directory. Numbers depend on the machine (see BENCHMARKS.md for the
 one they were taken on).
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -97,6 +102,29 @@ def flooder(base: str, key: str, n: int, stop: threading.Event, codes: Counter[i
                 time.sleep(max(0.0, nxt - time.monotonic()))
 
 
+def cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) ``pid`` has used so far, 0 when it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def processes(serve: Serve) -> dict[str, list[int]]:
+    """The pids whose CPU the report gives, by role."""
+    return {"api": [p for p in [serve.api_pid()] if p is not None],
+            "worker": serve.worker_pids(), "redis": serve.children("redis-server"),
+            "bench": [os.getpid()]}
+
+
+def renice(pid: int, nice: int) -> None:
+    """Every thread of ``pid`` at ``nice`` (a thread's nice is its own on Linux)."""
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+
+
 def stats(lat: list[float]) -> dict[str, float]:
     a = np.asarray(lat)
     if not a.size:
@@ -123,15 +151,20 @@ def phase(serve: Serve, a: argparse.Namespace, normal: str, flood_key: str | Non
         for t in threads:
             t.start()
         time.sleep(1.0)  # the flooder's queue fills and its 429s begin
+    pids = processes(serve)
     t0 = time.monotonic()
+    cpu0 = {role: sum(cpu_s(p) for p in ps) for role, ps in pids.items()}
     with lock:
         codes.clear()
     normal_client(serve.base, normal, a.sites, a.every, a.seconds, out)
     took = time.monotonic() - t0
+    cpu = {role: round(1e3 * (sum(cpu_s(p) for p in ps) - cpu0[role]) / took, 1)
+           for role, ps in pids.items()}
     stop.set()
     for t in threads:
         t.join(timeout=30)
-    res = {"normal": {**stats(out["latency_ms"]), "codes": out["codes"]}}
+    res: dict[str, Any] = {"normal": {**stats(out["latency_ms"]), "codes": out["codes"]},
+                           "cpu_ms_per_s": cpu}
     if flood_key is not None:
         total = sum(codes.values())
         res["flooder"] = {"codes": dict(codes), "answers_per_s": round(total / took, 1)}
@@ -150,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--flood-rate", default="50/second")
     ap.add_argument("--flood-jobs", type=int, default=20)
     ap.add_argument("--ready-timeout", type=float, default=900)
+    ap.add_argument("--worker-nice", type=int, default=0,
+                    help="run the worker at this nice value (0: as serve starts it)")
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="dttgf-quota-"))
@@ -165,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
         flood_key = add_key(serve, "flooder", "--rate", a.flood_rate, "--max-jobs",
                             str(a.flood_jobs))
         normal = add_key(serve, "normal")
+        if a.worker_nice:
+            for pid in serve.worker_pids():
+                renice(pid, a.worker_nice)
         with open("/proc/loadavg") as fh:
             report["loadavg_before"] = fh.read().split()[:3]
         report["alone"] = phase(serve, a, normal, None)
