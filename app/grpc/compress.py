@@ -76,6 +76,9 @@ class SmallUncompressed(grpc.ServerInterceptor):
         def serialize(msg: Any) -> bytes:
             data = inner(msg)
             context = getattr(self._local, "context", None)
+            # Used once: a stream sets it again before each message, and no call's
+            # context outlives it in a pool thread.
+            self._local.context = None
             if context is not None and len(data) < self.min_bytes:
                 context.disable_next_message_compression()
             return data
