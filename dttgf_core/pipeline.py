@@ -221,7 +221,8 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
         fleet: the vehicles and the objective (:class:`~dttgf_core.routing.Fleet`);
             None is one vehicle flying one closed route. With a fleet the giant tour
             gets ``1 - routing_share`` of the time limit and the routing stage (split,
-            inter-route moves, per-route local search) the rest.
+            inter-route moves, per-route local search) the rest; for min_total the share
+            grows with the routes the fleet is expected to need (docs/decisions.md §32).
         routing_params: :class:`~dttgf_core.routing.RoutingParams` fields.
         hold_s: float64 (n,) loiter seconds per site, for route durations (None: 0).
         cache: where the Delaunay graph and the merged heatmap are looked up
@@ -240,7 +241,7 @@ def solve(coords: object, *, solver: str = defaults.SOLVER, decoder: str = defau
         raise InvalidInputError("home", f"row {home!r} is not one of the {inst.n} sites")
     rparams = build_params(RoutingParams, "routing_params", routing_params or {})
     resolved = fleet.resolved(inst.n, int(home)) if fleet is not None else None
-    share = routing_share(resolved) if resolved is not None else 0.0
+    share = routing_share(resolved, inst.coords, rparams) if resolved is not None else 0.0
     sub = get_subsolver(solver, **(solver_params or {}))
     dec = get_decoder(decoder, **(decoder_params or {}))
     wu_params = build_params(WarmupParams, "warmup_params", warmup_params or {})

@@ -22,8 +22,8 @@ def _pointers() -> list[tuple[Path, int]]:
 
 
 # Section numbers taken by a branch that is not merged yet: the sections may skip them
-# until it lands (none now).
-RESERVED: set[int] = set()
+# until it lands.
+RESERVED: set[int] = {33}
 
 
 def test_every_decision_pointer_names_a_section() -> None:

@@ -9,6 +9,7 @@ routes and no code path special-cases "no fleet".
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,10 +28,12 @@ from dttgf_core.routing.model import (
 )
 
 __all__ = ["OBJECTIVES", "Fleet", "Objective", "Plan", "Route", "RoutingParams", "Vehicle",
-           "check_feasible", "plan_routes", "routing_share", "single_vehicle"]
+           "check_feasible", "plan_routes", "routing_share", "share_by_route_size",
+           "single_vehicle"]
 
 # The share of a time limit that the routing stage gets when a fleet may need more than
-# the giant tour itself (the rest goes to the giant tour).
+# the giant tour itself (the rest goes to the giant tour), and for min_total with long
+# routes (``RoutingParams.share_sites_hi`` customers each or more; docs/decisions.md §32).
 ROUTING_SHARE = 0.3
 # The share for one unlimited vehicle with an open or a fixed end: its path search runs the
 # same local search as the giant tour's decoder, on the path problem itself, so the giant
@@ -82,6 +85,12 @@ class RoutingParams:
     at ``repair_boost`` x the penalty); only feasible plans are kept. genetic_rate,
     genetic_child_s: in deterministic mode a child costs ``genetic_child_s + m /
     genetic_rate`` nominal seconds.
+    share: the share of the time limit for the routing stage (None: by the rule below;
+    docs/decisions.md §32). For min_total the routes needed are estimated before the tour
+    (:func:`~dttgf_core.routing.fleet.estimate_routes`); with ``share_sites_hi`` or more
+    customers per route the stage gets :data:`ROUTING_SHARE`, with ``share_sites_lo`` or
+    fewer ``many_routes_share``, in between an interpolation in the logarithm of the
+    customers per route. min_max gets :data:`ROUTING_SHARE`.
     """
 
     k: int = 8
@@ -120,6 +129,10 @@ class RoutingParams:
     repair_boost: float = 10.0
     genetic_rate: float = 30_000.0
     genetic_child_s: float = 0.01
+    share: float | None = None
+    many_routes_share: float = 0.8
+    share_sites_hi: float = 150.0
+    share_sites_lo: float = 50.0
 
     def __post_init__(self) -> None:
         for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
@@ -165,6 +178,16 @@ class RoutingParams:
             raise ValueError(f"feasible_target must be in (0, 1), got {self.feasible_target!r}")
         if not self.move_rate > 0:
             raise ValueError(f"move_rate must be > 0, got {self.move_rate!r}")
+        for name in ("share", "many_routes_share"):
+            val = getattr(self, name)
+            if val is None and name == "share":
+                continue
+            if isinstance(val, bool) or not isinstance(val, (int, float)) \
+                    or not 0.0 < val < 1.0:
+                raise ValueError(f"{name} must be in (0, 1), got {val!r}")
+        if not 0.0 < self.share_sites_lo < self.share_sites_hi:
+            raise ValueError(f"share_sites_lo and share_sites_hi must be 0 < lo < hi, got "
+                             f"{self.share_sites_lo!r} and {self.share_sites_hi!r}")
 
 
 def is_single_tour(fleet: Fleet) -> bool:
@@ -183,11 +206,46 @@ def is_single_path(fleet: Fleet) -> bool:
     return v.end != "start" and v.end != v.start and not v.limited
 
 
-def routing_share(fleet: Fleet) -> float:
-    """The share of the time limit the routing stage gets for ``fleet`` (resolved)."""
+def routing_share(fleet: Fleet, coords: np.ndarray | None = None,
+                  params: RoutingParams | None = None) -> float:
+    """The share of the time limit the routing stage gets for ``fleet`` (resolved) on
+    ``coords`` (float64 (n, 2); None: :data:`ROUTING_SHARE` for a fleet).
+
+    min_total by the customers per route that :func:`.fleet.estimate_routes` expects:
+    the giant tour's quality is what a split keeps of it, all but the legs to and from
+    the start, so it matters for long routes and little for short ones, where the
+    genetic search's recombination of routes pays (docs/decisions.md §32)."""
     if is_single_tour(fleet):
         return 0.0
-    return PATH_SHARE if is_single_path(fleet) else ROUTING_SHARE
+    if is_single_path(fleet):
+        return PATH_SHARE
+    prm = params if params is not None else RoutingParams()
+    if prm.share is not None:
+        return float(prm.share)
+    if coords is None or fleet.objective != "min_total":
+        return ROUTING_SHARE
+    from dttgf_core.routing.fleet import estimate_routes
+
+    # Routes of more than 2 x share_sites_hi customers all give ROUTING_SHARE: the cap
+    # keeps the estimate's split linear in m when the routes are long.
+    est = estimate_routes(np.ascontiguousarray(coords, dtype=np.float64), fleet,
+                          max_route=int(2 * prm.share_sites_hi) + 1)
+    if est is None or est[1] < 2:
+        return ROUTING_SHARE
+    return share_by_route_size(est[0] / est[1], prm)
+
+
+def share_by_route_size(per_route: float, params: RoutingParams) -> float:
+    """The min_total share for ``per_route`` customers per route (> 0):
+    :data:`ROUTING_SHARE` from ``share_sites_hi`` up, ``many_routes_share`` (never less
+    than :data:`ROUTING_SHARE`) from ``share_sites_lo`` down, log-linear in between."""
+    hi, lo = params.share_sites_hi, params.share_sites_lo
+    if per_route >= hi:
+        return ROUTING_SHARE
+    top = max(params.many_routes_share, ROUTING_SHARE)
+    if per_route <= lo:
+        return top
+    return ROUTING_SHARE + (top - ROUTING_SHARE) * math.log(hi / per_route) / math.log(hi / lo)
 
 
 def check_feasible(coords: np.ndarray, fleet: Fleet, *, home: int | None = None) -> None:

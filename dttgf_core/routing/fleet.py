@@ -70,7 +70,7 @@ from dttgf_core.routing.split import (
 if TYPE_CHECKING:
     from dttgf_core.routing import RoutingParams
 
-__all__ = ["check_feasible", "plan_fleet"]
+__all__ = ["check_feasible", "estimate_routes", "plan_fleet"]
 
 
 def _row(x: object) -> int:
@@ -287,6 +287,59 @@ def _sequence(cyc: np.ndarray, cut: tuple[int, bool]) -> np.ndarray:
 
 def _uncapped(types: TypeArrays) -> TypeArrays:
     return dataclasses.replace(types, cap=np.full_like(types.cap, -1))
+
+
+def hilbert_order(xy: np.ndarray, order: int = 16) -> np.ndarray:
+    """int64 (n,): the rows of ``xy`` (float64 (n, 2)) sorted by their index on a Hilbert
+    curve of ``order`` levels over their bounding square. O(n log n), for estimates."""
+    side = (1 << order) - 1
+    lo = xy.min(axis=0)
+    span = float(max((xy.max(axis=0) - lo).max(), 1e-300))
+    q = np.round((xy - lo) / span * side).astype(np.int64)
+    x, y = q[:, 0].copy(), q[:, 1].copy()
+    d = np.zeros(xy.shape[0], dtype=np.int64)
+    s = 1 << (order - 1)
+    while s > 0:
+        rx = (x & s) > 0
+        ry = (y & s) > 0
+        d += s * s * ((3 * rx) ^ ry)
+        flip = ~ry
+        both = flip & rx
+        x = np.where(both, side - x, x)
+        y = np.where(both, side - y, y)
+        x, y = np.where(flip, y, x), np.where(flip, x, y)
+        s >>= 1
+    return np.argsort(d, kind="stable")
+
+
+def estimate_routes(coords: np.ndarray, fleet: Fleet, max_route: int | None = None
+                    ) -> tuple[int, int] | None:
+    """(customers, routes) of the exact min_total split, without route-count caps, of the
+    customers in Hilbert-curve order: before any tour, how many routes the fleet will
+    need (docs/decisions.md §32). None when that split finds no feasible plan (the
+    routing stage then raises the error itself). ``max_route`` caps the customers of one
+    route as well, which bounds the split's cost when the routes are long (the estimate
+    is then at least m / max_route routes).
+
+    coords: float64 (n, 2); fleet resolved. O(n log n + m x min(route size, max_route)),
+    no n x n.
+    """
+    n = coords.shape[0]
+    is_depot = np.zeros(n, bool)
+    is_depot[depot_rows(fleet)] = True
+    cust = np.flatnonzero(~is_depot)
+    m = int(cust.shape[0])
+    if m == 0:
+        return None
+    xy = np.ascontiguousarray(coords[cust], dtype=np.float64)
+    types = _uncapped(type_arrays(coords, fleet, m))
+    if max_route is not None:
+        types = dataclasses.replace(types, maxs=np.minimum(types.maxs, max(int(max_route), 1)))
+    try:
+        seg = split_min_total(np.ascontiguousarray(xy[hilbert_order(xy)]), types)
+    except InvalidInputError:
+        return None
+    return m, int(seg.n_routes)
 
 
 # -- the entry point -------------------------------------------------------------------------
