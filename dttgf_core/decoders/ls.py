@@ -31,6 +31,10 @@ every chunk their best tours are merged by partition crossover (:func:`crossover
 docs/decisions.md §31), so that the improvements each made in its own places all reach
 the next chunk, and both go on from the child (or, when it gains nothing, the worse adopts
 the better's tour).
+One walk restarts when it is stuck: after ``restart_stall`` kicks without a new best of
+its own, its best is merged into an elite by the same partition crossover and it goes on
+from the elite moved by ``restart_shake`` x n kicks kept whatever their length
+(docs/decisions.md §34); two walks merge after every chunk instead.
 Under a deadline a chunk's size follows the measured kick rate, so which walk
 wins a chunk depends on the machine's load, and the deadline ends the run
 wherever the clock says: not reproducible. Without one (no time limit, or
@@ -80,6 +84,10 @@ _CHUNK_S = 0.02
 _ASCENT_SHARE = 0.3
 # Components of the two walks' merge that are tried on the child (an O(n) walk each).
 _MERGE_TESTS = 64
+# The acceptance threshold of a restart's shake: every kick is kept.
+# Kicks without a new best of the walk, per node, before it restarts (restart_stall None).
+_RESTART_STALL = 0.15
+_ACCEPT_ALL = 1e300
 # Moves per descent kernel call between cancel checks (as tours.two_opt).
 _DESCENT_MOVES = 20_000
 
@@ -118,6 +126,10 @@ class LSParams:
     limit and ``time_budget`` (an explicit ``max_kicks`` still caps it); a fixed
     rate of the order of this project's dev machine, so that a deterministic run
     takes roughly its time limit there.
+    restart_stall: with one walk, after this many kicks without a new best of the walk
+    its best is merged into an elite tour by partition crossover and the walk starts again
+    from the elite moved by ``restart_shake`` x n kicks that are all kept (None:
+    0.15 n; 0: never; docs/decisions.md §34).
     partition_n: above this many nodes the search runs cell by cell
     (:mod:`dttgf_core.decoders.partition`, docs/decisions.md §28) on cells of at most
     cell_size nodes, partition_rounds rounds without a deadline (under one, rounds go on
@@ -138,6 +150,8 @@ class LSParams:
     stall_kicks: int | None = bounded(10_000_000, default=None)
     max_kicks: int | None = bounded(10_000_000, default=None)
     kick_rate: float = bounded(200_000.0, default=2000.0)
+    restart_stall: int | None = bounded(10_000_000, default=None)
+    restart_shake: float = bounded(1.0, default=0.2)
     partition_n: int = bounded(100_000_000, default=200_000)
     cell_size: int = bounded(1_000_000, default=10_000)
     partition_rounds: int = bounded(100, default=3)
@@ -174,6 +188,10 @@ class LSParams:
             raise ValueError(f"partition_rounds must be >= 1, got {self.partition_rounds}")
         if self.partition_n < 0:
             raise ValueError(f"partition_n must be >= 0, got {self.partition_n}")
+        if self.restart_stall is not None and self.restart_stall < 0:
+            raise ValueError(f"restart_stall must be >= 0, got {self.restart_stall}")
+        if not 0.0 < self.restart_shake <= 1.0:
+            raise ValueError(f"restart_shake must be in (0, 1], got {self.restart_shake}")
         for name in ("stall_kicks", "max_kicks"):
             val = getattr(self, name)
             if val is not None and val < 0:
@@ -340,6 +358,22 @@ class _Walk:
             p.lk_depth, p.lk_breadth, accept, p.kopt, self.ubuf, p.kopt_chain)
         return int(better)
 
+    def shake(self, coords: Coords, neigh: np.ndarray, kicks: int, p: LSParams,
+              window: int, tour: np.ndarray, length: float
+              ) -> tuple[np.ndarray, float] | None:
+        """Go on from ``tour`` moved by ``kicks`` kicks that are all kept (each still
+        re-optimised): a restart near it, whose best is then its own. Returns a tour
+        shorter than ``tour`` that the shake passed through, with its length, or None."""
+        self.take(tour, length)
+        cur, self.best_len, better = _search.ils(
+            coords, self.tour, self.best, self.best_len, neigh, kicks,
+            self.state, window, True, self.journal,
+            p.lk_depth, p.lk_breadth, _ACCEPT_ALL, p.kopt, self.ubuf, p.kopt_chain)
+        found = (self.best.copy(), float(self.best_len)) if better else None
+        self.best[:] = self.tour
+        self.best_len = float(cur)
+        return found
+
     def adopt(self, other: _Walk) -> None:
         self.take(other.best, other.best_len)
 
@@ -416,6 +450,15 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     pool = ThreadPoolExecutor(max_workers=p.threads) if p.threads > 1 else None
     child = np.empty(n, dtype=np.int32) if pool is not None else None
     kicks = chunk_kicks(n)
+    # Restarts of one walk near an elite (docs/decisions.md §34): off with two walks,
+    # which merge after every chunk instead.
+    restart = 0 if pool is not None else (
+        p.restart_stall if p.restart_stall is not None else max(1, round(_RESTART_STALL * n)))
+    shake = max(1, round(p.restart_shake * n))
+    elite: np.ndarray | None = None
+    elite_len = float("inf")
+    walk_best = length
+    walk_stall = 0
     per_kick: float | None = None
     done = 0
     stall = 0
@@ -434,6 +477,9 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
                     left = ctx.time_left()
                     kicks = max(1, min(chunk_kicks(n),
                                        int(min(_CHUNK_S, left) / per_kick)))
+            if restart:
+                # A stall is counted by chunks: a chunk of half the limit at most.
+                kicks = min(kicks, max(1, restart // 2))
             if max_kicks is not None:
                 kicks = min(kicks, max_kicks - done)
                 if kicks <= 0:
@@ -446,6 +492,27 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
                     lambda w, kk=kicks: w.run(coords, neigh, kk, p, window, accept), walks))
             done += kicks
             per_kick = max((time.monotonic() - t_chunk) / kicks, 1e-7)
+            if restart:
+                w = walks[0]
+                if w.best_len < walk_best - GAIN_EPS:
+                    walk_best = w.best_len
+                    walk_stall = 0
+                else:
+                    walk_stall += kicks
+                if walk_stall >= restart:
+                    # The walk is stuck: its best joins the elite, and it starts again
+                    # near the elite (docs/decisions.md §34).
+                    elite, elite_len = _merge_elite(coords, elite, elite_len, w.best,
+                                                    w.best_len)
+                    # Under a deadline the shake fits the time left at the measured rate.
+                    kk = shake if ctx.deadline is None else max(
+                        1, min(shake, int(ctx.time_left() / per_kick)))
+                    found = w.shake(coords, neigh, kk, p, window, elite, elite_len)
+                    if found is not None:
+                        elite, elite_len = found
+                    done += kk
+                    walk_best = w.best_len
+                    walk_stall = 0
             lead = min(walks, key=lambda w: w.best_len)
             if child is not None:
                 # Each walk improved its own places since the last merge: the child of
@@ -460,11 +527,14 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
             for w in walks:
                 if w is not lead and w.best_len > lead.best_len + GAIN_EPS:
                     w.adopt(lead)
-            if lead.best_len < best_len - GAIN_EPS:
-                best_len = lead.best_len
+            top, top_len = lead.best, lead.best_len
+            if elite is not None and elite_len < top_len:
+                top, top_len = elite, elite_len
+            if top_len < best_len - GAIN_EPS:
+                best_len = top_len
                 stall = 0
                 # The lead walk's best: read (mapped or not) before the next chunk.
-                ctx.improved(best_len + offset, lead.best)
+                ctx.improved(best_len + offset, top)
             else:
                 stall += kicks
                 if stall_limit is not None and stall >= stall_limit:
@@ -472,7 +542,24 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     finally:
         if pool is not None:
             pool.shutdown()
-    return min(walks, key=lambda w: w.best_len).best.copy()
+    lead = min(walks, key=lambda w: w.best_len)
+    if elite is not None and elite_len < lead.best_len:
+        return elite.copy()
+    return lead.best.copy()
+
+
+def _merge_elite(coords: Coords, elite: np.ndarray | None, elite_len: float,
+                 tour: np.ndarray, length: float) -> tuple[np.ndarray, float]:
+    """The elite after a restarted walk's best ``tour`` (int32 (n,), ``length``) meets
+    it: the partition crossover of the shorter with the longer (never longer than
+    either), or a copy of ``tour`` when there is no elite yet."""
+    if elite is None:
+        return tour.copy(), length
+    base, other = (elite, tour) if elite_len <= length else (tour, elite)
+    child, gain = crossover(coords, base, other, _MERGE_TESTS)
+    if gain > GAIN_EPS:
+        return child, float(_tour.tour_length(coords, child))
+    return base.copy(), min(elite_len, length)
 
 
 def descend(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: SearchContext | None,

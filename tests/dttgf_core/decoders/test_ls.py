@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from dttgf_core.decoders._kernels.candidates import ascent_rounds
 from dttgf_core.decoders.ls import LSParams, alpha_candidates, held_karp_pi
@@ -52,7 +54,8 @@ def test_alpha_candidates_hold_more_optimal_edges_than_nearest_neighbours():
 
 @pytest.mark.parametrize("field,value", [("kopt", 2), ("kopt", 7), ("ascent_iters", 0),
                                          ("accept", -0.1), ("window", 3),
-                                         ("candidates", "nope")])
+                                         ("candidates", "nope"), ("restart_stall", -1),
+                                         ("restart_shake", 0.0), ("restart_shake", 1.5)])
 def test_ls_params_reject_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         LSParams(**{field: value})
@@ -123,3 +126,88 @@ def test_two_walks_merge_their_bests_and_the_child_is_what_they_go_on_from(monke
     assert sorted(tour.tolist()) == list(range(1500))
     assert any(g > 0 for g in gains), "the two walks never had anything to merge"
     assert naive_length(c, tour) == pytest.approx(min(reported), abs=1e-9)
+
+
+def _descended(n: int, seed: int):
+    from dttgf_core.decoders.ls import descend
+
+    c = make_instance(np.random.default_rng(seed).random((n, 2))).unit
+    neigh = knn_lists(c, 6)
+    start = descend(c, np.random.default_rng(seed).permutation(n).astype(np.int32), neigh,
+                    None, 5)
+    return c, neigh, start
+
+
+def test_restarts_merge_into_the_elite_and_the_best_reported_is_returned(monkeypatch):
+    # docs/decisions.md §34: a walk stuck for restart_stall kicks gives its best to the
+    # elite (by partition crossover) and starts again from a shake of it; the run still
+    # returns the shortest tour it reported, the same one for the same request.
+    from dttgf_core.callbacks import NullCallbacks, SearchContext
+    from dttgf_core.decoders import ls as ls_mod
+    from dttgf_core.decoders.ls import improve_tour
+
+    real = ls_mod._merge_elite
+    merges: list[tuple[float, float, float]] = []
+
+    def counted(coords, elite, elite_len, tour, length):
+        out = real(coords, elite, elite_len, tour, length)
+        merges.append((elite_len, length, out[1]))
+        return out
+
+    monkeypatch.setattr(ls_mod, "_merge_elite", counted)
+    c, neigh, start = _descended(300, 7)
+
+    def run() -> tuple[np.ndarray, list[float]]:
+        reported: list[float] = []
+
+        class Record(NullCallbacks):
+            def on_improvement(self, stage: str, length: float, elapsed: float) -> None:
+                reported.append(length)
+
+        ctx = SearchContext(seed=3, work_s=1.0, callbacks=Record())
+        tour = improve_tour(c, start, neigh, ctx, LSParams(restart_stall=60, kick_rate=1500))
+        return tour, reported
+
+    tour, reported = run()
+    assert sorted(tour.tolist()) == list(range(300))
+    assert len(merges) >= 3, "the walk never restarted"
+    for elite_len, length, merged in merges:
+        assert merged <= min(elite_len, length) + 1e-9
+    assert naive_length(c, tour) == pytest.approx(min(reported), abs=1e-9)
+    assert naive_length(c, tour) <= naive_length(c, start) + 1e-9
+    again, _ = run()
+    assert np.array_equal(tour, again)
+
+
+def test_restarts_follow_n_by_default_and_zero_turns_them_off():
+    from dttgf_core.callbacks import SearchContext
+    from dttgf_core.decoders.ls import _RESTART_STALL, improve_tour
+
+    c, neigh, start = _descended(300, 8)
+    params = [LSParams(kick_rate=1500), LSParams(kick_rate=1500,
+                                                 restart_stall=round(_RESTART_STALL * 300)),
+              LSParams(kick_rate=1500, restart_stall=0)]
+    tours = [improve_tour(c, start, neigh, SearchContext(seed=3, work_s=1.0), p)
+             for p in params]
+    assert np.array_equal(tours[0], tours[1])
+    assert not np.array_equal(tours[0], tours[2])
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(8, 60), st.integers(0, 2**32 - 1))
+def test_merge_elite_is_never_longer_than_either_tour(n, seed):
+    from dttgf_core.decoders.ls import _merge_elite, descend
+
+    rng = np.random.default_rng(seed)
+    c = make_instance(rng.random((n, 2))).unit
+    assume(len({tuple(p) for p in c.tolist()}) == n)
+    neigh = knn_lists(c, min(6, n - 1))
+    a = descend(c, rng.permutation(n).astype(np.int32), neigh, None, 5)
+    b = descend(c, rng.permutation(n).astype(np.int32), neigh, None, 5)
+    la, lb = naive_length(c, a), naive_length(c, b)
+    first, first_len = _merge_elite(c, None, float("inf"), a, la)
+    assert np.array_equal(first, a) and first is not a and first_len == la
+    child, length = _merge_elite(c, a, la, b, lb)
+    assert sorted(child.tolist()) == list(range(n))
+    assert length == pytest.approx(naive_length(c, child), abs=1e-9)
+    assert length <= min(la, lb) + 1e-9
