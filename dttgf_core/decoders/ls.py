@@ -129,7 +129,7 @@ class LSParams:
     restart_stall: with one walk, after this many kicks without a new best of the walk
     its best is merged into an elite tour by partition crossover and the walk starts again
     from the elite moved by ``restart_shake`` x n kicks that are all kept (None:
-    0.15 n; 0: never; docs/decisions.md §34).
+    0.15 n, and never in the partitioned search's cells; 0: never; docs/decisions.md §34).
     partition_n: above this many nodes the search runs cell by cell
     (:mod:`dttgf_core.decoders.partition`, docs/decisions.md §28) on cells of at most
     cell_size nodes, partition_rounds rounds without a deadline (under one, rounds go on

@@ -345,6 +345,10 @@ def improve_partitioned(unit: np.ndarray, tour: np.ndarray, ctx: SearchContext,
     tour between rounds runs on one thread.
     """
     n = tour.shape[0]
+    if p.restart_stall is None:
+        # A cell's search is short and its walk is not stuck when it ends; a restart
+        # would spend its last kicks on the shake (docs/decisions.md §34).
+        p = replace(p, restart_stall=0)
     tour = np.ascontiguousarray(tour, dtype=np.int32).copy()
     pi = np.full(n, np.nan)
     length = float(_tour.tour_length(unit, tour))

@@ -265,3 +265,23 @@ def test_strays_are_the_ends_of_edges_outside_both_neighbour_rows():
     # Two consecutive edges along a nearest-neighbour path are no strays.
     assert strays(np.arange(200, dtype=np.int32), np.roll(np.arange(200), -1)[:, None]
                   .astype(np.int32)).tolist() == []
+
+
+@pytest.mark.parametrize("stall,want", [(None, False), (20, True)])
+def test_cells_restart_only_when_asked(monkeypatch, stall, want):
+    # docs/decisions.md §34: the default restarts of one walk stay out of the cells.
+    from dttgf_core.decoders import ls as ls_mod
+
+    real = ls_mod._merge_elite
+    calls: list[int] = []
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(ls_mod, "_merge_elite", counted)
+    unit = make_instance(np.random.default_rng(10).random((900, 2))).unit
+    p = LSParams(partition_n=0, cell_size=300, restart_stall=stall)
+    out = improve_partitioned(unit, _greedy(unit), SearchContext(seed=2, work_s=0.5), p)
+    assert is_permutation(out, 900)
+    assert bool(calls) is want
