@@ -87,6 +87,9 @@ _MERGE_TESTS = 64
 # The acceptance threshold of a restart's shake: every kick is kept.
 # Kicks without a new best of the walk, per node, before it restarts (restart_stall None).
 _RESTART_STALL = 0.15
+# The most nodes for which restart_stall None restarts: they helped at 500 and 1,000 nodes
+# and cost at 10,000, where a walk's stall is not a stuck walk (docs/decisions.md §34).
+_RESTART_MAX_N = 2_000
 _ACCEPT_ALL = 1e300
 # Moves per descent kernel call between cancel checks (as tours.two_opt).
 _DESCENT_MOVES = 20_000
@@ -129,7 +132,8 @@ class LSParams:
     restart_stall: with one walk, after this many kicks without a new best of the walk
     its best is merged into an elite tour by partition crossover and the walk starts again
     from the elite moved by ``restart_shake`` x n kicks that are all kept (None:
-    0.15 n, and never in the partitioned search's cells; 0: never; docs/decisions.md §34).
+    0.15 n up to 2,000 nodes, else never, nor in the partitioned search's cells; 0: never;
+    docs/decisions.md §34).
     partition_n: above this many nodes the search runs cell by cell
     (:mod:`dttgf_core.decoders.partition`, docs/decisions.md §28) on cells of at most
     cell_size nodes, partition_rounds rounds without a deadline (under one, rounds go on
@@ -452,8 +456,12 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     kicks = chunk_kicks(n)
     # Restarts of one walk near an elite (docs/decisions.md §34): off with two walks,
     # which merge after every chunk instead.
-    restart = 0 if pool is not None else (
-        p.restart_stall if p.restart_stall is not None else max(1, round(_RESTART_STALL * n)))
+    if pool is not None:
+        restart = 0
+    elif p.restart_stall is not None:
+        restart = p.restart_stall
+    else:
+        restart = max(1, round(_RESTART_STALL * n)) if n <= _RESTART_MAX_N else 0
     shake = max(1, round(p.restart_shake * n))
     elite: np.ndarray | None = None
     elite_len = float("inf")

@@ -211,3 +211,14 @@ def test_merge_elite_is_never_longer_than_either_tour(n, seed):
     assert sorted(child.tolist()) == list(range(n))
     assert length == pytest.approx(naive_length(c, child), abs=1e-9)
     assert length <= min(la, lb) + 1e-9
+
+
+def test_default_restarts_end_above_the_size_limit(monkeypatch):
+    from dttgf_core.callbacks import SearchContext
+    from dttgf_core.decoders import ls as ls_mod
+
+    c, neigh, start = _descended(300, 9)
+    monkeypatch.setattr(ls_mod, "_RESTART_MAX_N", 299)
+    tours = [ls_mod.improve_tour(c, start, neigh, SearchContext(seed=4, work_s=1.0), p)
+             for p in (LSParams(kick_rate=1500), LSParams(kick_rate=1500, restart_stall=0))]
+    assert np.array_equal(tours[0], tours[1])
