@@ -22,6 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# The library's curve order (re-exported: the benchmark's limits follow the same curve).
+from dttgf_core.routing.fleet import hilbert_order
+
 DISTS: tuple[str, ...] = ("uniform", "clustered")
 # Relative slack of the range check: float round-off of a sum of arc lengths only.
 LIMIT_RTOL = 1e-9
@@ -63,29 +66,6 @@ def central_site(coords: np.ndarray) -> int:
 
 def nearest_site(coords: np.ndarray, point: tuple[float, float]) -> int:
     return int(np.argmin(((coords - np.asarray(point)) ** 2).sum(axis=1)))
-
-
-def hilbert_order(coords: np.ndarray, order: int = 16) -> np.ndarray:
-    """int64 (n,): the rows sorted by their index on a Hilbert curve over the bounding box."""
-    side = (1 << order) - 1
-    lo = coords.min(axis=0)
-    span = float(max((coords.max(axis=0) - lo).max(), 1e-300))
-    xy = np.round((coords - lo) / span * side).astype(np.int64)
-    x, y = xy[:, 0].copy(), xy[:, 1].copy()
-    d = np.zeros(coords.shape[0], dtype=np.int64)
-    s = 1 << (order - 1)
-    while s > 0:
-        rx = (x & s) > 0
-        ry = (y & s) > 0
-        d += s * s * ((3 * rx) ^ ry)
-        # Rotate the quadrant.
-        flip = ~ry
-        both = flip & rx
-        x = np.where(both, side - x, x)
-        y = np.where(both, side - y, y)
-        x, y = np.where(flip, y, x), np.where(flip, x, y)
-        s >>= 1
-    return np.argsort(d, kind="stable")
 
 
 def greedy_split_count(coords: np.ndarray, order: np.ndarray, depot: int, limit: float) -> int:

@@ -84,12 +84,12 @@ _CHUNK_S = 0.02
 _ASCENT_SHARE = 0.3
 # Components of the two walks' merge that are tried on the child (an O(n) walk each).
 _MERGE_TESTS = 64
-# The acceptance threshold of a restart's shake: every kick is kept.
 # Kicks without a new best of the walk, per node, before it restarts (restart_stall None).
 _RESTART_STALL = 0.15
 # The most nodes for which restart_stall None restarts: they helped at 500 and 1,000 nodes
 # and cost at 10,000, where a walk's stall is not a stuck walk (docs/decisions.md §34).
 _RESTART_MAX_N = 2_000
+# The acceptance threshold of a restart's shake: every kick is kept.
 _ACCEPT_ALL = 1e300
 # Moves per descent kernel call between cancel checks (as tours.two_opt).
 _DESCENT_MOVES = 20_000
@@ -535,9 +535,7 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
             for w in walks:
                 if w is not lead and w.best_len > lead.best_len + GAIN_EPS:
                     w.adopt(lead)
-            top, top_len = lead.best, lead.best_len
-            if elite is not None and elite_len < top_len:
-                top, top_len = elite, elite_len
+            top, top_len = _shortest(lead, elite, elite_len)
             if top_len < best_len - GAIN_EPS:
                 best_len = top_len
                 stall = 0
@@ -550,10 +548,15 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     finally:
         if pool is not None:
             pool.shutdown()
-    lead = min(walks, key=lambda w: w.best_len)
+    return _shortest(min(walks, key=lambda w: w.best_len), elite, elite_len)[0].copy()
+
+
+def _shortest(lead: _Walk, elite: np.ndarray | None, elite_len: float
+              ) -> tuple[np.ndarray, float]:
+    """The shorter of the lead walk's best and the elite (when there is one)."""
     if elite is not None and elite_len < lead.best_len:
-        return elite.copy()
-    return lead.best.copy()
+        return elite, elite_len
+    return lead.best, lead.best_len
 
 
 def _merge_elite(coords: Coords, elite: np.ndarray | None, elite_len: float,

@@ -69,6 +69,18 @@ def scraped(text: str, name: str, **labels: str) -> float:
     raise AssertionError(f"no {name}{{{want}}} in /metrics")
 
 
+def scraped_delta(before: str, after: str, name: str, **labels: str) -> float:
+    """How much one series grew between two /metrics expositions (a series absent from
+    one counts as 0 there)."""
+    values = []
+    for text in (before, after):
+        try:
+            values.append(scraped(text, name, **labels))
+        except AssertionError:
+            values.append(0.0)
+    return values[1] - values[0]
+
+
 # ------------------------------------------------------------------ metrics
 def test_metrics_count_requests_by_route_template_and_status(redis_client: redis.Redis
                                                              ) -> None:
@@ -86,11 +98,7 @@ def test_metrics_count_requests_by_route_template_and_status(redis_client: redis
         after = resp.text
 
     def delta(name: str, **labels: str) -> float:
-        try:
-            old = scraped(before, name, **labels)
-        except AssertionError:
-            old = 0.0
-        return scraped(after, name, **labels) - old
+        return scraped_delta(before, after, name, **labels)
 
     assert delta("dttgf_http_requests_total", method="POST", route="/v1/jobs",
                  status="202") == 1
@@ -338,14 +346,7 @@ def test_a_key_refused_before_routing_is_counted_under_its_route(
                 h_.setStream(sys.__stderr__)
 
     def delta(name: str, **labels: str) -> float:
-        try:
-            old = scraped(before, name, **labels)
-        except AssertionError:
-            old = 0.0
-        try:
-            return scraped(after, name, **labels) - old
-        except AssertionError:
-            return 0.0
+        return scraped_delta(before, after, name, **labels)
 
     assert delta("dttgf_http_requests_total", method="POST", route="/v1/jobs",
                  status="429") == 2
