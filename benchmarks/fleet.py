@@ -423,12 +423,14 @@ def table_big(args: argparse.Namespace) -> None:
         f = R.coords_file(coords, f"{dist}-{args.n}-{args.seed}")
         row = {"dist": dist, "n": args.n, "seed": args.seed, "depot": depot,
                "target": args.routes[0], "limit": lim.limit, "factor": lim.factor,
-               "greedy_routes": lim.greedy_routes}
+               "greedy_routes": lim.greedy_routes, "max_sites": args.max_sites}
         req = {"coords": str(f), "mode": "min_total", "depot": depot,
-               "max_distance": lim.limit, "time_s": T}
-        rec = R.run("dttgf", req, coords, {"start": depot, "max_distance": lim.limit}, row)
+               "max_distance": lim.limit, "time_s": T, "max_sites": args.max_sites}
+        rec = R.run("dttgf", req, coords, {"start": depot, "max_distance": lim.limit,
+                                           "max_sites": args.max_sites}, row)
         tm = rec.get("timings", {})
-        lines.append(f"| {dist} | {args.n} | {lim.limit:.4f} ({lim.factor:.2f}) | {T:g} | "
+        lines.append(f"| {dist} | {args.n} | {lim.limit:.4f} ({lim.factor:.2f}) | "
+                     f"{args.max_sites or '-'} | {T:g} | "
                      f"{rec['status']} | {rec.get('routes', '-')} | "
                      f"{rec.get('total', float('nan')):.3f} | "
                      f"{tm.get('route', float('nan')):.3f} | "
@@ -436,9 +438,9 @@ def table_big(args: argparse.Namespace) -> None:
                      f"{rec.get('peak_rss_mb', float('nan')):.0f} |")
     print(f"\n{R.meta['date']} commit {R.meta['commit']} {R.meta['machine']['cpu']} "
           f"({R.meta['machine']['cpus']} CPUs)")
-    print("| set | n | limit (x 2 dmax) | T s | status | routes | total | route stage s | "
-          "whole call s | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| set | n | limit (x 2 dmax) | max_sites | T s | status | routes | total | "
+          "route stage s | whole call s | peak RSS MB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(lines))
     print(R.summary())
 
@@ -487,6 +489,10 @@ def main(argv: list[str] | None = None) -> None:
     p = sub.add_parser("big", parents=[common])
     p.add_argument("--n", type=int, default=100_000)
     p.add_argument("--routes", type=ints, default=[500])
+    p.add_argument("--max-sites", type=int, default=None,
+                   help="waypoints per route at most (a mission-item cap), on top of the "
+                        "range limit: at the range's floor 100,000 sites need ~350 routes, "
+                        "and a cap of 200 forces 500 or more")
     p.set_defaults(func=table_big)
     args = ap.parse_args(argv)
     if args.dists is None:

@@ -162,10 +162,10 @@ class Check:
 
 def check_routes(coords: np.ndarray, routes: list[list[int]], *, start: int,
                  end: int | None = None, max_distance: float | None = None,
-                 max_routes: int | None = None) -> Check:
+                 max_routes: int | None = None, max_sites: int | None = None) -> Check:
     """Check a plan: every site other than ``start`` and ``end`` in exactly one route, no
     depot as a waypoint, each route's float length within ``max_distance`` and at most
-    ``max_routes`` routes. ``routes`` hold waypoints only; each route flies
+    ``max_routes`` routes, each of at most ``max_sites`` waypoints. ``routes`` hold waypoints only; each route flies
     ``start -> waypoints -> end`` (``end`` None: back to ``start``). Empty closed routes
     are dropped; an empty open route is the flight from start to end."""
     n = coords.shape[0]
@@ -181,6 +181,8 @@ def check_routes(coords: np.ndarray, routes: list[list[int]], *, start: int,
         if w.size and (w.min() < 0 or w.max() >= n):
             errors.append(f"route {k}: a site outside 0..{n - 1}")
             continue
+        if max_sites is not None and w.size > max_sites:
+            errors.append(f"route {k}: {w.size} waypoints > max_sites {max_sites}")
         if any(int(s) in depots for s in w):
             errors.append(f"route {k}: a depot as a waypoint")
         np.add.at(seen, w, 1)

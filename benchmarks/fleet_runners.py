@@ -44,7 +44,9 @@ def dttgf_fleet(req: dict[str, Any], coords: np.ndarray) -> tuple[Any, int]:
 
     mode = req["mode"]
     if mode == "min_total":
-        v = Vehicle(count=int(req.get("vehicles_ours", 1)), max_distance=float(req["max_distance"]))
+        cap = req.get("max_sites")
+        v = Vehicle(count=int(req.get("vehicles_ours", 1)), max_distance=float(req["max_distance"]),
+                    max_sites=None if cap is None else int(cap))
         return Fleet(vehicles=(v,), objective="min_total"), int(req["depot"])
     if mode == "min_max":
         return (Fleet(vehicles=(Vehicle(count=int(req["vehicles"])),), objective="min_max"),

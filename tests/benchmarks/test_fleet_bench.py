@@ -157,6 +157,7 @@ def test_check_accepts_a_valid_plan_and_measures_it() -> None:
     ([[1, 2], [3, 5]], {}, "outside"),
     ([[1, 2, 3, 4]], {"max_distance": 8.0}, "> limit"),
     ([[1], [2], [3, 4]], {"max_routes": 2}, "3 routes > 2"),
+    ([[1], [2, 3, 4]], {"max_sites": 2}, "3 waypoints > max_sites 2"),
 ])
 def test_check_rejects(routes: list[list[int]], kw: dict[str, Any], msg: str) -> None:
     r = check_routes(square(), routes, start=0, **kw)
@@ -214,7 +215,10 @@ def test_dttgf_fleet(mode: str, n_types: int, objective: str) -> None:
     v = f.vehicles[0]
     assert len(f.vehicles) == n_types and f.objective == objective
     if mode == "min_total":
-        assert (home, v.max_distance, v.count, v.sortie_cap) == (3, 2.5, 1, None)
+        assert (home, v.max_distance, v.count, v.sortie_cap, v.max_sites) == (
+            3, 2.5, 1, None, None)
+        capped, _ = fleet_runners.dttgf_fleet(dict(req, max_sites=7), uniform(10, 0))
+        assert capped.vehicles[0].max_sites == 7
     elif mode == "min_max":
         assert (home, v.count, v.max_distance, v.sortie_cap) == (3, 4, None, 1)
     else:
