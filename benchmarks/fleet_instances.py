@@ -164,10 +164,11 @@ def check_routes(coords: np.ndarray, routes: list[list[int]], *, start: int,
                  end: int | None = None, max_distance: float | None = None,
                  max_routes: int | None = None, max_sites: int | None = None) -> Check:
     """Check a plan: every site other than ``start`` and ``end`` in exactly one route, no
-    depot as a waypoint, each route's float length within ``max_distance`` and at most
-    ``max_routes`` routes, each of at most ``max_sites`` waypoints. ``routes`` hold waypoints only; each route flies
-    ``start -> waypoints -> end`` (``end`` None: back to ``start``). Empty closed routes
-    are dropped; an empty open route is the flight from start to end."""
+    depot as a waypoint, each route's float length within ``max_distance``, at most
+    ``max_routes`` routes and at most ``max_sites`` waypoints a route. ``routes`` hold
+    waypoints only; each route flies ``start -> waypoints -> end`` (``end`` None: back to
+    ``start``). Empty closed routes are dropped; an empty open route is the flight from
+    start to end."""
     n = coords.shape[0]
     stop = start if end is None else end
     depots = {start, stop}

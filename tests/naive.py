@@ -543,3 +543,20 @@ def partition_crossover_naive(coords, a, b, max_tests: int = 64
         gain -= neg
         taken += 1
     return gain, m, taken, child
+
+
+def petal_order_naive(xy, sx: float, sy: float, petals: float, offset: float) -> list[int]:
+    """routing.population.petal_order by sorting lists: by (angle from offset, distance),
+    chunks of round(m / (2 petals)) (at least 1), each by distance, every other one
+    reversed."""
+    m = len(xy)
+    ang = [float(np.mod(np.arctan2(xy[i][1] - sy, xy[i][0] - sx) - offset, 2 * np.pi))
+           for i in range(m)]
+    rad = [float(np.hypot(xy[i][0] - sx, xy[i][1] - sy)) for i in range(m)]
+    by_angle = sorted(range(m), key=lambda i: (ang[i], rad[i]))
+    size = max(1, round(m / (2.0 * petals)))
+    out: list[int] = []
+    for k in range(0, m, size):
+        blk = sorted(by_angle[k:k + size], key=lambda i: rad[i])
+        out += blk if (k // size) % 2 == 0 else blk[::-1]
+    return out

@@ -71,7 +71,9 @@ class RoutingParams:
     min(100, 10^6 / m)).
     genetic: for min_total, the perturbation is a genetic search in the style of HGS
     instead (docs/decisions.md §27): ``population`` individuals (the first ones the
-    split's plan with ``1..4 x perturb_moves`` random reversals), ``offspring`` children
+    split's plan with ``1..4 x perturb_moves`` random reversals, and the share
+    ``petal_seeds`` of them, when every type starts at one site, sweeps of petals around
+    it: docs/decisions.md §36), ``offspring`` children
     by order crossover before each survivor selection, ``elite`` individuals ranked by
     cost alone, diversity averaged over the ``n_close`` nearest, ``genetic_k`` candidate
     neighbours in its local search; the budget share is ``perturb_share``.
@@ -117,6 +119,7 @@ class RoutingParams:
     genetic: bool = True
     genetic_k: int = 12
     population: int = 25
+    petal_seeds: float = 0.5
     offspring: int = 40
     elite: int = 4
     n_close: int = 5
@@ -170,6 +173,9 @@ class RoutingParams:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not self.genetic_child_s >= 0:
             raise ValueError(f"genetic_child_s must be >= 0, got {self.genetic_child_s!r}")
+        if isinstance(self.petal_seeds, bool) or not isinstance(self.petal_seeds, (int, float)) \
+                or not 0.0 <= self.petal_seeds <= 1.0:
+            raise ValueError(f"petal_seeds must be in [0, 1], got {self.petal_seeds!r}")
         if not self.soft_reach >= 1.0:
             raise ValueError(f"soft_reach must be >= 1, got {self.soft_reach!r}")
         if not self.penalty_start > 0:

@@ -652,7 +652,10 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     """min_total: a route-first genetic search in the style of HGS (docs/decisions.md
     §27; :mod:`.population`). The first individual is the split's plan after the local
     search; until the population holds ``population`` individuals, each new one is the
-    best's chromosome with a few random reversals, then each is the order crossover of
+    best's chromosome with a few random reversals or, for the share ``petal_seeds`` of
+    them when every type starts at one site, a sweep of petals around it
+    (:func:`~dttgf_core.routing.population.petal_order`, §36), then each is the order
+    crossover of
     two parents chosen by binary tournament. Every child is split exactly and improved
     by the inter-route search with intra-route moves; when the population reaches
     ``population + offspring`` the survivors are selected (clones, then the worst biased
@@ -672,7 +675,12 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     seconds. Returns the best individual as (segments, routes) and the deterministic
     work left.
     """
-    from dttgf_core.routing.population import Individual, Population, order_crossover
+    from dttgf_core.routing.population import (
+        Individual,
+        Population,
+        order_crossover,
+        petal_order,
+    )
     from dttgf_core.routing.split import split_soft
 
     m = xy.shape[0]
@@ -738,6 +746,13 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
 
     pop = Population(n_close=prm.n_close, n_elite=prm.elite)
     pop.add(search(routes, seg.rtype, seg.vehicle, -1.0)[0])
+    # Petal seeds (§36): with one start for every type, every other new individual of the
+    # first population is a sweep of petals around it, of about as many routes as the
+    # first plan's (x 0.7..1.3) from a random angle.
+    one_start = bool(np.all(types.sx == types.sx[0]) and np.all(types.sy == types.sy[0]))
+    petals = max(1, len(pop.best().routes))
+    seeds = round(prm.petal_seeds * (prm.population - 1)) if one_start else 0
+    seeded = 0
     it = 0
     while not ctx.should_stop():
         if iters is not None and it >= iters:
@@ -745,7 +760,12 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         if deadline is not None and time.monotonic() >= deadline:
             break
         it += 1
-        if len(pop) < prm.population:
+        if len(pop) < prm.population and seeded < seeds and it % 2 == 0:
+            seeded += 1
+            order = petal_order(xy, float(types.sx[0]), float(types.sy[0]),
+                                petals * float(rng.uniform(0.7, 1.3)),
+                                float(rng.uniform(-np.pi, np.pi)))
+        elif len(pop) < prm.population:
             order = _reverse_some(pop.best().chromosome.copy(), rng,
                                   int(rng.integers(1, 4 * prm.perturb_moves + 1)), 12)
         else:

@@ -36,6 +36,36 @@ def order_crossover(p1: np.ndarray, p2: np.ndarray, i: int, j: int) -> np.ndarra
     return child
 
 
+def petal_order(xy: np.ndarray, sx: float, sy: float, petals: float,
+                offset: float) -> np.ndarray:
+    """A giant tour of petals around the start: the customers by angle around (sx, sy)
+    from ``offset`` (radians), cut into ``2 x petals`` sectors of equal count (at least
+    one customer each), each read by distance to the start, outwards in the even
+    sectors and inwards in the odd ones (docs/decisions.md §36).
+
+    Under a tight range the split's natural route is then one petal: out along one
+    sector and back along the next (the sweep of Gillett and Miller 1974, with the
+    petals of Ryan, Hjorring and Glover 1993). A TSP tour follows the boundary of the
+    region instead, and its pieces near the boundary spend most of their range on the
+    way out and back, so its split needs more routes there.
+
+    xy: float64 (m, 2); petals > 0. Returns int64 (m,), a permutation of 0..m-1.
+    """
+    m = xy.shape[0]
+    dx = xy[:, 0] - sx
+    dy = xy[:, 1] - sy
+    ang = np.mod(np.arctan2(dy, dx) - offset, 2.0 * np.pi)
+    rad = np.hypot(dx, dy)
+    by_angle = np.lexsort((rad, ang))
+    size = max(1, round(m / (2.0 * petals)))
+    out = np.empty(m, dtype=np.int64)
+    for k, lo in enumerate(range(0, m, size)):
+        blk = by_angle[lo:lo + size]
+        blk = blk[np.argsort(rad[blk], kind="stable")]
+        out[lo:lo + blk.shape[0]] = blk if k % 2 == 0 else blk[::-1]
+    return out
+
+
 def neighbours_of(routes: list[np.ndarray], m: int) -> tuple[np.ndarray, np.ndarray]:
     """(pred, succ) int64 (m,): each customer's neighbours in its route, -1 for the
     route's start or end."""

@@ -13,14 +13,15 @@ import numpy as np
 
 from dttgf_core._kernels import DRIFT_EPS
 from dttgf_core._kernels.rng import randint
-from dttgf_core._kernels.tour import dist, no_journal, reverse_exact, tour_length, undo
+from dttgf_core._kernels.tour import dist, no_journal, pred, reverse_exact, succ, tour_length, undo
 from dttgf_core.decoders._kernels.kopt import try_kopt
 from dttgf_core.decoders._kernels.moves import push, try_lk, try_or_opt, try_two_opt
 
 
 @nb.njit(cache=True)
 def local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_moves,
-                  sweep, jour, jl, ubuf, lk_depth=0, lk_breadth=0, kopt=0, chain=0):
+                  sweep, jour, jl, ubuf, kick, undo_gain, lk_depth=0, lk_breadth=0, kopt=0,
+                  chain=0):
     """Process the queue of active nodes until it empties.
 
     A node stays at the head while it keeps improving; then its don't-look bit
@@ -28,6 +29,13 @@ def local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_m
     a whole sweep finds nothing: don't-look bits alone can miss a move whose
     gain shows only at a sleeping node. Stops early after ``max_moves`` moves
     (-1: no cap) or when the journal is nearly full.
+
+    ``kick``: int64 (8,) the end nodes of a double bridge just made, as pairs whose edges
+    it removed (x, b1), (b2, c1), (c2, d1), (d2, y), and ``undo_gain`` its length added;
+    or an empty array. With a kick, the search stops as soon as its moves have gained the
+    kick's length back (no more) and the four removed edges are all in the tour again: the kick is
+    undone and the tour is the locally optimal one from before it, so the rest of the
+    queue would only fail (most kicks end so; docs/decisions.md §35).
     Returns (moves, total gain, head, size, jl).
     """
     n = tour.shape[0]
@@ -69,11 +77,25 @@ def local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_m
             moves += 1
             since_sweep += 1
             gain += g
+            if (kick.shape[0] == 8 and abs(gain - undo_gain) <= DRIFT_EPS
+                    and _undone(tour, pos, n, kick)):
+                break
         else:
             head = (head + 1) % n
             size -= 1
             inq[a] = False
     return moves, gain, head, size, jl
+
+
+@nb.njit(cache=True)
+def _undone(tour, pos, n, kick):
+    """Whether the four edges (kick[2i], kick[2i+1]) are all in the tour."""
+    for i in range(4):
+        a = kick[2 * i]
+        b = kick[2 * i + 1]
+        if succ(tour, pos, n, a) != b and pred(tour, pos, n, a) != b:
+            return False
+    return True
 
 
 @nb.njit(cache=True, nogil=True)
@@ -120,7 +142,8 @@ def _descend(coords, tour, neigh, start, max_moves, or_opt, kopt, sweep):
     none = no_journal()
     ubuf = np.zeros(n + 1 if kopt >= 3 else 1, dtype=np.int32)
     moves, _, _, _, _ = local_search(coords, tour, pos, neigh, queue, inq, 0, size, or_opt,
-                                      max_moves, sweep, none, 0, ubuf, 0, 0, kopt)
+                                      max_moves, sweep, none, 0, ubuf,
+                                      np.empty(0, dtype=np.int64), 0.0, 0, 0, kopt)
     return moves
 
 
@@ -157,6 +180,7 @@ def ils(coords, tour, best, best_len, neigh, kicks, state, window, or_opt, jour,
     cur = tour_length(coords, tour)
     third = max(1, min(window, n - 2) // 3)
     better = 0
+    kick = np.empty(8, dtype=np.int64)
     for _ in range(kicks):
         # Double bridge: x [B][C][D] y -> x [D][C][B] y with B, C, D of 1..window/3
         # nodes each. It is a non-sequential 4-opt move, which 2-opt, Or-opt and
@@ -198,9 +222,18 @@ def ils(coords, tour, best, best_len, neigh, kicks, state, window, or_opt, jour,
         size = push(queue, inq, head, size, n, d2)
         size = push(queue, inq, head, size, n, x)
         size = push(queue, inq, head, size, n, y)
+        kick[0] = x
+        kick[1] = b1
+        kick[2] = b2
+        kick[3] = c1
+        kick[4] = c2
+        kick[5] = d1
+        kick[6] = d2
+        kick[7] = y
         _, gain, head, size, jl = local_search(coords, tour, pos, neigh, queue, inq, head,
                                                 size, or_opt, -1, False, jour, jl, ubuf,
-                                                lk_depth, lk_breadth, kopt, chain)
+                                                kick, delta, lk_depth, lk_breadth, kopt,
+                                                chain)
         for t in range(size):
             inq[queue[(head + t) % n]] = False
         new = cur + delta - gain

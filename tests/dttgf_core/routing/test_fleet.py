@@ -231,6 +231,9 @@ def test_routing_params_validate():
         RoutingParams(inter_share=1.5)
     with pytest.raises(ValueError):
         RoutingParams(relocate=1)  # type: ignore[arg-type]
+    for bad in (-0.1, 1.5, True):
+        with pytest.raises(ValueError, match="petal_seeds"):
+            RoutingParams(petal_seeds=bad)
 
 
 def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
@@ -240,8 +243,9 @@ def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
                    Fleet((Vehicle(count=2),)).resolved(4, 0), SearchContext())
 
 
-@pytest.mark.parametrize("soft", [False, True])
-def test_genetic_search_gives_valid_reproducible_plans(soft):
+@pytest.mark.parametrize(("soft", "petals"), [(False, 0.5), (True, 0.5), (False, 0.0),
+                                              (False, 1.0)])
+def test_genetic_search_gives_valid_reproducible_plans(soft, petals):
     # A tight range (many routes) so the genetic search and, with soft ranges, its repair
     # run; soft_min_customers 0 turns soft ranges on at this size.
     rng = np.random.default_rng(5)
@@ -249,7 +253,7 @@ def test_genetic_search_gives_valid_reproducible_plans(soft):
     reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
     fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
     tour = rng.permutation(300).astype(np.int32)
-    kw = dict(soft_range=soft, soft_min_customers=0)
+    kw = dict(soft_range=soft, soft_min_customers=0, petal_seeds=petals)
     plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3), **kw)
              for _ in range(2)]
     assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])

@@ -1,5 +1,5 @@
-"""The genetic search's population: order crossover and broken-pairs distance against
-slow references, survivor selection and tournaments."""
+"""The genetic search's population: order crossover, broken-pairs distance and petal
+seeds against slow references, survivor selection and tournaments."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from dttgf_core.routing.population import (
     broken_pairs,
     neighbours_of,
     order_crossover,
+    petal_order,
 )
 from tests import naive
 
@@ -137,3 +138,36 @@ def test_biased_fitness_ranks_cost_and_diversity():
     # cost, so the far plan (worst cost, best diversity) beats the near one.
     assert fit[2] < fit[1]
     assert fit[0] <= fit[1]
+
+
+@st.composite
+def petal_inputs(draw):
+    m = draw(st.integers(1, 60))
+    # Integer grid points: ties in angle and in distance happen and must break the same way.
+    pts = draw(st.lists(st.tuples(st.integers(-5, 5), st.integers(-5, 5)),
+                        min_size=m, max_size=m))
+    petals = draw(st.floats(0.1, 40.0))
+    offset = draw(st.floats(-4.0, 4.0))
+    return np.array(pts, dtype=np.float64), petals, offset
+
+
+@SETTINGS
+@given(petal_inputs())
+def test_petal_order_equals_naive(inst):
+    xy, petals, offset = inst
+    got = petal_order(xy, 0.5, -0.25, petals, offset)
+    assert got.dtype == np.int64
+    assert sorted(got.tolist()) == list(range(xy.shape[0]))
+    assert got.tolist() == naive.petal_order_naive(xy, 0.5, -0.25, petals, offset)
+
+
+def test_petals_go_out_along_one_sector_and_back_along_the_next():
+    # Customers on 8 rays of 5 around the start: 4 petals are the 8 rays, out and back.
+    ang = np.repeat(np.arange(8) * np.pi / 4 + 0.1, 5)
+    rad = np.tile(np.arange(1, 6, dtype=np.float64), 8)
+    xy = np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=1)
+    order = petal_order(xy, 0.0, 0.0, 4, 0.0)
+    r = np.hypot(*xy[order].T).reshape(8, 5)
+    assert (np.diff(r[0::2], axis=1) > 0).all() and (np.diff(r[1::2], axis=1) < 0).all()
+    sector = np.round((np.arctan2(xy[order, 1], xy[order, 0]) % (2 * np.pi)) / (np.pi / 4))
+    assert sector.reshape(8, 5).tolist() == [[k] * 5 for k in range(8)]
