@@ -111,9 +111,12 @@ def test_two_walks_merge_their_bests_and_the_child_is_what_they_go_on_from(monke
         return res
 
     monkeypatch.setattr(cross_mod, "partition_crossover", counted)
-    c = make_instance(np.random.default_rng(5).random((1500, 2))).unit
+    # 4,000 nodes: chunks of 500 kicks, so 4 merges in the budget, while both walks still
+    # improve in places of their own (at 1,500 nodes two walks can sit in one optimum).
+    n = 4000
+    c = make_instance(np.random.default_rng(5).random((n, 2))).unit
     neigh = knn_lists(c, 6)
-    start = descend(c, np.random.default_rng(0).permutation(1500).astype(np.int32), neigh,
+    start = descend(c, np.random.default_rng(0).permutation(n).astype(np.int32), neigh,
                     None, 5)
     reported: list[float] = []
 
@@ -123,7 +126,7 @@ def test_two_walks_merge_their_bests_and_the_child_is_what_they_go_on_from(monke
 
     ctx = SearchContext(seed=1, work_s=1.0, callbacks=Record())
     tour = improve_tour(c, start, neigh, ctx, LSParams(threads=2))
-    assert sorted(tour.tolist()) == list(range(1500))
+    assert sorted(tour.tolist()) == list(range(n))
     assert any(g > 0 for g in gains), "the two walks never had anything to merge"
     assert naive_length(c, tour) == pytest.approx(min(reported), abs=1e-9)
 
