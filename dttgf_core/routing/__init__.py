@@ -73,7 +73,8 @@ class RoutingParams:
     instead (docs/decisions.md §27): ``population`` individuals (the first ones the
     split's plan with ``1..4 x perturb_moves`` random reversals, and the share
     ``petal_seeds`` of them, when every type starts at one site, sweeps of petals around
-    it: docs/decisions.md §36), ``offspring`` children
+    it, until one ends more than ``petal_within`` (a share) longer than the best:
+    docs/decisions.md §36), ``offspring`` children
     by order crossover before each survivor selection, ``elite`` individuals ranked by
     cost alone, diversity averaged over the ``n_close`` nearest, ``genetic_k`` candidate
     neighbours in its local search; the budget share is ``perturb_share``.
@@ -120,6 +121,7 @@ class RoutingParams:
     genetic_k: int = 12
     population: int = 25
     petal_seeds: float = 0.5
+    petal_within: float = 0.02
     offspring: int = 40
     elite: int = 4
     n_close: int = 5
@@ -176,6 +178,9 @@ class RoutingParams:
         if isinstance(self.petal_seeds, bool) or not isinstance(self.petal_seeds, (int, float)) \
                 or not 0.0 <= self.petal_seeds <= 1.0:
             raise ValueError(f"petal_seeds must be in [0, 1], got {self.petal_seeds!r}")
+        if isinstance(self.petal_within, bool) or not isinstance(self.petal_within, (int, float)) \
+                or not self.petal_within >= 0.0:
+            raise ValueError(f"petal_within must be >= 0, got {self.petal_within!r}")
         if not self.soft_reach >= 1.0:
             raise ValueError(f"soft_reach must be >= 1, got {self.soft_reach!r}")
         if not self.penalty_start > 0:

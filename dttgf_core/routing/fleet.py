@@ -742,13 +742,25 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         feasible_log.append(ok)
         if not ok:
             ind, ok = search(ind.routes, ind.rtype, ind.vehicle, lam * prm.repair_boost)
-        return ind if ok else None
+        if ok:
+            return ind
+        # Still over range. Near the range's floor most soft children end so, and dropping
+        # them left the search with no children at all (§36); the hard split of the same
+        # chromosome is feasible by construction.
+        try:
+            sg = split_min_total(xy[order], types, penalty_iters=prm.penalty_iters)
+        except InvalidInputError:
+            return None
+        sg = dataclasses.replace(sg, vehicle=_assign_vehicles(sg, types, fleet))
+        rr = [order[sg.a[r]:sg.b[r]] for r in range(sg.n_routes)]
+        return search(rr, sg.rtype, sg.vehicle, -1.0)[0]
 
     pop = Population(n_close=prm.n_close, n_elite=prm.elite)
     pop.add(search(routes, seg.rtype, seg.vehicle, -1.0)[0])
     # Petal seeds (§36): with one start for every type, every other new individual of the
     # first population is a sweep of petals around it, of about as many routes as the
-    # first plan's (x 0.7..1.3) from a random angle.
+    # first plan's (x 0.7..1.3) from a random angle, until one is not within petal_within
+    # of the best.
     one_start = bool(np.all(types.sx == types.sx[0]) and np.all(types.sy == types.sy[0]))
     petals = max(1, len(pop.best().routes))
     seeds = round(prm.petal_seeds * (prm.population - 1)) if one_start else 0
@@ -760,7 +772,8 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         if deadline is not None and time.monotonic() >= deadline:
             break
         it += 1
-        if len(pop) < prm.population and seeded < seeds and it % 2 == 0:
+        petal = len(pop) < prm.population and seeded < seeds and it % 2 == 0
+        if petal:
             seeded += 1
             order = petal_order(xy, float(types.sx[0]), float(types.sy[0]),
                                 petals * float(rng.uniform(0.7, 1.3)),
@@ -774,6 +787,10 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
             i, j = sorted(int(x) for x in rng.choice(m + 1, size=2, replace=False))
             order = order_crossover(p1.chromosome, p2.chromosome, i, j)
         c = child(order)
+        if petal and (c is None or c.key[0] > pop.best().key[0] * (1.0 + prm.petal_within)):
+            # A petal plan that is not within reach of the best ends the seeding: the range
+            # is loose enough for the tour's own children (§36).
+            seeds = seeded
         if soft and len(feasible_log) >= prm.penalty_every:
             share = sum(feasible_log) / len(feasible_log)
             if share < prm.feasible_target - 0.05:

@@ -234,6 +234,9 @@ def test_routing_params_validate():
     for bad in (-0.1, 1.5, True):
         with pytest.raises(ValueError, match="petal_seeds"):
             RoutingParams(petal_seeds=bad)
+    for bad in (-0.01, True):
+        with pytest.raises(ValueError, match="petal_within"):
+            RoutingParams(petal_within=bad)
 
 
 def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
@@ -243,9 +246,10 @@ def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
                    Fleet((Vehicle(count=2),)).resolved(4, 0), SearchContext())
 
 
-@pytest.mark.parametrize(("soft", "petals"), [(False, 0.5), (True, 0.5), (False, 0.0),
-                                              (False, 1.0)])
-def test_genetic_search_gives_valid_reproducible_plans(soft, petals):
+@pytest.mark.parametrize(("soft", "petals", "within"), [
+    (False, 0.5, 0.02), (True, 0.5, 0.02), (False, 0.0, 0.02), (False, 1.0, 0.02),
+    (False, 1.0, 0.0), (False, 1.0, 10.0)])
+def test_genetic_search_gives_valid_reproducible_plans(soft, petals, within):
     # A tight range (many routes) so the genetic search and, with soft ranges, its repair
     # run; soft_min_customers 0 turns soft ranges on at this size.
     rng = np.random.default_rng(5)
@@ -253,7 +257,7 @@ def test_genetic_search_gives_valid_reproducible_plans(soft, petals):
     reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
     fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
     tour = rng.permutation(300).astype(np.int32)
-    kw = dict(soft_range=soft, soft_min_customers=0, petal_seeds=petals)
+    kw = dict(soft_range=soft, soft_min_customers=0, petal_seeds=petals, petal_within=within)
     plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3), **kw)
              for _ in range(2)]
     assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])
@@ -263,3 +267,58 @@ def test_genetic_search_gives_valid_reproducible_plans(soft, petals):
     base = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
                  inter_moves=False)
     assert plan_key(plans[0])[0] <= plan_key(base)[0] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize(("within", "calls"), [(0.0, 1), (10.0, 12)])
+def test_petal_seeding_stops_at_the_first_petal_out_of_reach(monkeypatch, within, calls):
+    # A range that allows long routes and a good (Hilbert) giant tour: a petal plan of
+    # 2..4 sectors read by distance from the start is far longer than the tour's plan, so
+    # with petal_within 0 the first petal ends the seeding; with a wide tolerance all
+    # 12 of the 24 seeds after the first plan are petals.
+    import dttgf_core.routing.population as population
+    from dttgf_core.routing.fleet import hilbert_order
+
+    real = population.petal_order
+    made: list[int] = []
+
+    def counted(*args):
+        made.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(population, "petal_order", counted)
+    rng = np.random.default_rng(3)
+    coords = rng.random((200, 2)) * 1000
+    reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
+    fleet = Fleet((Vehicle(max_distance=3.0 * reach),), objective="min_total")
+    tour = hilbert_order(coords).astype(np.int32)
+    plan = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=2.0),
+                 petal_within=within, perturb_iters=40)
+    assert_valid_plan(coords, fleet.resolved(200, 0), plan)
+    assert len(made) == calls
+
+
+def test_soft_children_still_over_range_after_the_repair_are_split_hard(monkeypatch):
+    # At the range's floor most soft children stay over range after their repair; each one
+    # must still give a feasible individual (the hard split of its chromosome), so that
+    # every child joins the population (docs/decisions.md §36).
+    import dttgf_core.routing.population as population
+
+    real = population.Population.add
+    added: list[float] = []
+
+    def counted(self, ind):
+        added.append(float(ind.cost.max()))
+        return real(self, ind)
+
+    monkeypatch.setattr(population.Population, "add", counted)
+    rng = np.random.default_rng(11)
+    coords = rng.random((300, 2)) * 1000
+    reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
+    limit = 1.02 * reach
+    fleet = Fleet((Vehicle(max_distance=limit),), objective="min_total")
+    tour = rng.permutation(300).astype(np.int32)
+    plan = _plan(coords, fleet, tour, ctx=SearchContext(seed=4, work_s=5.0),
+                 soft_range=True, soft_min_customers=0, perturb_iters=30, petal_seeds=0.0)
+    assert_valid_plan(coords, fleet.resolved(300, 0), plan)
+    assert len(added) == 31
+    assert max(added) <= limit * (1 + 1e-9)
