@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import typing
 from typing import Any, Literal
 
@@ -91,9 +92,13 @@ def test_a_value_of_the_right_type_passes_the_type_check(kind: str, cls: type, n
     try:
         build_params(cls, kind, {name: value})
     except InvalidInputError as exc:
-        # The dataclass's own range checks may still refuse it, naming the field.
+        # The dataclass's own range checks may still refuse it, naming the field, or, for
+        # a check across two fields (MCTS's min_candidates <= candidates), naming the other
+        # one with this one in the message.
         assert not exc.message.startswith("expected "), exc.message
-        assert exc.field == f"{kind}.{name}", exc
+        other = exc.field.removeprefix(f"{kind}.")
+        assert exc.field == f"{kind}.{name}" or (
+            other in field_types(cls) and re.search(rf"\b{name}\b", exc.message)), exc
 
 
 def test_messages_name_the_type() -> None:
