@@ -726,17 +726,25 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
 
     feasible_log: list[bool] = []
 
-    def child(order: np.ndarray) -> Individual | None:
+    def split_search(order: np.ndarray, lam_: float) -> tuple[Individual, bool] | None:
+        """The chromosome ``order`` split (soft at penalty ``lam_``, hard when it is < 0)
+        and searched; None when it cannot be split."""
         try:
-            if soft:
-                sg = split_soft(xy[order], types, lam, prm.soft_reach)
+            if lam_ >= 0.0:
+                sg = split_soft(xy[order], types, lam_, prm.soft_reach)
             else:
                 sg = split_min_total(xy[order], types, penalty_iters=prm.penalty_iters)
         except InvalidInputError:
             return None
         sg = dataclasses.replace(sg, vehicle=_assign_vehicles(sg, types, fleet))
         rr = [order[sg.a[r]:sg.b[r]] for r in range(sg.n_routes)]
-        ind, ok = search(rr, sg.rtype, sg.vehicle, lam if soft else -1.0)
+        return search(rr, sg.rtype, sg.vehicle, lam_)
+
+    def child(order: np.ndarray) -> Individual | None:
+        first = split_search(order, lam if soft else -1.0)
+        if first is None:
+            return None
+        ind, ok = first
         if not soft:
             return ind
         feasible_log.append(ok)
@@ -747,13 +755,8 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         # Still over range. Near the range's floor most soft children end so, and dropping
         # them left the search with no children at all (§36); the hard split of the same
         # chromosome is feasible by construction.
-        try:
-            sg = split_min_total(xy[order], types, penalty_iters=prm.penalty_iters)
-        except InvalidInputError:
-            return None
-        sg = dataclasses.replace(sg, vehicle=_assign_vehicles(sg, types, fleet))
-        rr = [order[sg.a[r]:sg.b[r]] for r in range(sg.n_routes)]
-        return search(rr, sg.rtype, sg.vehicle, -1.0)[0]
+        hard = split_search(order, -1.0)
+        return None if hard is None else hard[0]
 
     pop = Population(n_close=prm.n_close, n_elite=prm.elite)
     pop.add(search(routes, seg.rtype, seg.vehicle, -1.0)[0])

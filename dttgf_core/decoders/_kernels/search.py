@@ -33,9 +33,9 @@ def local_search(coords, tour, pos, neigh, queue, inq, head, size, or_opt, max_m
     ``kick``: int64 (8,) the end nodes of a double bridge just made, as pairs whose edges
     it removed (x, b1), (b2, c1), (c2, d1), (d2, y), and ``undo_gain`` its length added;
     or an empty array. With a kick, the search stops as soon as its moves have gained the
-    kick's length back (no more) and the four removed edges are all in the tour again: the kick is
-    undone and the tour is the locally optimal one from before it, so the rest of the
-    queue would only fail (most kicks end so; docs/decisions.md §35).
+    kick's length back (no more) and the four removed edges are all in the tour again:
+    the kick is undone and the tour is the locally optimal one from before it, so the
+    rest of the queue would only fail (most kicks end so; docs/decisions.md §35).
     Returns (moves, total gain, head, size, jl).
     """
     n = tour.shape[0]
