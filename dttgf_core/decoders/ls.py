@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -91,6 +91,11 @@ _RESTART_STALL = 0.15
 _RESTART_MAX_N = 2_000
 # The acceptance threshold of a restart's shake: every kick is kept.
 _ACCEPT_ALL = 1e300
+# kopt_chain None: its value below and from _LONG_CHAIN_N nodes. Longer chains cost a kick
+# more and paid at 10,000 nodes, not at 1,000 (docs/decisions.md §39).
+_CHAIN = 3
+_LONG_CHAIN = 5
+_LONG_CHAIN_N = 5_000
 # Moves per descent kernel call between cancel checks (as tours.two_opt).
 _DESCENT_MOVES = 20_000
 
@@ -112,7 +117,8 @@ class LSParams:
     k: candidates per node. candidates: "alpha", "heatmap" or "knn".
     kopt: most edges a sequential k-opt move exchanges (0: off, else 3..6).
     kopt_chain: when no k-opt move gains, apply the best non-gainful one and go
-    on from its end for up to this many more steps (LKH's LK loop; 0: off).
+    on from its end for up to this many more steps (LKH's LK loop; 0: off; None: 3 below
+    5,000 nodes, 5 from there, docs/decisions.md §39).
     ascent_iters: Held-Karp subgradient rounds for "alpha" candidates.
     window: kick span in tour positions (None: min(n, 400)).
     accept: how much longer than the current tour a kicked tour may be kept,
@@ -143,7 +149,7 @@ class LSParams:
     k: int = bounded(20, default=5)
     candidates: Literal["alpha", "heatmap", "knn"] = "alpha"
     kopt: int = bounded(6, default=5)
-    kopt_chain: int = bounded(10, default=3)
+    kopt_chain: int | None = bounded(10, default=None)
     ascent_iters: int = bounded(10_000, default=300)
     window: int | None = bounded(10_000, default=None)
     accept: float = bounded(10.0, default=0.05)
@@ -168,7 +174,7 @@ class LSParams:
                              f"got {self.candidates!r}")
         if self.kopt != 0 and not 3 <= self.kopt <= 6:
             raise ValueError(f"kopt must be 0 or in 3..6, got {self.kopt}")
-        if not 0 <= self.kopt_chain <= 10:
+        if self.kopt_chain is not None and not 0 <= self.kopt_chain <= 10:
             raise ValueError(f"kopt_chain must be in 0..10, got {self.kopt_chain}")
         if self.ascent_iters < 1:
             raise ValueError(f"ascent_iters must be >= 1, got {self.ascent_iters}")
@@ -427,6 +433,8 @@ def improve_tour(coords: Coords, tour: np.ndarray, neigh: np.ndarray, ctx: Searc
     Returns the best int32 (n,) tour found (never longer than ``tour``).
     """
     n = tour.shape[0]
+    if p.kopt_chain is None:
+        p = replace(p, kopt_chain=_LONG_CHAIN if n >= _LONG_CHAIN_N else _CHAIN)
     # The whole tour goes to a k-opt local optimum first: kicks only wake the
     # nodes they touch, so a region never kicked would keep its 2-opt flaws.
     tour = descend(coords, tour, neigh, ctx, p.kopt)

@@ -225,3 +225,19 @@ def test_default_restarts_end_above_the_size_limit(monkeypatch):
     tours = [ls_mod.improve_tour(c, start, neigh, SearchContext(seed=4, work_s=1.0), p)
              for p in (LSParams(kick_rate=1500), LSParams(kick_rate=1500, restart_stall=0))]
     assert np.array_equal(tours[0], tours[1])
+
+
+@pytest.mark.parametrize(("limit", "chain"), [(301, 3), (300, 5)])
+def test_default_chain_follows_n(monkeypatch, limit, chain):
+    # kopt_chain None: 3 below _LONG_CHAIN_N nodes, 5 from there (docs/decisions.md §39).
+    from dttgf_core.callbacks import SearchContext
+    from dttgf_core.decoders import ls as ls_mod
+
+    c, neigh, start = _descended(300, 10)
+    monkeypatch.setattr(ls_mod, "_LONG_CHAIN_N", limit)
+    tours = {p.kopt_chain: ls_mod.improve_tour(c, start, neigh,
+                                               SearchContext(seed=5, work_s=1.0), p)
+             for p in (LSParams(kick_rate=1500), LSParams(kick_rate=1500, kopt_chain=3),
+                       LSParams(kick_rate=1500, kopt_chain=5))}
+    assert not np.array_equal(tours[3], tours[5])
+    assert np.array_equal(tours[None], tours[chain])
