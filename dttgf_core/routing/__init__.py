@@ -88,6 +88,15 @@ class RoutingParams:
     at ``repair_boost`` x the penalty); only feasible plans are kept. genetic_rate,
     genetic_child_s: in deterministic mode a child costs ``genetic_child_s + m /
     genetic_rate`` nominal seconds.
+    ruin: for min_total with one vehicle type, no sortie cap and at most
+    ``ruin_max_route`` customers a route in the split's plan, the perturbation is ruin
+    and recreate instead of the genetic search (docs/decisions.md §40;
+    :mod:`~dttgf_core.routing.ruin`): ``ruin_strings`` strings of up to ``ruin_len``
+    customers removed near a random one, put back next to one of their ``ruin_k``
+    nearest with SISR's blinks (``ruin_blink``), ``ruin_spare`` x the routes empty ones
+    to open, simulated annealing from ``ruin_t0`` to ``ruin_t1`` times the mean edge;
+    ``ruin_rate`` iterations a nominal second in deterministic mode, ``ruin_iters`` (at
+    most 20 a customer) without any budget.
     share: the share of the time limit for the routing stage (None: by the rule below;
     docs/decisions.md §32). For min_total the routes needed are estimated before the tour
     (:func:`~dttgf_core.routing.fleet.estimate_routes`); with ``share_sites_hi`` or more
@@ -132,6 +141,17 @@ class RoutingParams:
     penalty_every: int = 50
     feasible_target: float = 0.4
     repair_boost: float = 10.0
+    ruin: bool = True
+    ruin_max_route: float = 100.0
+    ruin_spare: float = 0.1
+    ruin_k: int = 40
+    ruin_t0: float = 0.3
+    ruin_t1: float = 0.003
+    ruin_rate: float = 3500.0
+    ruin_iters: int = 20000
+    ruin_strings: int = 3
+    ruin_len: int = 10
+    ruin_blink: float = 0.01
     genetic_rate: float = 30_000.0
     genetic_child_s: float = 0.01
     share: float | None = None
@@ -141,14 +161,15 @@ class RoutingParams:
 
     def __post_init__(self) -> None:
         for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
-                     "genetic", "soft_range", "swap_star"):
+                     "genetic", "soft_range", "swap_star", "ruin"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
                          ("minmax_iters", 1), ("perturb_moves", 1), ("population", 1),
                          ("offspring", 1), ("elite", 0), ("n_close", 1), ("genetic_k", 1),
                          ("soft_min_customers", 0), ("swap_star_min_customers", 0),
-                         ("penalty_every", 1)):
+                         ("penalty_every", 1), ("ruin_k", 1), ("ruin_iters", 1),
+                         ("ruin_strings", 1), ("ruin_len", 1)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
@@ -170,7 +191,7 @@ class RoutingParams:
             raise ValueError(f"perturb_rate must be > 0, got {self.perturb_rate!r}")
         if not 0.0 <= self.inter_share <= 1.0:
             raise ValueError(f"inter_share must be in [0, 1], got {self.inter_share!r}")
-        for name in ("repair_boost", "genetic_rate"):
+        for name in ("repair_boost", "genetic_rate", "ruin_rate", "ruin_max_route"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not self.genetic_child_s >= 0:
@@ -181,6 +202,12 @@ class RoutingParams:
         if isinstance(self.petal_within, bool) or not isinstance(self.petal_within, (int, float)) \
                 or not self.petal_within >= 0.0:
             raise ValueError(f"petal_within must be >= 0, got {self.petal_within!r}")
+        if not (self.ruin_spare >= 0.0 and self.ruin_t0 >= 0.0 and self.ruin_t1 >= 0.0):
+            raise ValueError("ruin_spare, ruin_t0 and ruin_t1 must be >= 0")
+        if (self.ruin_t0 > 0.0) != (self.ruin_t1 > 0.0):
+            raise ValueError("ruin_t0 and ruin_t1 must both be > 0 or both 0")
+        if not 0.0 <= self.ruin_blink < 1.0:
+            raise ValueError(f"ruin_blink must be in [0, 1), got {self.ruin_blink!r}")
         if not self.soft_reach >= 1.0:
             raise ValueError(f"soft_reach must be >= 1, got {self.soft_reach!r}")
         if not self.penalty_start > 0:

@@ -474,6 +474,10 @@ def plan_fleet(coords: np.ndarray, tour: np.ndarray, fleet: Fleet, ctx: SearchCo
     if prm.perturb and prm.inter_moves and seg.n_routes > 1:
         search = _genetic_search if prm.genetic and fleet.objective == "min_total" \
             else _perturb_search
+        if prm.ruin and fleet.objective == "min_total" and len(fleet.vehicles) == 1 \
+                and not bool((types.cap >= 0).any()) \
+                and m <= prm.ruin_max_route * seg.n_routes:
+            search = _ruin_search
         seg, routes, ctx_left = search(xy, seg, routes, types, fleet, vtype, ctx,
                                                 prm, eps)
         rt = seg.rtype
@@ -643,6 +647,60 @@ def _reverse_some(order: np.ndarray, rng: np.random.Generator, moves: int,
         ln = int(rng.integers(2, max(longest, 2) + 1))
         order[i:i + ln] = order[i:i + ln][::-1].copy()
     return order
+
+
+def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
+                 types: TypeArrays, fleet: Fleet, vtype: np.ndarray, ctx: SearchContext,
+                 prm: RoutingParams, eps: float
+                 ) -> tuple[Segments, list[np.ndarray], float | None]:
+    """min_total with one vehicle type and no sortie cap: ruin and recreate
+    (:func:`~dttgf_core.routing.ruin.ruin_recreate`, docs/decisions.md §40) from the
+    split's plan after one inter-route search, with ``ruin_spare`` x its routes (at least
+    2) empty routes to open. The temperature falls from ``ruin_t0`` to ``ruin_t1`` times
+    the plan's mean edge. Budget: ``perturb_share`` of the stage's, as
+    :func:`_genetic_search`; in deterministic mode ``ruin_rate`` iterations a nominal
+    second. Returns the best plan as (segments, routes) and the deterministic work left.
+    """
+    from dttgf_core.routing.ruin import ruin_recreate
+
+    m = xy.shape[0]
+    k = prm.genetic_k
+    first = inter_route_search(xy, _route_set(routes, seg, types, fleet),
+                               objective=fleet.objective, k=k,
+                               switches=(prm.relocate, prm.swap, prm.two_opt_star),
+                               max_evals=50 * m * k, deadline=None, ctx=ctx, eps=eps,
+                               intra=prm.intra, oropt=prm.oropt)
+    rr = [q for q in first.routes if q.shape[0] > 0]
+    t0 = int(seg.rtype[0])
+    rr += [np.zeros(0, np.int64)] * max(2, int(np.ceil(prm.ruin_spare * len(rr))))
+    R = len(rr)
+    one = Segments(a=np.zeros(R, np.int64), b=np.zeros(R, np.int64),
+                   rtype=np.full(R, t0, np.int32), vehicle=np.zeros(R, np.int32),
+                   cost=np.zeros(R))
+    edge = float(_local_lengths(xy, rr, one, types).sum()) / max(1, m + len(first.routes))
+    work_left = ctx.work_s
+    deadline = iters = None
+    if ctx.deadline is not None:
+        deadline = time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
+    elif ctx.work_s is not None:
+        iters = int(ctx.work_s * prm.perturb_share * prm.ruin_rate)
+        work_left = ctx.work_s * (1.0 - prm.perturb_share)
+    else:
+        iters = max(1, min(prm.ruin_iters, 20 * m))
+    res = ruin_recreate(xy, _route_set(rr, one, types, fleet), iters=iters,
+                        deadline=deadline, ctx=ctx, eps=eps, k=k, wide_k=prm.ruin_k,
+                        hot=prm.ruin_t0 * edge, cold=prm.ruin_t1 * edge,
+                        strings=prm.ruin_strings, length=prm.ruin_len,
+                        blink=prm.ruin_blink, oropt=prm.oropt, seed=ctx.seed)
+    best = [q for q in res.routes if q.shape[0] > 0]
+    sizes = np.array([q.shape[0] for q in best], dtype=np.int64)
+    b = np.cumsum(sizes)
+    B = len(best)
+    out = Segments(a=b - sizes, b=b, rtype=np.full(B, t0, np.int32),
+                   vehicle=np.zeros(B, np.int32), cost=np.zeros(B))
+    out = dataclasses.replace(out, cost=_local_lengths(xy, best, out, types))
+    out = dataclasses.replace(out, vehicle=_assign_vehicles(out, types, fleet))
+    return out, best, work_left
 
 
 def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],

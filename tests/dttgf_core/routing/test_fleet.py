@@ -257,7 +257,8 @@ def test_genetic_search_gives_valid_reproducible_plans(soft, petals, within):
     reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
     fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
     tour = rng.permutation(300).astype(np.int32)
-    kw = dict(soft_range=soft, soft_min_customers=0, petal_seeds=petals, petal_within=within)
+    kw = dict(soft_range=soft, soft_min_customers=0, petal_seeds=petals, petal_within=within,
+              ruin=False)
     plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3), **kw)
              for _ in range(2)]
     assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])
@@ -267,6 +268,41 @@ def test_genetic_search_gives_valid_reproducible_plans(soft, petals, within):
     base = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
                  inter_moves=False)
     assert plan_key(plans[0])[0] <= plan_key(base)[0] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize(("max_route", "ruined"), [(100.0, True), (1.0, False)])
+def test_ruin_and_recreate_replaces_the_genetic_search_on_short_routes(monkeypatch,
+                                                                      max_route, ruined):
+    # The split of a random giant tour under a tight range has short routes: ruin and
+    # recreate with the default limit of 100 customers a route; the genetic search with a
+    # limit of one customer a route, which no plan of 300 customers meets.
+    import dttgf_core.routing.ruin as ruin
+
+    real = ruin.ruin_recreate
+    calls: list[int] = []
+
+    def counted(*args, **kw):
+        res = real(*args, **kw)
+        calls.append(res.iterations)
+        return res
+
+    monkeypatch.setattr(ruin, "ruin_recreate", counted)
+    rng = np.random.default_rng(5)
+    coords = rng.random((300, 2)) * 1000
+    reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
+    fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
+    tour = rng.permutation(300).astype(np.int32)
+    plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
+                   ruin_max_route=max_route) for _ in range(2)]
+    assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])
+    assert [r.sites.tolist() for r in plans[0].routes] == \
+        [r.sites.tolist() for r in plans[1].routes]
+    # Deterministic mode: ruin_rate iterations a nominal second of the perturbation.
+    prm = RoutingParams()
+    assert calls == ([int(0.3 * prm.perturb_share * prm.ruin_rate)] * 2 if ruined else [])
+    base = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
+                 inter_moves=False)
+    assert plan_key(plans[0])[0] < plan_key(base)[0]
 
 
 @pytest.mark.parametrize(("within", "calls"), [(0.0, 1), (10.0, 12)])
@@ -292,7 +328,7 @@ def test_petal_seeding_stops_at_the_first_petal_out_of_reach(monkeypatch, within
     fleet = Fleet((Vehicle(max_distance=3.0 * reach),), objective="min_total")
     tour = hilbert_order(coords).astype(np.int32)
     plan = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=2.0),
-                 petal_within=within, perturb_iters=40)
+                 petal_within=within, perturb_iters=40, ruin=False)
     assert_valid_plan(coords, fleet.resolved(200, 0), plan)
     assert len(made) == calls
 
@@ -318,7 +354,8 @@ def test_soft_children_still_over_range_after_the_repair_are_split_hard(monkeypa
     fleet = Fleet((Vehicle(max_distance=limit),), objective="min_total")
     tour = rng.permutation(300).astype(np.int32)
     plan = _plan(coords, fleet, tour, ctx=SearchContext(seed=4, work_s=5.0),
-                 soft_range=True, soft_min_customers=0, perturb_iters=30, petal_seeds=0.0)
+                 soft_range=True, soft_min_customers=0, perturb_iters=30, petal_seeds=0.0,
+                 ruin=False)
     assert_valid_plan(coords, fleet.resolved(300, 0), plan)
     assert len(added) == 31
     assert max(added) <= limit * (1 + 1e-9)

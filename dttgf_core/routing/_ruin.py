@@ -1,0 +1,222 @@
+"""Numba kernels of the routing stage's ruin-and-recreate search (docs/decisions.md §40).
+
+Slack induction by string removals (SISR, Christiaens and Vanden Berghe 2020), on the
+node arrays of :mod:`._kernels` (customers 0..m-1, route r's head ``m + 2r`` and tail
+``m + 2r + 1``): an iteration removes a few strings of consecutive customers from routes
+near a random customer, puts each removed customer back at its cheapest feasible place
+next to one of its candidates (or alone in an empty route), re-runs the inter-route
+search (:func:`._kernels.inter_search`) from the customers it moved only, and keeps the
+result under a simulated-annealing threshold. Ranges and waypoint caps are hard
+throughout, so every state is a feasible plan. An iteration costs O(strings x route +
+removed x candidates) plus its local search, never O(m) except the two arrays copied to
+undo it (O(N) memcpy).
+
+Random numbers come from an explicit Taus88 state (:mod:`dttgf_core._kernels.rng`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from dttgf_core._kernels.rng import rand, randint
+from dttgf_core.routing._kernels import inter_search, nd, rebuild_route
+
+
+@nb.njit(cache=True)
+def _unlink_string(nxt, prv, u, L, removed, nrem, rem_list):
+    """Remove up to L customers from u's route starting at u (following nxt), stopping at
+    the tail; append them to rem_list; returns the new count."""
+    m = removed.shape[0]
+    p = u
+    for _ in range(L):
+        if p >= m:
+            break
+        q = nxt[p]
+        a = prv[p]
+        nxt[a] = q
+        prv[q] = a
+        removed[p] = 1
+        rem_list[nrem] = p
+        nrem += 1
+        p = q
+    return nrem
+
+
+@nb.njit(cache=True)
+def _insert_cost(X, Y, free, a, u, b):
+    return nd(X, Y, free, a, u) + nd(X, Y, free, u, b) - nd(X, Y, free, a, b)
+
+
+@nb.njit(cache=True)
+def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W, touched,
+        neigh, wide, queue, inq, qs, buf1, buf2, moves_on, oropt, iters, temp, max_strings,
+        max_len, blink, tol, eps, state, best_nxt, totals, stats, save_nxt, save_prv,
+        removed, rem_list, rstamp, stamp):
+    """``iters`` ruin-and-recreate iterations (see the module docstring) at temperature
+    ``temp`` (a length; a worse plan is kept when its excess is below ``-temp ln U``).
+
+    Args: the node and route arrays of :func:`._kernels.inter_search` (min_total, hard
+        ranges), including empty routes to open; neigh int32 (m, k) the local search's
+        candidates; wide int32 (m, K) the ruin's and the recreate's candidates (K >= k);
+        max_strings, max_len: up to that many strings of up to that many customers;
+        blink: the chance of skipping a place while recreating (SISR's blinks);
+        state int64 (3,) the RNG; best_nxt int32 (N,) receives the best plan's nxt;
+        totals float64 (2,) [current, best], updated; stats int64 (3,) += [accepted,
+        improving the best, failed recreates]; save_nxt, save_prv int32 (N,), removed
+        int32 (m,) zeros, rem_list int32 (m,), rstamp int64 (R,), stamp int64 (1,):
+        scratch kept between calls.
+    """
+    m = neigh.shape[0]
+    k = neigh.shape[1]
+    K = wide.shape[1]
+    R = rlen.shape[0]
+    for _ in range(iters):
+        save_nxt[:] = nxt
+        save_prv[:] = prv
+        stamp[0] += 1
+        st = stamp[0]
+        # Ruin: strings from distinct routes, in the order of a random customer's wide
+        # candidates (itself first).
+        c = randint(state, m)
+        n_str = 1 + randint(state, max_strings)
+        nrem = 0
+        done = 0
+        for j in range(K + 1):
+            v = c if j == 0 else wide[c, j - 1]
+            if removed[v] != 0:
+                continue
+            r = rid[v]
+            if rstamp[r] == st:
+                continue
+            rstamp[r] = st
+            size = rsize[r]
+            L = 1 + randint(state, min(max_len, size))
+            # A window of L customers holding v: start up to L - 1 before it.
+            back = randint(state, L)
+            u = v
+            for _b in range(back):
+                if prv[u] >= m:
+                    break
+                u = prv[u]
+            nrem = _unlink_string(nxt, prv, u, L, removed, nrem, rem_list)
+            done += 1
+            if done >= n_str:
+                break
+        for i in range(R):
+            if rstamp[i] == st:
+                rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, i)
+        # Recreate: a random order, or the farthest from its start first.
+        if rand(state) < 0.5:
+            for i in range(nrem - 1, 0, -1):
+                j2 = randint(state, i + 1)
+                t = rem_list[i]
+                rem_list[i] = rem_list[j2]
+                rem_list[j2] = t
+        else:
+            # Route 0's head stands for every start (one start in the cases this serves).
+            for i in range(1, nrem):
+                x = rem_list[i]
+                dx = nd(X, Y, free, m, x)
+                j2 = i - 1
+                while j2 >= 0 and nd(X, Y, free, m, rem_list[j2]) < dx:
+                    rem_list[j2 + 1] = rem_list[j2]
+                    j2 -= 1
+                rem_list[j2 + 1] = x
+        failed = False
+        for i in range(nrem):
+            u = rem_list[i]
+            best = np.inf
+            ba = -1
+            bb = -1
+            for j in range(K):
+                w = wide[u, j]
+                if removed[w] != 0:
+                    continue
+                r = rid[w]
+                if rsize[r] + 1 > rmaxs[r]:
+                    continue
+                for side in range(2):
+                    a = prv[w] if side == 0 else w
+                    b = w if side == 0 else nxt[w]
+                    d = _insert_cost(X, Y, free, a, u, b)
+                    if d < best and rlen[r] + d <= rmaxd[r] * (1.0 + tol):
+                        if blink > 0.0 and rand(state) < blink:
+                            continue
+                        best = d
+                        ba = a
+                        bb = b
+            if ba < 0:
+                # No place next to a candidate: an empty route, the cheapest.
+                for r in range(R):
+                    if rsize[r] != 0:
+                        continue
+                    h = m + 2 * r
+                    d = _insert_cost(X, Y, free, h, u, h + 1)
+                    if d < best and d <= rmaxd[r] * (1.0 + tol) and rmaxs[r] >= 1:
+                        best = d
+                        ba = h
+                        bb = h + 1
+            if ba < 0:
+                failed = True
+                break
+            nxt[ba] = u
+            prv[u] = ba
+            nxt[u] = bb
+            prv[bb] = u
+            removed[u] = 0
+            r = rid[ba] if ba < m else (ba - m) // 2
+            rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r)
+            rstamp[r] = st
+        if not failed:
+            qs[0] = 0
+            qs[1] = 0
+            for i in range(nrem):
+                u = rem_list[i]
+                for x in (u, prv[u], nxt[u]):
+                    if x < m and inq[x] == 0:
+                        inq[x] = 1
+                        queue[(qs[0] + qs[1]) % m] = x
+                        qs[1] += 1
+            for r in range(R):
+                touched[r] = 0
+            inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd,
+                         rmaxs, W, touched, neigh, queue, inq, qs, buf1, buf2, 0,
+                         moves_on, 1, oropt, 50 * (nrem + 1) * k, eps, tol,
+                         -1.0)
+            while qs[1] > 0:
+                inq[queue[qs[0]]] = 0
+                qs[0] = (qs[0] + 1) % m
+                qs[1] -= 1
+            for r in range(R):
+                if touched[r] != 0:
+                    rstamp[r] = st
+        total = 0.0
+        for r in range(R):
+            total += rlen[r]
+        keep = False
+        if not failed:
+            if total < totals[0] - eps:
+                keep = True
+            elif temp > 0.0:
+                keep = total - totals[0] < -temp * math.log(1.0 - rand(state))
+        if keep:
+            totals[0] = total
+            stats[0] += 1
+            if total < totals[1] - eps:
+                totals[1] = total
+                best_nxt[:] = nxt
+                stats[1] += 1
+        else:
+            if failed:
+                stats[2] += 1
+            for i in range(nrem):
+                removed[rem_list[i]] = 0
+            nxt[:] = save_nxt
+            prv[:] = save_prv
+            for r in range(R):
+                if rstamp[r] == st:
+                    rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r)
+    return 0

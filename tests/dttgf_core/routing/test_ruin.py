@@ -1,0 +1,90 @@
+"""Ruin and recreate: every state is a feasible plan, the best is reported with its true
+length, and it finds what a poor start leaves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from dttgf_core.callbacks import SearchContext
+from dttgf_core.routing.moves import RouteSet
+from dttgf_core.routing.ruin import ruin_recreate
+from dttgf_core.routing.split import CLOSED
+from tests.dttgf_core.routing.test_moves import SETTINGS, _lengths, route_sets
+
+
+def _with_empty(rs: RouteSet, extra: int) -> RouteSet:
+    """``rs`` plus ``extra`` empty routes like its first one."""
+    def more(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([a, np.repeat(a[:1], extra, axis=0)])
+
+    return RouteSet(routes=[*rs.routes, *[np.zeros(0, np.int64)] * extra],
+                    start_xy=more(rs.start_xy), end_xy=more(rs.end_xy), kind=more(rs.kind),
+                    maxd=more(rs.maxd), maxs=more(rs.maxs), vehicle=more(rs.vehicle),
+                    n_vehicles=rs.n_vehicles)
+
+
+@SETTINGS
+@given(route_sets(), st.integers(0, 2), st.sampled_from([0.0, 0.5]), st.integers(1, 3),
+       st.sampled_from([0, 3]), st.integers(0, 3))
+def test_ruin_keeps_every_customer_and_limit(inst, extra, hot, strings, oropt, seed):
+    xy, rs = inst
+    rs = _with_empty(rs, extra)
+    m = xy.shape[0]
+    before = _lengths(xy, rs, rs.routes)
+    res = ruin_recreate(xy, rs, iters=150, deadline=None, ctx=SearchContext(), eps=1e-9,
+                        k=4, wide_k=8, hot=hot, cold=hot / 100, strings=strings,
+                        length=4, oropt=oropt, seed=seed)
+    assert res.iterations == 150
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
+    after = _lengths(xy, rs, res.routes)
+    for r, seq in enumerate(res.routes):
+        assert len(seq) <= rs.maxs[r]
+        assert after[r] <= rs.maxd[r] * (1 + 1e-9)
+    assert res.total == pytest.approx(after.sum(), rel=1e-9, abs=1e-9)
+    assert after.sum() <= before.sum() + 1e-9
+
+
+def _random_plan(n: int, routes: int, seed: int) -> tuple[np.ndarray, RouteSet]:
+    """Customers in a random order cut into equal routes from a central depot, with a
+    range that each of them meets and room for two more routes."""
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2))
+    order = rng.permutation(n)
+    parts = [np.sort(p).astype(np.int64) for p in np.array_split(order, routes)]
+    parts = [order[np.isin(order, p)] for p in parts]
+    R = routes + 2
+    rs = RouteSet(routes=[*parts, np.zeros(0, np.int64), np.zeros(0, np.int64)],
+                  start_xy=np.full((R, 2), 0.5), end_xy=np.full((R, 2), 0.5),
+                  kind=np.full(R, CLOSED, np.int32), maxd=np.full(R, np.inf),
+                  maxs=np.full(R, n + 1, np.int64), vehicle=np.zeros(R, np.int32),
+                  n_vehicles=1)
+    rs.maxd[:] = _lengths(xy, rs, rs.routes).max()
+    return xy, rs
+
+
+@pytest.mark.parametrize("hot", [0.0, 0.05])
+def test_ruin_shortens_a_random_plan_by_far(hot):
+    xy, rs = _random_plan(80, 4, 1)
+    before = _lengths(xy, rs, rs.routes).sum()
+    res = ruin_recreate(xy, rs, iters=2000, deadline=None, ctx=SearchContext(), eps=1e-9,
+                        hot=hot, cold=hot / 100, oropt=3)
+    # A random order is several times the length of a good plan of the same routes.
+    assert res.total < 0.5 * before
+    assert res.improved > 0
+
+
+def test_ruin_is_reproducible_and_follows_its_seed():
+    xy, rs = _random_plan(60, 3, 2)
+    a, b = (ruin_recreate(xy, rs, iters=500, deadline=None, ctx=SearchContext(), eps=1e-9,
+                          hot=0.05, cold=0.0005, seed=3) for _ in range(2))
+    assert all(np.array_equal(p, q) for p, q in zip(a.routes, b.routes, strict=True))
+    assert a.total == b.total
+
+
+def test_ruin_needs_a_budget():
+    xy, rs = _random_plan(10, 2, 0)
+    with pytest.raises(ValueError, match="iters or a deadline"):
+        ruin_recreate(xy, rs, iters=None, deadline=None, ctx=SearchContext(), eps=0.0)
