@@ -145,7 +145,7 @@ class RoutingParams:
     ruin_max_route: float = 100.0
     ruin_spare: float = 0.1
     ruin_k: int = 40
-    ruin_t0: float = 0.3
+    ruin_t0: float = 1.0
     ruin_t1: float = 0.003
     ruin_rate: float = 3500.0
     ruin_iters: int = 20000

@@ -19,8 +19,10 @@ Semantics (docs/decisions.md, "Fleets"):
 Algorithm: the customers in giant-tour order, cut where the tour leaves a depot (each
 depot's cut and both directions are scored by an uncapped split; the best that meets the
 caps is kept); the exact split (:mod:`.split`); inter-route moves (:mod:`.moves`); for
-min_total a genetic search over giant tours (order crossover, split, the same moves; soft
-ranges; docs/decisions.md §27), for min_max the perturbation of §14; then
+min_total ruin and recreate when the split's routes are short and the fleet has one type
+without sortie caps (:mod:`.ruin`, docs/decisions.md §40), otherwise a genetic search over
+giant tours (order crossover, split, the same moves; soft ranges; §27); for min_max the
+perturbation of §14; then
 :func:`~dttgf_core.routing.paths.optimise_route` on every route a move changed (all
 routes the first time), in up to ``RoutingParams.rounds`` rounds of inter then intra steps.
 The result is never worse than the split's. A single vehicle without limits that flies
