@@ -52,7 +52,7 @@ def _insert_cost(X, Y, free, a, u, b):
 
 @nb.njit(cache=True)
 def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W, touched,
-        neigh, wide, queue, inq, qs, buf1, buf2, moves_on, oropt, iters, temp, max_strings,
+        neigh, wide, queue, inq, qs, buf1, buf2, moves_on, intra, oropt, iters, temp, max_strings,
         max_len, blink, tol, eps, state, best_nxt, totals, stats, save_nxt, save_prv,
         removed, rem_list, rstamp, stamp):
     """``iters`` ruin-and-recreate iterations (see the module docstring) at temperature
@@ -61,6 +61,7 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
     Args: the node and route arrays of :func:`._kernels.inter_search` (min_total, hard
         ranges), including empty routes to open; neigh int32 (m, k) the local search's
         candidates; wide int32 (m, K) the ruin's and the recreate's candidates (K >= k);
+        moves_on, intra, oropt: the local search's moves, as in ``inter_search``;
         max_strings, max_len: up to that many strings of up to that many customers;
         blink: the chance of skipping a place while recreating (SISR's blinks);
         state int64 (3,) the RNG; best_nxt int32 (N,) receives the best plan's nxt;
@@ -184,8 +185,7 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
                 touched[r] = 0
             inter_search(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd,
                          rmaxs, W, touched, neigh, queue, inq, qs, buf1, buf2, 0,
-                         moves_on, 1, oropt, 50 * (nrem + 1) * k, eps, tol,
-                         -1.0)
+                         moves_on, intra, oropt, 50 * (nrem + 1) * k, eps, tol, -1.0)
             while qs[1] > 0:
                 inq[queue[qs[0]]] = 0
                 qs[0] = (qs[0] + 1) % m

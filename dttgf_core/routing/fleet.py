@@ -651,6 +651,14 @@ def _reverse_some(order: np.ndarray, rng: np.random.Generator, moves: int,
     return order
 
 
+def _segments_of(routes: list[np.ndarray], rtype: np.ndarray, vehicle: np.ndarray,
+                 cost: np.ndarray) -> Segments:
+    """The segments of ``routes`` laid end to end in one sequence, in their order."""
+    sizes = np.array([q.shape[0] for q in routes], dtype=np.int64)
+    b = np.cumsum(sizes)
+    return Segments(a=b - sizes, b=b, rtype=rtype, vehicle=vehicle, cost=cost)
+
+
 def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                  types: TypeArrays, fleet: Fleet, vtype: np.ndarray, ctx: SearchContext,
                  prm: RoutingParams, eps: float
@@ -693,13 +701,12 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                         deadline=deadline, ctx=ctx, eps=eps, k=k, wide_k=prm.ruin_k,
                         hot=prm.ruin_t0 * edge, cold=prm.ruin_t1 * edge,
                         strings=prm.ruin_strings, length=prm.ruin_len,
-                        blink=prm.ruin_blink, oropt=prm.oropt, seed=ctx.seed)
+                        blink=prm.ruin_blink,
+                        switches=(prm.relocate, prm.swap, prm.two_opt_star),
+                        intra=prm.intra, oropt=prm.oropt, seed=ctx.seed)
     best = [q for q in res.routes if q.shape[0] > 0]
-    sizes = np.array([q.shape[0] for q in best], dtype=np.int64)
-    b = np.cumsum(sizes)
     B = len(best)
-    out = Segments(a=b - sizes, b=b, rtype=np.full(B, t0, np.int32),
-                   vehicle=np.zeros(B, np.int32), cost=np.zeros(B))
+    out = _segments_of(best, np.full(B, t0, np.int32), np.zeros(B, np.int32), np.zeros(B))
     out = dataclasses.replace(out, cost=_local_lengths(xy, best, out, types))
     out = dataclasses.replace(out, vehicle=_assign_vehicles(out, types, fleet))
     return out, best, work_left
@@ -867,10 +874,8 @@ def _genetic_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         if len(pop) >= prm.population + prm.offspring:
             pop.select_survivors(prm.population)
     best = pop.best()
-    sizes = np.array([q.shape[0] for q in best.routes], dtype=np.int64)
-    b = np.cumsum(sizes)
-    out = Segments(a=b - sizes, b=b, rtype=best.rtype, vehicle=best.vehicle, cost=best.cost)
-    return out, best.routes, work_left
+    return (_segments_of(best.routes, best.rtype, best.vehicle, best.cost), best.routes,
+            work_left)
 
 
 def _local_lengths(xy: np.ndarray, routes: list[np.ndarray], seg: Segments,

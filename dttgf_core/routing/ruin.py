@@ -8,8 +8,9 @@ route), then runs the inter-route search (relocate, swap, 2-opt*, or-opt, intra-
 moves) from the customers it moved. The result is kept when it is shorter, or longer by
 less than ``-T ln U`` (T the temperature, falling geometrically from ``hot`` to
 ``cold`` over the budget). The best plan seen is returned. Each iteration is local, so
-many thousands of them fit where the genetic search (:func:`~dttgf_core.routing.fleet`)
-makes a few hundred children; the kernels are in :mod:`._ruin`.
+many thousands of them fit where the genetic search makes a few hundred children
+(:func:`~dttgf_core.routing.fleet.plan_fleet` picks one of the two); the kernels are in
+:mod:`._ruin`.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
                   deadline: float | None, ctx: SearchContext, eps: float, k: int = 12,
                   wide_k: int = 40, hot: float = 0.0, cold: float = 0.0,
                   strings: int = 3, length: int = 10, blink: float = 0.01,
-                  oropt: int = 0, seed: int = 0) -> RuinResult:
+                  switches: tuple[bool, bool, bool] = (True, True, True),
+                  intra: bool = True, oropt: int = 0, seed: int = 0) -> RuinResult:
     """Improve ``rs`` (min_total, hard limits) by ruin and recreate until ``iters``
     iterations, the ``deadline`` (monotonic) or a cancel, whichever comes first (at
     least one of ``iters`` and ``deadline`` must be given).
@@ -61,8 +63,9 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
     many). hot, cold: the temperatures (lengths) at the start and at the end of the
     budget; 0 accepts improvements only. strings, length: up to that many strings of up
     to that many customers each are removed; blink: the chance of skipping a place in the
-    recreate. seed: the kernel's RNG stream (the same arguments and ``iters`` give the
-    same routes).
+    recreate. switches, intra, oropt: the local search's moves, as in
+    :func:`~dttgf_core.routing.moves.inter_route_search`. seed: the kernel's RNG stream
+    (the same arguments and ``iters`` give the same routes).
     """
     if iters is None and deadline is None:
         raise ValueError("ruin_recreate needs iters or a deadline")
@@ -82,8 +85,9 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
     maxs = np.ascontiguousarray(rs.maxs, dtype=np.int64)
     W = np.bincount(rveh, weights=rlen, minlength=rs.n_vehicles).astype(np.float64)
     kk = min(k, m - 1)
-    neigh = knn_lists(xy, kk)
+    # One k-d tree query: the local search's candidates are the nearest of the wide ones.
     wide = knn_lists(xy, max(kk, min(wide_k, m - 1)))
+    neigh = np.ascontiguousarray(wide[:, :kk])
     N = nxt.shape[0]
     total = float(rlen.sum())
     totals = np.array([total, total])
@@ -97,7 +101,7 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
     qs = np.zeros(2, np.int64)
     buf1 = np.empty(m + max(oropt, 0) + 1, np.int32)
     buf2 = np.empty(m + max(oropt, 0) + 1, np.int32)
-    on = np.ones(3, np.int32)
+    on = np.array(switches, dtype=np.int32)
     touched = np.zeros(R, np.int32)
     begin = time.monotonic()
     span = None if deadline is None else max(deadline - begin, 1e-9)
@@ -113,7 +117,7 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
         temp = hot * (cold / hot) ** min(frac, 1.0) if hot > 0.0 else 0.0
         n_it = CHUNK if iters is None else min(CHUNK, iters - done)
         _r.lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, maxd, maxs, W,
-               touched, neigh, wide, queue, inq, qs, buf1, buf2, on, int(oropt), n_it,
+               touched, neigh, wide, queue, inq, qs, buf1, buf2, on, int(intra), int(oropt), n_it,
                float(temp), int(strings), int(length), float(blink), RANGE_TOL, float(eps),
                state, best_nxt, totals, stats, *scratch)
         done += n_it
