@@ -93,8 +93,12 @@ class RoutingParams:
     and recreate instead of the genetic search (docs/decisions.md §40;
     :mod:`~dttgf_core.routing.ruin`): ``ruin_strings`` strings of up to ``ruin_len``
     customers removed near a random one, put back next to one of their ``ruin_k``
-    nearest with SISR's blinks (``ruin_blink``), ``ruin_spare`` x the routes empty ones
-    to open, simulated annealing from ``ruin_t0`` to ``ruin_t1`` times the mean edge;
+    nearest with SISR's blinks (``ruin_blink``), or, in a share ``ruin_route`` of the
+    iterations, the whole smallest route near it; with ``ruin_scan`` a customer with no
+    room next to its nearest looks in every route before opening one of the
+    ``ruin_spare`` x the routes empty ones; simulated annealing from ``ruin_t0`` to
+    ``ruin_t1`` times the mean edge; ``ruin_ls``: the share of iterations followed by the
+    inter-route search;
     ``ruin_rate`` iterations a nominal second in deterministic mode, ``ruin_iters`` (at
     most 20 a customer) without any budget.
     share: the share of the time limit for the routing stage (None: by the rule below;
@@ -152,6 +156,9 @@ class RoutingParams:
     ruin_strings: int = 3
     ruin_len: int = 10
     ruin_blink: float = 0.01
+    ruin_route: float = 0.05
+    ruin_scan: bool = True
+    ruin_ls: float = 1.0
     genetic_rate: float = 30_000.0
     genetic_child_s: float = 0.01
     share: float | None = None
@@ -161,7 +168,7 @@ class RoutingParams:
 
     def __post_init__(self) -> None:
         for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
-                     "genetic", "soft_range", "swap_star", "ruin"):
+                     "genetic", "soft_range", "swap_star", "ruin", "ruin_scan"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
@@ -208,6 +215,11 @@ class RoutingParams:
             raise ValueError("ruin_t0 and ruin_t1 must both be > 0 or both 0")
         if not 0.0 <= self.ruin_blink < 1.0:
             raise ValueError(f"ruin_blink must be in [0, 1), got {self.ruin_blink!r}")
+        for name in ("ruin_route", "ruin_ls"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, (int, float)) \
+                    or not 0.0 <= val <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {val!r}")
         if not self.soft_reach >= 1.0:
             raise ValueError(f"soft_reach must be >= 1, got {self.soft_reach!r}")
         if not self.penalty_start > 0:

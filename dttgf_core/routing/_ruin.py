@@ -53,8 +53,8 @@ def _insert_cost(X, Y, free, a, u, b):
 @nb.njit(cache=True)
 def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W, touched,
         neigh, wide, queue, inq, qs, buf1, buf2, moves_on, intra, oropt, iters, temp, max_strings,
-        max_len, blink, tol, eps, state, best_nxt, totals, stats, save_nxt, save_prv,
-        removed, rem_list, rstamp, stamp):
+        max_len, blink, route_p, scan, ls_p, tol, eps, state, best_nxt, totals, stats, save_nxt,
+        save_prv, removed, rem_list, rstamp, stamp):
     """``iters`` ruin-and-recreate iterations (see the module docstring) at temperature
     ``temp`` (a length; a worse plan is kept when its excess is below ``-temp ln U``).
 
@@ -64,6 +64,11 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
         moves_on, intra, oropt: the local search's moves, as in ``inter_search``;
         max_strings, max_len: up to that many strings of up to that many customers;
         blink: the chance of skipping a place while recreating (SISR's blinks);
+        route_p: the chance that an iteration removes, instead, the whole of the
+        smallest route among the random customer's (its own and its wide candidates');
+        scan: 1 to look for a place in every route with room, all positions, before
+        opening an empty route when no candidate's neighbourhood has one (O(m) then);
+        ls_p: the chance that the recreated plan gets the local search;
         state int64 (3,) the RNG; best_nxt int32 (N,) receives the best plan's nxt;
         totals float64 (2,) [current, best], updated; stats int64 (3,) += [accepted,
         improving the best, failed recreates]; save_nxt, save_prv int32 (N,), removed
@@ -85,7 +90,21 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
         n_str = 1 + randint(state, max_strings)
         nrem = 0
         done = 0
+        if route_p > 0.0 and rand(state) < route_p:
+            # Route removal: the one way the plan loses a route in a single step, which
+            # string removals of <= max_len rarely reach when routes are long.
+            br = rid[c]
+            for j in range(K):
+                r = rid[wide[c, j]]
+                if rsize[r] < rsize[br]:
+                    br = r
+            rstamp[br] = st
+            nrem = _unlink_string(nxt, prv, nxt[m + 2 * br], rsize[br], removed, nrem,
+                                  rem_list)
+            done = n_str
         for j in range(K + 1):
+            if done >= n_str:
+                break
             v = c if j == 0 else wide[c, j - 1]
             if removed[v] != 0:
                 continue
@@ -149,6 +168,20 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
                         best = d
                         ba = a
                         bb = b
+            if ba < 0 and scan != 0:
+                # Every place of every route with room, before a new route is opened.
+                for r in range(R):
+                    if rsize[r] == 0 or rsize[r] + 1 > rmaxs[r]:
+                        continue
+                    a = m + 2 * r
+                    while a != m + 2 * r + 1:
+                        b = nxt[a]
+                        d = _insert_cost(X, Y, free, a, u, b)
+                        if d < best and rlen[r] + d <= rmaxd[r] * (1.0 + tol):
+                            best = d
+                            ba = a
+                            bb = b
+                        a = b
             if ba < 0:
                 # No place next to a candidate: an empty route, the cheapest.
                 for r in range(R):
@@ -171,7 +204,7 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
             r = rid[ba] if ba < m else (ba - m) // 2
             rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, r)
             rstamp[r] = st
-        if not failed:
+        if not failed and (ls_p >= 1.0 or rand(state) < ls_p):
             qs[0] = 0
             qs[1] = 0
             for i in range(nrem):

@@ -701,7 +701,8 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                         deadline=deadline, ctx=ctx, eps=eps, k=k, wide_k=prm.ruin_k,
                         hot=prm.ruin_t0 * edge, cold=prm.ruin_t1 * edge,
                         strings=prm.ruin_strings, length=prm.ruin_len,
-                        blink=prm.ruin_blink,
+                        blink=prm.ruin_blink, route_share=prm.ruin_route,
+                        scan=prm.ruin_scan, ls_share=prm.ruin_ls,
                         switches=(prm.relocate, prm.swap, prm.two_opt_star),
                         intra=prm.intra, oropt=prm.oropt, seed=ctx.seed)
     best = [q for q in res.routes if q.shape[0] > 0]

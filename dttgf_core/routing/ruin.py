@@ -52,6 +52,7 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
                   deadline: float | None, ctx: SearchContext, eps: float, k: int = 12,
                   wide_k: int = 40, hot: float = 0.0, cold: float = 0.0,
                   strings: int = 3, length: int = 10, blink: float = 0.01,
+                  route_share: float = 0.0, scan: bool = False, ls_share: float = 1.0,
                   switches: tuple[bool, bool, bool] = (True, True, True),
                   intra: bool = True, oropt: int = 0, seed: int = 0) -> RuinResult:
     """Improve ``rs`` (min_total, hard limits) by ruin and recreate until ``iters``
@@ -63,15 +64,19 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
     many). hot, cold: the temperatures (lengths) at the start and at the end of the
     budget; 0 accepts improvements only. strings, length: up to that many strings of up
     to that many customers each are removed; blink: the chance of skipping a place in the
-    recreate. switches, intra, oropt: the local search's moves, as in
+    recreate. route_share: the share of iterations that remove, instead of strings, the
+    smallest route near a random customer. scan: when no place next to a customer's
+    candidates has room, look in every route with room before opening an empty one.
+    switches, intra, oropt: the local search's moves, as in
     :func:`~dttgf_core.routing.moves.inter_route_search`. seed: the kernel's RNG stream
     (the same arguments and ``iters`` give the same routes).
     """
     if iters is None and deadline is None:
         raise ValueError("ruin_recreate needs iters or a deadline")
-    if strings < 1 or length < 1 or not 0.0 <= blink < 1.0:
-        raise ValueError(f"strings and length must be >= 1 and blink in [0, 1), got "
-                         f"{strings}, {length}, {blink}")
+    if strings < 1 or length < 1 or not 0.0 <= blink < 1.0 or not 0.0 <= route_share <= 1.0:
+        raise ValueError(f"strings and length must be >= 1, blink in [0, 1) and "
+                         f"route_share in [0, 1], got {strings}, {length}, {blink}, "
+                         f"{route_share}")
     if hot < 0.0 or cold < 0.0 or (hot > 0.0) != (cold > 0.0):
         raise ValueError(f"hot and cold must both be > 0 or both 0, got {hot}, {cold}")
     xy = np.ascontiguousarray(xy, dtype=np.float64)
@@ -118,7 +123,8 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
         n_it = CHUNK if iters is None else min(CHUNK, iters - done)
         _r.lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, maxd, maxs, W,
                touched, neigh, wide, queue, inq, qs, buf1, buf2, on, int(intra), int(oropt), n_it,
-               float(temp), int(strings), int(length), float(blink), RANGE_TOL, float(eps),
+               float(temp), int(strings), int(length), float(blink),
+               float(route_share), int(scan), float(ls_share), RANGE_TOL, float(eps),
                state, best_nxt, totals, stats, *scratch)
         done += n_it
     out = np.empty(m, np.int32)

@@ -237,6 +237,12 @@ def test_routing_params_validate():
     for bad in (-0.01, True):
         with pytest.raises(ValueError, match="petal_within"):
             RoutingParams(petal_within=bad)
+    for name in ("ruin_route", "ruin_ls"):
+        for bad in (-0.1, 1.5, True):
+            with pytest.raises(ValueError, match=name):
+                RoutingParams(**{name: bad})
+    with pytest.raises(ValueError, match="ruin_scan"):
+        RoutingParams(ruin_scan=1)  # type: ignore[arg-type]
 
 
 def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():

@@ -28,15 +28,18 @@ def _with_empty(rs: RouteSet, extra: int) -> RouteSet:
 
 @SETTINGS
 @given(route_sets(), st.integers(0, 2), st.sampled_from([0.0, 0.5]), st.integers(1, 3),
-       st.sampled_from([0, 3]), st.integers(0, 3))
-def test_ruin_keeps_every_customer_and_limit(inst, extra, hot, strings, oropt, seed):
+       st.sampled_from([0, 3]), st.integers(0, 3), st.sampled_from([0.0, 0.3]), st.booleans(),
+       st.sampled_from([1.0, 0.0]))
+def test_ruin_keeps_every_customer_and_limit(inst, extra, hot, strings, oropt, seed,
+                                             route_share, scan, ls_share):
     xy, rs = inst
     rs = _with_empty(rs, extra)
     m = xy.shape[0]
     before = _lengths(xy, rs, rs.routes)
     res = ruin_recreate(xy, rs, iters=150, deadline=None, ctx=SearchContext(), eps=1e-9,
                         k=4, wide_k=8, hot=hot, cold=hot / 100, strings=strings,
-                        length=4, oropt=oropt, seed=seed)
+                        length=4, oropt=oropt, seed=seed, route_share=route_share,
+                        scan=scan, ls_share=ls_share)
     assert res.iterations == 150
     assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
     after = _lengths(xy, rs, res.routes)
@@ -88,3 +91,46 @@ def test_ruin_needs_a_budget():
     xy, rs = _random_plan(10, 2, 0)
     with pytest.raises(ValueError, match="iters or a deadline"):
         ruin_recreate(xy, rs, iters=None, deadline=None, ctx=SearchContext(), eps=0.0)
+
+
+def _capped_plan(n: int, routes: int, seed: int) -> tuple[np.ndarray, RouteSet]:
+    """A random plan with no range limit whose routes are all full (``max_sites`` = their
+    size) except the last, which has room for one more customer."""
+    xy, rs = _random_plan(n, routes, seed)
+    rs = RouteSet(routes=rs.routes[:routes], start_xy=rs.start_xy[:routes],
+                  end_xy=rs.end_xy[:routes], kind=rs.kind[:routes],
+                  maxd=np.full(routes, np.inf), maxs=np.array([len(r) for r in rs.routes[:routes]],
+                                                             np.int64),
+                  vehicle=rs.vehicle[:routes], n_vehicles=1)
+    rs.maxs[-1] += 1
+    return xy, rs
+
+
+def test_ruin_scan_finds_room_beyond_the_candidates():
+    """With every route but one full and no empty route, a customer whose few candidates
+    all lie in full routes has nowhere to go unless every route is searched."""
+    xy, rs = _capped_plan(60, 4, 3)
+    kw = dict(iters=300, deadline=None, ctx=SearchContext(), eps=1e-9, k=2, wide_k=3,
+              strings=2, length=3, ls_share=0.0, seed=1)
+    blind = ruin_recreate(xy, rs, scan=False, **kw)
+    seen = ruin_recreate(xy, rs, scan=True, **kw)
+    # The setting bites: without the scan some recreates fail.
+    assert blind.failed > 0
+    # Total room is one more than the customers and there is no range limit, so a place
+    # always exists somewhere.
+    assert seen.failed == 0
+    assert sorted(np.concatenate(seen.routes).tolist()) == list(range(60))
+    for r, seq in enumerate(seen.routes):
+        assert len(seq) <= rs.maxs[r]
+
+
+def test_ruin_route_removal_empties_routes():
+    """Without a range limit one route is best (the triangle inequality); removing whole
+    routes gets there from eight random ones, even with no local search."""
+    xy, rs = _random_plan(80, 8, 4)
+    rs.maxd[:] = np.inf
+    res = ruin_recreate(xy, rs, iters=60, deadline=None, ctx=SearchContext(), eps=1e-9,
+                        route_share=1.0, scan=True, ls_share=0.0, seed=2)
+    used = sum(1 for r in res.routes if r.shape[0] > 0)
+    assert used <= 2
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(80))
