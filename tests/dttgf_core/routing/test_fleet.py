@@ -237,10 +237,11 @@ def test_routing_params_validate():
     for bad in (-0.01, True):
         with pytest.raises(ValueError, match="petal_within"):
             RoutingParams(petal_within=bad)
-    for name in ("ruin_route", "ruin_ls"):
-        for bad in (-0.1, 1.5, True):
-            with pytest.raises(ValueError, match=name):
-                RoutingParams(**{name: bad})
+    for bad in (-0.1, 1.5, True):
+        with pytest.raises(ValueError, match="ruin_route"):
+            RoutingParams(ruin_route=bad)
+        with pytest.raises(ValueError, match="ruin_ls"):
+            RoutingParams(ruin_ls=bad)
     with pytest.raises(ValueError, match="ruin_scan"):
         RoutingParams(ruin_scan=1)  # type: ignore[arg-type]
 

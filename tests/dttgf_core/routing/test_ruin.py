@@ -110,10 +110,9 @@ def test_ruin_scan_finds_room_beyond_the_candidates():
     """With every route but one full and no empty route, a customer whose few candidates
     all lie in full routes has nowhere to go unless every route is searched."""
     xy, rs = _capped_plan(60, 4, 3)
-    kw = dict(iters=300, deadline=None, ctx=SearchContext(), eps=1e-9, k=2, wide_k=3,
-              strings=2, length=3, ls_share=0.0, seed=1)
-    blind = ruin_recreate(xy, rs, scan=False, **kw)
-    seen = ruin_recreate(xy, rs, scan=True, **kw)
+    blind, seen = (ruin_recreate(xy, rs, iters=300, deadline=None, ctx=SearchContext(),
+                                 eps=1e-9, k=2, wide_k=3, strings=2, length=3, ls_share=0.0,
+                                 seed=1, scan=scan) for scan in (False, True))
     # The setting bites: without the scan some recreates fail.
     assert blind.failed > 0
     # Total room is one more than the customers and there is no range limit, so a place
