@@ -188,7 +188,9 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
                     if rsize[r] != 0:
                         continue
                     h = m + 2 * r
-                    d = _insert_cost(X, Y, free, h, u, h + 1)
+                    # An empty route counts 0 (it is not flown), not its start-to-end
+                    # leg: with a fixed end the route's whole length is the cost.
+                    d = nd(X, Y, free, h, u) + nd(X, Y, free, u, h + 1)
                     if d < best and d <= rmaxd[r] * (1.0 + tol) and rmaxs[r] >= 1:
                         best = d
                         ba = h

@@ -4,8 +4,10 @@
 min_total with hard ranges and waypoint caps: every iteration removes a few strings of
 consecutive customers from routes near a random customer, puts each back at its cheapest
 feasible place next to one of its ``wide_k`` nearest customers (or alone in an empty
-route), then runs the inter-route search (relocate, swap, 2-opt*, or-opt, intra-route
-moves) from the customers it moved. The result is kept when it is shorter, or longer by
+route); a few iterations remove a whole route instead, and a customer with no room near
+its candidates looks in every route before a new one is opened (§41). It then runs the
+inter-route search (relocate, swap, 2-opt*, or-opt, intra-route moves) from the
+customers it moved. The result is kept when it is shorter, or longer by
 less than ``-T ln U`` (T the temperature, falling geometrically from ``hot`` to
 ``cold`` over the budget). The best plan seen is returned. Each iteration is local, so
 many thousands of them fit where the genetic search makes a few hundred children
@@ -67,16 +69,18 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
     recreate. route_share: the share of iterations that remove, instead of strings, the
     smallest route near a random customer. scan: when no place next to a customer's
     candidates has room, look in every route with room before opening an empty one.
+    ls_share: the share of iterations whose recreated plan gets the local search.
     switches, intra, oropt: the local search's moves, as in
     :func:`~dttgf_core.routing.moves.inter_route_search`. seed: the kernel's RNG stream
     (the same arguments and ``iters`` give the same routes).
     """
     if iters is None and deadline is None:
         raise ValueError("ruin_recreate needs iters or a deadline")
-    if strings < 1 or length < 1 or not 0.0 <= blink < 1.0 or not 0.0 <= route_share <= 1.0:
-        raise ValueError(f"strings and length must be >= 1, blink in [0, 1) and "
-                         f"route_share in [0, 1], got {strings}, {length}, {blink}, "
-                         f"{route_share}")
+    if strings < 1 or length < 1 or not 0.0 <= blink < 1.0 \
+            or not 0.0 <= route_share <= 1.0 or not 0.0 <= ls_share <= 1.0:
+        raise ValueError(f"strings and length must be >= 1, blink in [0, 1), route_share "
+                         f"and ls_share in [0, 1], got {strings}, {length}, {blink}, "
+                         f"{route_share}, {ls_share}")
     if hot < 0.0 or cold < 0.0 or (hot > 0.0) != (cold > 0.0):
         raise ValueError(f"hot and cold must both be > 0 or both 0, got {hot}, {cold}")
     xy = np.ascontiguousarray(xy, dtype=np.float64)

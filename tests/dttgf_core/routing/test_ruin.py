@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.routing.moves import RouteSet
 from dttgf_core.routing.ruin import ruin_recreate
-from dttgf_core.routing.split import CLOSED
+from dttgf_core.routing.split import CLOSED, FIXED
 from tests.dttgf_core.routing.test_moves import SETTINGS, _lengths, route_sets
 
 
@@ -93,6 +93,14 @@ def test_ruin_needs_a_budget():
         ruin_recreate(xy, rs, iters=None, deadline=None, ctx=SearchContext(), eps=0.0)
 
 
+@pytest.mark.parametrize("kw", [{"route_share": 1.5}, {"route_share": -0.1},
+                                {"ls_share": 2.0}, {"ls_share": -1.0}, {"blink": 1.0}])
+def test_ruin_rejects_shares_outside_0_1(kw):
+    xy, rs = _random_plan(10, 2, 0)
+    with pytest.raises(ValueError, match="in \\[0, 1"):
+        ruin_recreate(xy, rs, iters=1, deadline=None, ctx=SearchContext(), eps=0.0, **kw)
+
+
 def _capped_plan(n: int, routes: int, seed: int) -> tuple[np.ndarray, RouteSet]:
     """A random plan with no range limit whose routes are all full (``max_sites`` = their
     size) except the last, which has room for one more customer."""
@@ -133,3 +141,28 @@ def test_ruin_route_removal_empties_routes():
     used = sum(1 for r in res.routes if r.shape[0] > 0)
     assert used <= 2
     assert sorted(np.concatenate(res.routes).tolist()) == list(range(80))
+
+
+def test_ruin_opens_a_fixed_end_route_only_within_its_range():
+    """An empty route with a fixed end far from its start: opening it costs its whole
+    length, not that length less the start-to-end leg (an empty route is not flown)."""
+    xy = np.array([[5.0, 0.3], [4.9, 0.0], [5.1, 0.0], [5.0, 0.05], [5.0, -0.05]])
+    routes = [np.array([0]), np.array([1, 2, 3, 4]), np.zeros(0, np.int64),
+              np.zeros(0, np.int64)]
+    rs = RouteSet(routes=routes,
+                  start_xy=np.array([[0.0, 0.0], [0.0, 0.0], [4.5, 0.0], [0.0, 0.0]]),
+                  end_xy=np.array([[0.0, 0.0], [0.0, 0.0], [5.5, 0.0], [0.0, 0.0]]),
+                  kind=np.array([CLOSED, CLOSED, FIXED, CLOSED], np.int32),
+                  maxd=np.array([np.inf, np.inf, 1.05, np.inf]),
+                  maxs=np.array([5, 4, 5, 5], np.int64), vehicle=np.arange(4, dtype=np.int32),
+                  n_vehicles=4)
+    # Route 0 (the smallest) is removed and route 1 is full, so customer 0 must open a
+    # route: through (5, 0.3) the fixed-end one is 2 * sqrt(0.25 + 0.09) = 1.17 > 1.05,
+    # though only 0.17 more than its start-to-end leg; a closed one costs 10.02 again.
+    res = ruin_recreate(xy, rs, iters=20, deadline=None, ctx=SearchContext(), eps=1e-9,
+                        k=2, wide_k=4, route_share=1.0, scan=False, ls_share=0.0, seed=0)
+    after = _lengths(xy, rs, res.routes)
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(5))
+    for r, seq in enumerate(res.routes):
+        assert len(seq) <= rs.maxs[r]
+        assert after[r] <= rs.maxd[r] * (1 + 1e-9), (r, seq.tolist(), after[r])
