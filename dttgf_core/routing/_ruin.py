@@ -123,8 +123,6 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
                 u = prv[u]
             nrem = _unlink_string(nxt, prv, u, L, removed, nrem, rem_list)
             done += 1
-            if done >= n_str:
-                break
         for i in range(R):
             if rstamp[i] == st:
                 rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, i)
