@@ -98,7 +98,13 @@ class RoutingParams:
     room next to its nearest looks in every route before opening one of the
     ``ruin_spare`` x the routes empty ones; simulated annealing from ``ruin_t0`` to
     ``ruin_t1`` times the mean edge; ``ruin_ls``: the share of iterations followed by the
-    inter-route search;
+    inter-route search; ``ruin_fleet``: the share of the ruin's budget first spent on
+    SISR's fleet minimisation (:func:`~dttgf_core.routing.ruin.fleet_minimise`, §42),
+    ``ruin_fleet_rate`` of its iterations a nominal second in deterministic mode, a share
+    ``ruin_fleet_route`` of them removing a whole route, stopping after
+    ``ruin_fleet_stall`` x the customers iterations without a route taken out, with
+    ``ruin_fleet_scan`` as ``ruin_scan`` and, with ``ruin_fleet_ls``, the inter-route
+    search over its plan before the ruin and recreate;
     ``ruin_rate`` iterations a nominal second in deterministic mode, ``ruin_iters`` (at
     most 20 a customer) without any budget.
     share: the share of the time limit for the routing stage (None: by the rule below;
@@ -159,6 +165,12 @@ class RoutingParams:
     ruin_route: float = 0.05
     ruin_scan: bool = True
     ruin_ls: float = 1.0
+    ruin_fleet: float = 0.3
+    ruin_fleet_rate: float = 40_000.0
+    ruin_fleet_route: float = 0.03
+    ruin_fleet_scan: bool = False
+    ruin_fleet_stall: float = 40.0
+    ruin_fleet_ls: bool = True
     genetic_rate: float = 30_000.0
     genetic_child_s: float = 0.01
     share: float | None = None
@@ -168,7 +180,8 @@ class RoutingParams:
 
     def __post_init__(self) -> None:
         for name in ("inter_moves", "relocate", "swap", "two_opt_star", "intra", "perturb",
-                     "genetic", "soft_range", "swap_star", "ruin", "ruin_scan"):
+                     "genetic", "soft_range", "swap_star", "ruin", "ruin_scan",
+                     "ruin_fleet_scan", "ruin_fleet_ls"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, lo in (("k", 1), ("rounds", 1), ("cuts", 1), ("penalty_iters", 1),
@@ -198,7 +211,8 @@ class RoutingParams:
             raise ValueError(f"perturb_rate must be > 0, got {self.perturb_rate!r}")
         if not 0.0 <= self.inter_share <= 1.0:
             raise ValueError(f"inter_share must be in [0, 1], got {self.inter_share!r}")
-        for name in ("repair_boost", "genetic_rate", "ruin_rate", "ruin_max_route"):
+        for name in ("repair_boost", "genetic_rate", "ruin_rate", "ruin_max_route",
+                     "ruin_fleet_rate", "ruin_fleet_stall"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not self.genetic_child_s >= 0:
@@ -215,7 +229,7 @@ class RoutingParams:
             raise ValueError("ruin_t0 and ruin_t1 must both be > 0 or both 0")
         if not 0.0 <= self.ruin_blink < 1.0:
             raise ValueError(f"ruin_blink must be in [0, 1), got {self.ruin_blink!r}")
-        for name in ("ruin_route", "ruin_ls"):
+        for name in ("ruin_route", "ruin_ls", "ruin_fleet", "ruin_fleet_route"):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, (int, float)) \
                     or not 0.0 <= val <= 1.0:

@@ -671,7 +671,7 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     :func:`_genetic_search`; in deterministic mode ``ruin_rate`` iterations a nominal
     second. Returns the best plan as (segments, routes) and the deterministic work left.
     """
-    from dttgf_core.routing.ruin import ruin_recreate
+    from dttgf_core.routing.ruin import fleet_minimise, ruin_recreate
 
     m = xy.shape[0]
     k = prm.genetic_k
@@ -682,6 +682,47 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                                intra=prm.intra, oropt=prm.oropt)
     rr = [q for q in first.routes if q.shape[0] > 0]
     t0 = int(seg.rtype[0])
+    # The perturbation's end, fixed before the fleet minimisation takes its share.
+    pert_end = None if ctx.deadline is None else \
+        time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
+    fm_deadline = fm_iters = None
+    fm_left_s = 0.0
+    if prm.ruin_fleet > 0.0 and len(rr) > 1:
+        if pert_end is not None:
+            fm_deadline = time.monotonic() + prm.ruin_fleet * max(
+                0.0, pert_end - time.monotonic())
+        elif ctx.work_s is not None:
+            fm_iters = int(ctx.work_s * prm.perturb_share * prm.ruin_fleet
+                           * prm.ruin_fleet_rate)
+        else:
+            fm_iters = max(1, min(prm.ruin_iters, 20 * m))
+        R0 = len(rr)
+        one0 = Segments(a=np.zeros(R0, np.int64), b=np.zeros(R0, np.int64),
+                        rtype=np.full(R0, t0, np.int32), vehicle=np.zeros(R0, np.int32),
+                        cost=np.zeros(R0))
+        fm = fleet_minimise(xy, _route_set(rr, one0, types, fleet), iters=fm_iters,
+                            deadline=fm_deadline, ctx=ctx, wide_k=prm.ruin_k,
+                            strings=prm.ruin_strings, length=prm.ruin_len,
+                            blink=prm.ruin_blink, route_share=prm.ruin_fleet_route,
+                            scan=prm.ruin_fleet_scan, stall=int(prm.ruin_fleet_stall * m),
+                            seed=ctx.seed)
+        rr = [q for q in fm.routes if q.shape[0] > 0]
+        if fm.removed > 0 and prm.ruin_fleet_ls:
+            # The fleet minimisation packs routes by cheapest insertion alone: one local
+            # search over every route gives the ruin and recreate the slack to move in.
+            R1 = len(rr)
+            one1 = Segments(a=np.zeros(R1, np.int64), b=np.zeros(R1, np.int64),
+                            rtype=np.full(R1, t0, np.int32), vehicle=np.zeros(R1, np.int32),
+                            cost=np.zeros(R1))
+            rr = [q for q in inter_route_search(
+                xy, _route_set(rr, one1, types, fleet), objective=fleet.objective, k=k,
+                switches=(prm.relocate, prm.swap, prm.two_opt_star), max_evals=50 * m * k,
+                deadline=None, ctx=ctx, eps=eps, intra=prm.intra, oropt=prm.oropt).routes
+                if q.shape[0] > 0]
+        if fm_iters is not None and ctx.deadline is None and ctx.work_s is not None:
+            # What a stall left of its share goes to the ruin and recreate (by the
+            # clock that happens by itself: both end at pert_end).
+            fm_left_s = max(0, fm_iters - fm.iterations) / prm.ruin_fleet_rate
     rr += [np.zeros(0, np.int64)] * max(2, int(np.ceil(prm.ruin_spare * len(rr))))
     R = len(rr)
     one = Segments(a=np.zeros(R, np.int64), b=np.zeros(R, np.int64),
@@ -690,10 +731,12 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
     edge = float(_local_lengths(xy, rr, one, types).sum()) / max(1, m + len(first.routes))
     work_left = ctx.work_s
     deadline = iters = None
-    if ctx.deadline is not None:
-        deadline = time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
+    if pert_end is not None:
+        deadline = pert_end
     elif ctx.work_s is not None:
-        iters = int(ctx.work_s * prm.perturb_share * prm.ruin_rate)
+        share = prm.ruin_fleet if fm_iters is not None else 0.0
+        iters = int((ctx.work_s * prm.perturb_share * (1.0 - share) + fm_left_s)
+                    * prm.ruin_rate)
         work_left = ctx.work_s * (1.0 - prm.perturb_share)
     else:
         iters = max(1, min(prm.ruin_iters, 20 * m))

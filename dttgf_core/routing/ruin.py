@@ -137,3 +137,88 @@ def ruin_recreate(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
     routes = [out[offs[r]:offs[r + 1]].astype(np.int64) for r in range(R)]
     return RuinResult(routes, float(totals[1]), done, int(stats[0]), int(stats[1]),
                       int(stats[2]))
+
+
+@dataclass(frozen=True)
+class FleetMinResult:
+    """routes: the plan with the fewest routes that served every customer (int64
+    customer sequences, the route order of the input, some possibly empty); removed:
+    routes it did without, against the input; iterations, accepted."""
+
+    routes: list[np.ndarray]
+    removed: int
+    iterations: int
+    accepted: int
+
+
+def fleet_minimise(xy: np.ndarray, rs: RouteSet, *, iters: int | None,
+                   deadline: float | None, ctx: SearchContext, wide_k: int = 40,
+                   strings: int = 3, length: int = 10, blink: float = 0.01,
+                   route_share: float = 0.0, scan: bool = False, stall: int | None = None,
+                   seed: int = 0) -> FleetMinResult:
+    """Take routes out of ``rs`` (hard limits) by SISR's fleet minimisation
+    (:func:`._ruin.fleet_min`) until ``iters`` iterations, the ``deadline`` (monotonic) or
+    a cancel, whichever comes first (at least one of ``iters`` and ``deadline``).
+
+    xy: float64 (m, 2), the customers; ``rs``'s routes must meet their limits. The length
+    plays no part beyond the recreate's cheapest places: the plan returned is the last
+    that served every customer, for :func:`ruin_recreate` to shorten. strings, length,
+    blink, route_share, scan: as in :func:`ruin_recreate`. stall: stop after that many
+    iterations (rounded up to the kernel's chunk) without a route taken out, as the
+    pool then rarely empties again and the time is worth more to the ruin and
+    recreate (None: no such stop). seed: the kernel's RNG stream (the same
+    arguments and ``iters`` give the same routes).
+    """
+    if iters is None and deadline is None:
+        raise ValueError("fleet_minimise needs iters or a deadline")
+    if strings < 1 or length < 1 or not 0.0 <= blink < 1.0 \
+            or not 0.0 <= route_share <= 1.0:
+        raise ValueError(f"strings and length must be >= 1, blink in [0, 1) and "
+                         f"route_share in [0, 1], got {strings}, {length}, {blink}, "
+                         f"{route_share}")
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    m = xy.shape[0]
+    R = len(rs.routes)
+    before = sum(1 for r in rs.routes if r.shape[0] > 0)
+    if m < 2 or before < 2:
+        return FleetMinResult([r.copy() for r in rs.routes], 0, 0, 0)
+    X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize = _nodes(xy, rs)
+    maxd = np.ascontiguousarray(rs.maxd, dtype=np.float64)
+    maxs = np.ascontiguousarray(rs.maxs, dtype=np.int64)
+    wide = knn_lists(xy, max(1, min(wide_k, m - 1)))
+    N = nxt.shape[0]
+    best_nxt = nxt.copy()
+    stats = np.zeros(2, np.int64)
+    state = _rng.seed_state(np.int64(seed), np.int64(11))
+    absn = np.zeros(m, np.int64)
+    pool = np.zeros(m, np.int32)
+    npool = np.zeros(1, np.int64)
+    scratch = (np.empty(N, np.int32), np.empty(N, np.int32), np.empty(m, np.int32),
+               np.zeros(m, np.int32), np.empty(m, np.int32), np.zeros(R, np.int64),
+               np.zeros(1, np.int64))
+    done = 0
+    last = (0, 0)  # (routes taken out, at iteration)
+    while not ctx.should_stop():
+        if iters is not None and done >= iters:
+            break
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        if stats[0] > last[0]:
+            last = (int(stats[0]), done)
+        elif stall is not None and done - last[1] >= stall:
+            break
+        n_it = CHUNK if iters is None else min(CHUNK, iters - done)
+        _r.fleet_min(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, maxd, maxs, wide,
+                     n_it, int(strings), int(length), float(blink), float(route_share),
+                     int(scan), RANGE_TOL,
+                     state, absn, pool, npool, best_nxt, stats, *scratch)
+        done += n_it
+    if npool[0] == 0:
+        best_nxt[:] = nxt
+        stats[0] += 1
+    out = np.empty(m, np.int32)
+    offs = np.empty(R + 1, np.int64)
+    _k.extract_routes(best_nxt, m, R, out, offs)
+    routes = [out[offs[r]:offs[r + 1]].astype(np.int64) for r in range(R)]
+    after = sum(1 for r in routes if r.shape[0] > 0)
+    return FleetMinResult(routes, before - after, done, int(stats[1]))

@@ -244,6 +244,14 @@ def test_routing_params_validate():
             RoutingParams(ruin_ls=bad)
     with pytest.raises(ValueError, match="ruin_scan"):
         RoutingParams(ruin_scan=1)  # type: ignore[arg-type]
+    for bad in (-0.1, 1.5, True):
+        with pytest.raises(ValueError, match="ruin_fleet must"):
+            RoutingParams(ruin_fleet=bad)
+        with pytest.raises(ValueError, match="ruin_fleet_route"):
+            RoutingParams(ruin_fleet_route=bad)
+    for name in ("ruin_fleet_rate", "ruin_fleet_stall"):
+        with pytest.raises(ValueError, match=name):
+            RoutingParams(**{name: 0.0})
 
 
 def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
@@ -300,7 +308,7 @@ def test_ruin_and_recreate_replaces_the_genetic_search_on_short_routes(monkeypat
     fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
     tour = rng.permutation(300).astype(np.int32)
     plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
-                   ruin_max_route=max_route) for _ in range(2)]
+                   ruin_max_route=max_route, ruin_fleet=0.0) for _ in range(2)]
     assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])
     assert [r.sites.tolist() for r in plans[0].routes] == \
         [r.sites.tolist() for r in plans[1].routes]
@@ -310,6 +318,53 @@ def test_ruin_and_recreate_replaces_the_genetic_search_on_short_routes(monkeypat
     base = _plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3),
                  inter_moves=False)
     assert plan_key(plans[0])[0] < plan_key(base)[0]
+
+
+@pytest.mark.parametrize("stall", [0.5, 1e9])
+def test_fleet_minimisation_takes_its_share_before_ruin_and_recreate(monkeypatch, stall):
+    # A random giant tour split under a tight range: many more routes than needed, so
+    # the fleet minimisation takes some out. Deterministic mode: it gets ruin_fleet of the
+    # perturbation's iterations (ruin_fleet_rate a nominal second), and what a stall
+    # leaves of them goes to the ruin and recreate.
+    import dttgf_core.routing.ruin as ruin
+
+    seen: dict[str, list[int]] = {"fm": [], "rr": [], "removed": []}
+    real_fm, real_rr = ruin.fleet_minimise, ruin.ruin_recreate
+
+    def fm(*args, **kw):
+        res = real_fm(*args, **kw)
+        seen["fm"].append(res.iterations)
+        seen["removed"].append(res.removed)
+        return res
+
+    def rr(*args, **kw):
+        res = real_rr(*args, **kw)
+        seen["rr"].append(res.iterations)
+        return res
+
+    monkeypatch.setattr(ruin, "fleet_minimise", fm)
+    monkeypatch.setattr(ruin, "ruin_recreate", rr)
+    rng = np.random.default_rng(5)
+    coords = rng.random((300, 2)) * 1000
+    reach = 2.0 * float(np.hypot(*(coords - coords[0]).T).max())
+    fleet = Fleet((Vehicle(max_distance=1.2 * reach),), objective="min_total")
+    tour = rng.permutation(300).astype(np.int32)
+    kw = dict(ruin_fleet=0.25, ruin_fleet_stall=stall)
+    plans = [_plan(coords, fleet, tour, ctx=SearchContext(seed=2, work_s=0.3), **kw)
+             for _ in range(2)]
+    assert_valid_plan(coords, fleet.resolved(300, 0), plans[0])
+    assert [r.sites.tolist() for r in plans[0].routes] == \
+        [r.sites.tolist() for r in plans[1].routes]
+    prm = RoutingParams()
+    budget = int(0.3 * prm.perturb_share * 0.25 * prm.ruin_fleet_rate)
+    fm_it = seen["fm"][0]
+    assert seen["fm"] == [fm_it] * 2 and seen["removed"][0] > 0
+    if stall > 1e6:
+        assert fm_it == budget
+    else:
+        assert fm_it < budget
+    left = (budget - fm_it) / prm.ruin_fleet_rate
+    assert seen["rr"] == [int((0.3 * prm.perturb_share * 0.75 + left) * prm.ruin_rate)] * 2
 
 
 @pytest.mark.parametrize(("within", "calls"), [(0.0, 1), (10.0, 12)])

@@ -1,5 +1,6 @@
-"""Ruin and recreate: every state is a feasible plan, the best is reported with its true
-length, and it finds what a poor start leaves."""
+"""Ruin and recreate, and the fleet minimisation before it: every state is a feasible
+plan, the best is reported with its true length, and each finds what a poor start
+leaves."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from hypothesis import strategies as st
 
 from dttgf_core.callbacks import SearchContext
 from dttgf_core.routing.moves import RouteSet
-from dttgf_core.routing.ruin import ruin_recreate
+from dttgf_core.routing.ruin import fleet_minimise, ruin_recreate
 from dttgf_core.routing.split import CLOSED, FIXED
 from tests.dttgf_core.routing.test_moves import SETTINGS, _lengths, route_sets
 
@@ -166,3 +167,82 @@ def test_ruin_opens_a_fixed_end_route_only_within_its_range():
     for r, seq in enumerate(res.routes):
         assert len(seq) <= rs.maxs[r]
         assert after[r] <= rs.maxd[r] * (1 + 1e-9), (r, seq.tolist(), after[r])
+
+
+@SETTINGS
+@given(route_sets(), st.integers(1, 3), st.integers(0, 3), st.sampled_from([0.0, 0.3, 1.0]),
+       st.booleans(), st.sampled_from([0, 7, 150]))
+def test_fleet_minimise_keeps_every_customer_and_limit(inst, strings, seed, route_share,
+                                                       scan, iters):
+    xy, rs = inst
+    m = xy.shape[0]
+    before = sum(1 for r in rs.routes if r.shape[0] > 0)
+    res = fleet_minimise(xy, rs, iters=iters, deadline=None, ctx=SearchContext(), wide_k=8,
+                         strings=strings, length=4, route_share=route_share, scan=scan,
+                         seed=seed)
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(m))
+    after = _lengths(xy, rs, res.routes)
+    for r, seq in enumerate(res.routes):
+        assert len(seq) <= rs.maxs[r]
+        assert after[r] <= rs.maxd[r] * (1 + 1e-9)
+        # No route is opened: one empty at the start stays empty.
+        if rs.routes[r].shape[0] == 0:
+            assert seq.shape[0] == 0
+    used = sum(1 for r in res.routes if r.shape[0] > 0)
+    assert res.removed == before - used >= 0
+
+
+def _cluster_plan(halves: int) -> tuple[np.ndarray, RouteSet]:
+    """Three tight clusters of 12 customers, one unit from a depot at the origin in
+    three directions, each cluster split over ``halves`` routes; the range (2.2) lets one
+    route serve a whole cluster but never two (a second costs >= 1.7 more)."""
+    rng = np.random.default_rng(5)
+    centres = np.array([[np.cos(a), np.sin(a)] for a in (0.0, 2.1, 4.2)])
+    xy = np.concatenate([c + 0.01 * rng.standard_normal((12, 2)) for c in centres])
+    routes = [np.asarray(p, np.int64) for c in range(3)
+              for p in np.array_split(np.arange(12 * c, 12 * c + 12), halves)]
+    R = len(routes)
+    rs = RouteSet(routes=routes, start_xy=np.zeros((R, 2)), end_xy=np.zeros((R, 2)),
+                  kind=np.full(R, CLOSED, np.int32), maxd=np.full(R, 2.2),
+                  maxs=np.full(R, 40, np.int64), vehicle=np.zeros(R, np.int32), n_vehicles=1)
+    return xy, rs
+
+
+@pytest.mark.parametrize("route_share", [0.0, 0.3])
+def test_fleet_minimise_reaches_the_fewest_routes(route_share):
+    xy, rs = _cluster_plan(4)
+    res = fleet_minimise(xy, rs, iters=3000, deadline=None, ctx=SearchContext(), wide_k=8,
+                         route_share=route_share, seed=1)
+    assert sum(1 for r in res.routes if r.shape[0] > 0) == 3
+    assert res.removed == 9
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(36))
+    assert (_lengths(xy, rs, res.routes) <= 2.2 * (1 + 1e-9)).all()
+
+
+def test_fleet_minimise_fills_waypoint_caps():
+    """No range: the caps alone set the fleet, ceil(60 / 16) = 4 routes of eight."""
+    xy, rs = _random_plan(60, 8, 6)
+    rs.maxd[:] = np.inf
+    rs.maxs[:] = 16
+    res = fleet_minimise(xy, rs, iters=4000, deadline=None, ctx=SearchContext(), seed=0)
+    assert sum(1 for r in res.routes if r.shape[0] > 0) == 4
+    assert all(len(r) <= 16 for r in res.routes)
+    assert sorted(np.concatenate(res.routes).tolist()) == list(range(60))
+
+
+def test_fleet_minimise_is_reproducible():
+    xy, rs = _random_plan(60, 6, 2)
+    a, b = (fleet_minimise(xy, rs, iters=800, deadline=None, ctx=SearchContext(),
+                           route_share=0.1, seed=4) for _ in range(2))
+    assert all(np.array_equal(p, q) for p, q in zip(a.routes, b.routes, strict=True))
+    assert a.removed == b.removed and a.accepted == b.accepted
+
+
+@pytest.mark.parametrize(("iters", "route_share", "blink", "strings"),
+                         [(None, 0.0, 0.01, 3), (5, 1.5, 0.01, 3), (5, 0.0, 1.0, 3),
+                          (5, 0.0, 0.01, 0)])
+def test_fleet_minimise_rejects_bad_arguments(iters, route_share, blink, strings):
+    xy, rs = _random_plan(10, 2, 0)
+    with pytest.raises(ValueError, match=r"needs iters|must be"):
+        fleet_minimise(xy, rs, iters=iters, deadline=None, ctx=SearchContext(),
+                       route_share=route_share, blink=blink, strings=strings)
