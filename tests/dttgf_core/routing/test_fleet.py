@@ -249,9 +249,10 @@ def test_routing_params_validate():
             RoutingParams(ruin_fleet=bad)
         with pytest.raises(ValueError, match="ruin_fleet_route"):
             RoutingParams(ruin_fleet_route=bad)
-    for name in ("ruin_fleet_rate", "ruin_fleet_stall"):
-        with pytest.raises(ValueError, match=name):
-            RoutingParams(**{name: 0.0})
+    with pytest.raises(ValueError, match="ruin_fleet_rate"):
+        RoutingParams(ruin_fleet_rate=0.0)
+    with pytest.raises(ValueError, match="ruin_fleet_stall"):
+        RoutingParams(ruin_fleet_stall=0.0)
 
 
 def test_plan_fleet_rejects_a_tour_that_is_not_a_permutation():
