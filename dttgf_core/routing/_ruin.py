@@ -46,6 +46,49 @@ def _unlink_string(nxt, prv, u, L, removed, nrem, rem_list):
 
 
 @nb.njit(cache=True)
+def _strings(nxt, prv, rid, rsize, wide, removed, rstamp, st, c, n_str, max_len, state,
+             nrem, rem_list):
+    """Unlink up to ``n_str`` strings, one a route, from the routes of c and of its wide
+    candidates in that order (routes stamped ``st`` are skipped and those ruined are
+    stamped): a window of 1..max_len customers holding the candidate. Appends the
+    customers to rem_list; returns the new count."""
+    m = removed.shape[0]
+    K = wide.shape[1]
+    done = 0
+    for j in range(K + 1):
+        if done >= n_str:
+            break
+        v = c if j == 0 else wide[c, j - 1]
+        if removed[v] != 0:
+            continue
+        r = rid[v]
+        if rstamp[r] == st:
+            continue
+        rstamp[r] = st
+        L = 1 + randint(state, min(max_len, rsize[r]))
+        # A window of L customers holding v: start up to L - 1 before it.
+        back = randint(state, L)
+        u = v
+        for _b in range(back):
+            if prv[u] >= m:
+                break
+            u = prv[u]
+        nrem = _unlink_string(nxt, prv, u, L, removed, nrem, rem_list)
+        done += 1
+    return nrem
+
+
+@nb.njit(cache=True)
+def _shuffle(a, n, state):
+    """Fisher-Yates over a[:n]."""
+    for i in range(n - 1, 0, -1):
+        j = randint(state, i + 1)
+        t = a[i]
+        a[i] = a[j]
+        a[j] = t
+
+
+@nb.njit(cache=True)
 def _insert_cost(X, Y, free, a, u, b):
     return nd(X, Y, free, a, u) + nd(X, Y, free, u, b) - nd(X, Y, free, a, b)
 
@@ -150,7 +193,6 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
         c = randint(state, m)
         n_str = 1 + randint(state, max_strings)
         nrem = 0
-        done = 0
         if route_p > 0.0 and rand(state) < route_p:
             # Route removal: the one way the plan loses a route in a single step, which
             # string removals of <= max_len rarely reach when routes are long.
@@ -162,38 +204,15 @@ def lns(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rveh, rmaxd, rmaxs, W,
             rstamp[br] = st
             nrem = _unlink_string(nxt, prv, nxt[m + 2 * br], rsize[br], removed, nrem,
                                   rem_list)
-            done = n_str
-        for j in range(K + 1):
-            if done >= n_str:
-                break
-            v = c if j == 0 else wide[c, j - 1]
-            if removed[v] != 0:
-                continue
-            r = rid[v]
-            if rstamp[r] == st:
-                continue
-            rstamp[r] = st
-            size = rsize[r]
-            L = 1 + randint(state, min(max_len, size))
-            # A window of L customers holding v: start up to L - 1 before it.
-            back = randint(state, L)
-            u = v
-            for _b in range(back):
-                if prv[u] >= m:
-                    break
-                u = prv[u]
-            nrem = _unlink_string(nxt, prv, u, L, removed, nrem, rem_list)
-            done += 1
+            n_str = 0
+        nrem = _strings(nxt, prv, rid, rsize, wide, removed, rstamp, st, c, n_str, max_len,
+                        state, nrem, rem_list)
         for i in range(R):
             if rstamp[i] == st:
                 rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, i)
         # Recreate: a random order, or the farthest from its start first.
         if rand(state) < 0.5:
-            for i in range(nrem - 1, 0, -1):
-                j2 = randint(state, i + 1)
-                t = rem_list[i]
-                rem_list[i] = rem_list[j2]
-                rem_list[j2] = t
+            _shuffle(rem_list, nrem, state)
         else:
             # Route 0's head stands for every start (one start in the cases this serves).
             for i in range(1, nrem):
@@ -337,7 +356,6 @@ def fleet_min(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rmaxd, rmaxs, wi
         c = pool[randint(state, n_old)] if rand(state) < 0.5 else randint(state, m)
         n_str = 1 + randint(state, max_strings)
         nrem = n_old
-        done = 0
         if route_p > 0.0 and rand(state) < route_p:
             # The smallest route near c, whole: the recreate may rebuild it around
             # another customer (it may reopen a route this iteration emptied), the one
@@ -354,37 +372,15 @@ def fleet_min(X, Y, free, nxt, prv, rid, pos, cum, rlen, rsize, rmaxd, rmaxs, wi
                 rstamp[br] = st
                 nrem = _unlink_string(nxt, prv, nxt[m + 2 * br], rsize[br], removed, nrem,
                                       rem_list)
-                done = n_str
-        for j in range(K + 1):
-            if done >= n_str:
-                break
-            v = c if j == 0 else wide[c, j - 1]
-            if removed[v] != 0:
-                continue
-            r = rid[v]
-            if rstamp[r] == st:
-                continue
-            rstamp[r] = st
-            size = rsize[r]
-            L = 1 + randint(state, min(max_len, size))
-            back = randint(state, L)
-            u = v
-            for _b in range(back):
-                if prv[u] >= m:
-                    break
-                u = prv[u]
-            nrem = _unlink_string(nxt, prv, u, L, removed, nrem, rem_list)
-            done += 1
+                n_str = 0
+        nrem = _strings(nxt, prv, rid, rsize, wide, removed, rstamp, st, c, n_str, max_len,
+                        state, nrem, rem_list)
         for i in range(R):
             if rstamp[i] == st:
                 rebuild_route(X, Y, free, nxt, rid, pos, cum, rlen, rsize, m, i)
         # Recreate: a random order, or the longest absent first.
         if rand(state) < 0.5:
-            for i in range(nrem - 1, 0, -1):
-                j2 = randint(state, i + 1)
-                t = rem_list[i]
-                rem_list[i] = rem_list[j2]
-                rem_list[j2] = t
+            _shuffle(rem_list, nrem, state)
         else:
             for i in range(1, nrem):
                 x = rem_list[i]

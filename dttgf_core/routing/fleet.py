@@ -675,13 +675,23 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
 
     m = xy.shape[0]
     k = prm.genetic_k
-    first = inter_route_search(xy, _route_set(routes, seg, types, fleet),
-                               objective=fleet.objective, k=k,
-                               switches=(prm.relocate, prm.swap, prm.two_opt_star),
-                               max_evals=50 * m * k, deadline=None, ctx=ctx, eps=eps,
-                               intra=prm.intra, oropt=prm.oropt)
-    rr = [q for q in first.routes if q.shape[0] > 0]
     t0 = int(seg.rtype[0])
+
+    def one_type(R: int) -> Segments:
+        # Every route of vehicle type t0 (the only one here); a, b, cost unused.
+        return Segments(a=np.zeros(R, np.int64), b=np.zeros(R, np.int64),
+                        rtype=np.full(R, t0, np.int32), vehicle=np.zeros(R, np.int32),
+                        cost=np.zeros(R))
+
+    def searched(rs: RouteSet) -> list[np.ndarray]:
+        # One inter-route search to convergence; the nonempty routes it leaves.
+        res = inter_route_search(xy, rs, objective=fleet.objective, k=k,
+                                 switches=(prm.relocate, prm.swap, prm.two_opt_star),
+                                 max_evals=50 * m * k, deadline=None, ctx=ctx, eps=eps,
+                                 intra=prm.intra, oropt=prm.oropt)
+        return [q for q in res.routes if q.shape[0] > 0]
+
+    rr = searched(_route_set(routes, seg, types, fleet))
     # The perturbation's end, fixed before the fleet minimisation takes its share.
     pert_end = None if ctx.deadline is None else \
         time.monotonic() + prm.perturb_share * max(0.0, ctx.time_left())
@@ -696,12 +706,8 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
                            * prm.ruin_fleet_rate)
         else:
             fm_iters = max(1, min(prm.ruin_iters, 20 * m))
-        R0 = len(rr)
-        one0 = Segments(a=np.zeros(R0, np.int64), b=np.zeros(R0, np.int64),
-                        rtype=np.full(R0, t0, np.int32), vehicle=np.zeros(R0, np.int32),
-                        cost=np.zeros(R0))
-        fm = fleet_minimise(xy, _route_set(rr, one0, types, fleet), iters=fm_iters,
-                            deadline=fm_deadline, ctx=ctx, wide_k=prm.ruin_k,
+        fm = fleet_minimise(xy, _route_set(rr, one_type(len(rr)), types, fleet),
+                            iters=fm_iters, deadline=fm_deadline, ctx=ctx, wide_k=prm.ruin_k,
                             strings=prm.ruin_strings, length=prm.ruin_len,
                             blink=prm.ruin_blink, route_share=prm.ruin_fleet_route,
                             scan=prm.ruin_fleet_scan, stall=int(prm.ruin_fleet_stall * m),
@@ -710,25 +716,15 @@ def _ruin_search(xy: np.ndarray, seg: Segments, routes: list[np.ndarray],
         if fm.removed > 0 and prm.ruin_fleet_ls:
             # The fleet minimisation packs routes by cheapest insertion alone: one local
             # search over every route gives the ruin and recreate the slack to move in.
-            R1 = len(rr)
-            one1 = Segments(a=np.zeros(R1, np.int64), b=np.zeros(R1, np.int64),
-                            rtype=np.full(R1, t0, np.int32), vehicle=np.zeros(R1, np.int32),
-                            cost=np.zeros(R1))
-            rr = [q for q in inter_route_search(
-                xy, _route_set(rr, one1, types, fleet), objective=fleet.objective, k=k,
-                switches=(prm.relocate, prm.swap, prm.two_opt_star), max_evals=50 * m * k,
-                deadline=None, ctx=ctx, eps=eps, intra=prm.intra, oropt=prm.oropt).routes
-                if q.shape[0] > 0]
+            rr = searched(_route_set(rr, one_type(len(rr)), types, fleet))
         if fm_iters is not None and ctx.deadline is None and ctx.work_s is not None:
             # What a stall left of its share goes to the ruin and recreate (by the
             # clock that happens by itself: both end at pert_end).
             fm_left_s = max(0, fm_iters - fm.iterations) / prm.ruin_fleet_rate
     rr += [np.zeros(0, np.int64)] * max(2, int(np.ceil(prm.ruin_spare * len(rr))))
-    R = len(rr)
-    one = Segments(a=np.zeros(R, np.int64), b=np.zeros(R, np.int64),
-                   rtype=np.full(R, t0, np.int32), vehicle=np.zeros(R, np.int32),
-                   cost=np.zeros(R))
-    edge = float(_local_lengths(xy, rr, one, types).sum()) / max(1, m + len(first.routes))
+    one = one_type(len(rr))
+    # The split's route count, as the first search keeps every route it was given.
+    edge = float(_local_lengths(xy, rr, one, types).sum()) / max(1, m + len(routes))
     work_left = ctx.work_s
     deadline = iters = None
     if pert_end is not None:
